@@ -1,0 +1,1 @@
+"""ONNX export of student filters, checked against PyTorch. Built by later issues."""

@@ -1,0 +1,54 @@
+"""Progress reporting for long jobs.
+
+On a terminal a tqdm bar; elsewhere (CI, logs piped to a file) plain log lines at
+every tenth of the way, so a log still shows how far a job got.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+import time
+from collections.abc import Iterable, Iterator
+from typing import TypeVar
+
+from tqdm import tqdm
+
+T = TypeVar("T")
+_log = logging.getLogger("dcbf.progress")
+
+
+def progress(iterable: Iterable[T], *, total: int | None = None, desc: str = "", quiet: bool = False) -> Iterator[T]:
+    """Yield from ``iterable`` while reporting progress on stderr.
+
+    Args:
+        iterable: the work items.
+        total: number of items, when ``iterable`` has no ``len``.
+        desc: short label for the bar or log line.
+        quiet: report nothing.
+    """
+    if total is None and hasattr(iterable, "__len__"):
+        total = len(iterable)  # type: ignore[arg-type]
+    if quiet:
+        yield from iterable
+        return
+    if sys.stderr.isatty():
+        yield from tqdm(iterable, total=total, desc=desc, dynamic_ncols=True, leave=False)
+        return
+    yield from _logged(iterable, total, desc)
+
+
+def _logged(iterable: Iterable[T], total: int | None, desc: str) -> Iterator[T]:
+    start = time.perf_counter()
+    next_report = 0.1
+    count = 0
+    for item in iterable:
+        yield item
+        count += 1
+        if total and count / total >= next_report - 1e-12:
+            elapsed = time.perf_counter() - start
+            _log.info("%s: %d/%d (%.0f%%) in %.1f s", desc, count, total, 100.0 * count / total, elapsed)
+            while count / total >= next_report - 1e-12:
+                next_report += 0.1
+    if not total:
+        _log.info("%s: %d done in %.1f s", desc, count, time.perf_counter() - start)
