@@ -1,0 +1,340 @@
+"""The privileged teacher: observation model -> DP-CBF rows -> exact CBF-QP.
+
+Per state, the rows are action-independent and computed once (``Teacher.constraints``):
+one DP-CBF row per ray disc (static geometry) and one margin-tightened row for the
+human when seen,
+
+    Lf h_i + Lg h_i u >= -alpha h_i   <=>   G_i u >= b_i,  G_i = Lg h_i,  b_i = -Lf h_i - alpha h_i,
+
+then any number of commands are filtered against them: one online (``Teacher.filter``,
+with the braking fallback when infeasible) or millions offline (``Teacher.relabel``,
+infeasible samples flagged for the dataset to discard).
+
+Row layout of every (B, M) array: rows 0..n_rays-1 are the rays in bearing order,
+row n_rays the human. Masked rows (no hit, human unseen) have G = 0, b = -inf, h = +inf.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from teacher_drake.barriers import DPCBFParams, dpcbf_terms, human_terms
+from teacher_drake.limits import RobotLimits
+from teacher_drake.observation import Observation, PrivilegedObservation
+from teacher_drake.perception import estimate_human, ray_discs
+from teacher_drake.qp import braking_fallback, solve_cbf_qp, solve_cbf_qp_indexed
+
+ACTIVE_TOL = 1e-9
+"""A row is active when G_i u - b_i <= ACTIVE_TOL (1 + |b_i|), m/s^2."""
+INTERVENE_TOL = 1e-9
+"""The filter intervened when max |u_safe - u_nom| exceeds this (m/s^2 or rad/s)."""
+
+
+@dataclass(frozen=True)
+class TeacherConfig:
+    """The teacher's observation model, barrier and QP (SI units)."""
+
+    n_rays: int = 32
+    """N: static-geometry bearings across the camera's horizontal field of view."""
+    fov_rad: float = 1.5707963267948966
+    """Camera horizontal field of view, rad (90 deg); bearings lie in [-fov/2, fov/2]."""
+    ray_disc_radius: float = 0.05
+    """Radius of the disc placed behind each ray hit, m."""
+    alpha: float = 1.0
+    """Linear class-K gain of the CBF condition h' >= -alpha h, 1/s."""
+    beta: float = 1.0
+    """Human margin, in standard deviations of h: h~ = h - beta sigma_h."""
+    sigma_par: float = 0.3
+    """Std of the human velocity estimate along its direction of motion, m/s."""
+    sigma_perp: float = 0.1
+    """Std of the human velocity estimate across its direction of motion, m/s (<= sigma_par)."""
+    human_radius: float = 0.3
+    """Human footprint radius where a batch carries none, m."""
+    limits: RobotLimits = field(default_factory=RobotLimits)
+    """Robot radius and the QP's box: a_min <= a <= a_max, |omega| <= omega_max."""
+    barrier: DPCBFParams = field(default_factory=DPCBFParams)
+    """DP-CBF shape and regularisation."""
+
+    def __post_init__(self) -> None:
+        if self.n_rays < 1:
+            raise ValueError(f"TeacherConfig.n_rays must be >= 1, got {self.n_rays}")
+        if not 0.0 < self.fov_rad < 2.0 * np.pi:
+            raise ValueError(f"TeacherConfig.fov_rad must lie in (0, 2 pi), got {self.fov_rad}")
+        for name in ("ray_disc_radius", "alpha", "human_radius"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"TeacherConfig.{name} must be > 0, got {getattr(self, name)}")
+        if not (self.beta >= 0.0 and 0.0 <= self.sigma_perp <= self.sigma_par):
+            raise ValueError(f"TeacherConfig needs beta >= 0 and 0 <= sigma_perp <= sigma_par: {self}")
+
+    @property
+    def u_min(self) -> np.ndarray:
+        """(2,) lower box corner (a_min m/s^2, -omega_max rad/s)."""
+        return np.array([self.limits.a_min, -self.limits.omega_max])
+
+    @property
+    def u_max(self) -> np.ndarray:
+        """(2,) upper box corner (a_max m/s^2, omega_max rad/s)."""
+        return np.array([self.limits.a_max, self.limits.omega_max])
+
+    def ray_bearings(self) -> np.ndarray:
+        """(n_rays,) bearings relative to the heading, rad, evenly spaced over the field of view (CCW positive)."""
+        if self.n_rays == 1:
+            return np.zeros(1)
+        return np.linspace(-0.5 * self.fov_rad, 0.5 * self.fov_rad, self.n_rays)
+
+
+@dataclass(frozen=True)
+class PrivilegedBatch:
+    """B privileged observations stacked (fields as in ``PrivilegedObservation``, with a leading B)."""
+
+    x: np.ndarray
+    """(B, 4) robot state in W."""
+    ray_bearings: np.ndarray
+    """(B, N) ray bearings relative to the heading, rad."""
+    ray_ranges: np.ndarray
+    """(B, N) hit distances, m (inf = no hit)."""
+    human_track: np.ndarray
+    """(B, 4, 2) human position in W at t-3D, t-2D, t-D, t, m."""
+    human_visible: np.ndarray
+    """(B, 3) bool, seen at t-2D, t-D, t."""
+    stride_s: np.ndarray
+    """(B,) D, s."""
+    human_radius: np.ndarray | None = None
+    """(B,) human radius, m; None: ``TeacherConfig.human_radius``."""
+
+    @classmethod
+    def from_observations(cls, observations: Sequence[PrivilegedObservation]) -> PrivilegedBatch:
+        """Stack privileged observations (all with the same number of rays)."""
+        if not observations:
+            raise ValueError("need at least one observation")
+
+        def stack(name: str, dtype: type = np.float64) -> np.ndarray:
+            values = [np.asarray(getattr(o, name), dtype=dtype) for o in observations]
+            if len({v.shape for v in values}) != 1:
+                raise ValueError(f"{name}: observations disagree in shape: {sorted({v.shape for v in values})}")
+            return np.stack(values)
+
+        return cls(
+            x=stack("x"),
+            ray_bearings=stack("ray_bearings"),
+            ray_ranges=stack("ray_ranges"),
+            human_track=stack("human_track"),
+            human_visible=stack("human_visible", np.bool_),
+            stride_s=stack("stride_s"),
+            human_radius=stack("human_radius"),
+        )
+
+    def __len__(self) -> int:
+        return int(np.asarray(self.x).shape[0])
+
+
+@dataclass(frozen=True)
+class Constraints:
+    """Action-independent CBF rows of B states; M = n_rays + 1 (last row: the human)."""
+
+    G: np.ndarray
+    """(B, M, 2) Lg h (0 where masked)."""
+    b: np.ndarray
+    """(B, M) -Lf h - alpha h, m/s^2 (-inf where masked)."""
+    h: np.ndarray
+    """(B, M) barrier values (h~ for the human), m/s (+inf where masked)."""
+    valid: np.ndarray
+    """(B, M) bool: the row constrains the command."""
+    sigma_h: np.ndarray
+    """(B,) the human row's margin sigma_h, m/s (0 where unseen)."""
+
+    @property
+    def min_h(self) -> np.ndarray:
+        """(B,) smallest barrier value per state, m/s (+inf with no rows)."""
+        return self.h.min(axis=1)
+
+
+@dataclass(frozen=True)
+class TeacherStep:
+    """One online filtering step."""
+
+    u_safe: np.ndarray
+    """(2,) command sent (a m/s^2, omega rad/s)."""
+    feasible: bool
+    """The CBF-QP had a solution (False: ``u_safe`` is the braking fallback)."""
+    intervened: bool
+    """``u_safe`` differs from u_nom (box clipping included)."""
+    active: np.ndarray
+    """(M,) bool: rows holding with equality at ``u_safe`` (all False when infeasible)."""
+    min_h: float
+    """Smallest barrier value, m/s (+inf when nothing is in view)."""
+    h: np.ndarray
+    """(M,) barrier values (+inf where masked)."""
+    reason: str = ""
+    """Why the fallback was used: '' (it was not), 'infeasible' or 'non-finite input: <field>'."""
+
+    def info(self) -> dict[str, Any]:
+        """The ``SafetyFilter`` info dict."""
+        return {
+            "intervened": self.intervened,
+            "feasible": self.feasible,
+            "fallback": bool(self.reason),
+            "reason": self.reason,
+            "min_h": self.min_h,
+            "active_rows": np.flatnonzero(self.active).tolist(),
+        }
+
+
+@dataclass(frozen=True)
+class RelabelResult:
+    """Teacher labels of many (state, candidate command) pairs."""
+
+    u_safe: np.ndarray
+    """(..., 2) filtered commands; NaN where infeasible."""
+    feasible: np.ndarray
+    """(...) bool; the dataset discards infeasible samples."""
+    intervened: np.ndarray
+    """(...) bool: the label differs from the candidate."""
+
+
+class Teacher:
+    """DP-CBF safety filter on privileged observations. Stateless; safe to share."""
+
+    def __init__(self, config: TeacherConfig = TeacherConfig()) -> None:
+        self.config = config
+
+    def constraints(self, batch: PrivilegedBatch) -> Constraints:
+        """CBF rows of every state in ``batch``, computed once and reusable for any number of commands."""
+        cfg = self.config
+        x = np.asarray(batch.x, dtype=np.float64)
+        if x.ndim != 2 or x.shape[1] != 4:
+            raise ValueError(f"x must have shape (B, 4), got {x.shape}")
+        n_batch = x.shape[0]
+        bearings = np.asarray(batch.ray_bearings, dtype=np.float64)
+        for name in ("ray_bearings", "ray_ranges"):
+            shape = np.shape(getattr(batch, name))
+            if shape != (n_batch, cfg.n_rays):
+                raise ValueError(f"{name} must have shape (B, n_rays) = ({n_batch}, {cfg.n_rays}), got {shape}")
+        for name, shape in (("human_track", (n_batch, 4, 2)), ("human_visible", (n_batch, 3))):
+            if np.shape(getattr(batch, name)) != shape:
+                raise ValueError(f"{name} must have shape {shape}, got {np.shape(getattr(batch, name))}")
+        if np.any(np.abs(bearings) > 0.5 * cfg.fov_rad + 1e-6):
+            raise ValueError(f"ray_bearings must lie within the field of view +-{0.5 * cfg.fov_rad:.6f} rad")
+        radius = cfg.human_radius if batch.human_radius is None else np.asarray(batch.human_radius, dtype=np.float64)
+        if np.shape(radius) not in ((), (n_batch,)):
+            raise ValueError(f"human_radius must have shape ({n_batch},), got {np.shape(radius)}")
+        stride = np.asarray(batch.stride_s, dtype=np.float64)
+        if stride.shape not in ((), (n_batch,)):
+            raise ValueError(f"stride_s must have shape ({n_batch},), got {stride.shape}")
+        discs = ray_discs(x, bearings, batch.ray_ranges, cfg.ray_disc_radius)
+        human = estimate_human(batch.human_track, batch.human_visible, stride)
+
+        m = cfg.n_rays + 1
+        G = np.zeros((n_batch, m, 2))
+        b = np.full((n_batch, m), -np.inf)
+        h = np.full((n_batch, m), np.inf)
+        valid = np.zeros((n_batch, m), dtype=bool)
+        valid[:, : cfg.n_rays] = discs.valid
+        valid[:, cfg.n_rays] = human.seen
+        sigma = np.zeros(n_batch)
+
+        rows, cols = np.nonzero(discs.valid)
+        if rows.size:
+            static = dpcbf_terms(x[rows], discs.p_WO[rows, cols], np.zeros(2), cfg.limits.radius + cfg.ray_disc_radius, cfg.barrier)
+            self._fill(G, b, h, rows, cols, static.h, static.lf_h, static.lg_h)
+        seen = np.flatnonzero(human.seen)
+        if seen.size:
+            r = cfg.limits.radius + np.broadcast_to(radius, (n_batch,))[seen]
+            terms = human_terms(x[seen], human.p_WH[seen], human.v_WH[seen], r, cfg.sigma_par, cfg.sigma_perp, cfg.beta, cfg.barrier)
+            self._fill(G, b, h, seen, np.full(seen.size, cfg.n_rays), terms.h, terms.lf_h, terms.lg_h)
+            sigma[seen] = terms.sigma_h
+        return Constraints(G, b, h, valid, sigma)
+
+    def _fill(self, G, b, h, rows, cols, h_val, lf, lg) -> None:
+        G[rows, cols] = lg
+        b[rows, cols] = -lf - self.config.alpha * h_val
+        h[rows, cols] = h_val
+
+    def relabel(self, constraints: Constraints, u_cand: np.ndarray, state_index: np.ndarray | None = None) -> RelabelResult:
+        """Teacher labels of candidate commands, reusing each state's rows.
+
+        Args:
+            constraints: rows of B states (``Teacher.constraints``).
+            u_cand: (B, K, 2) K candidates per state, or (P, 2) with ``state_index``.
+            state_index: (P,) row of ``constraints`` each candidate belongs to.
+        Returns:
+            ``RelabelResult`` shaped like ``u_cand`` ((B, K) or (P,) leading dims).
+        """
+        u = np.asarray(u_cand, dtype=np.float64)
+        n_states = constraints.G.shape[0]
+        if state_index is None:
+            if u.ndim != 3 or u.shape[0] != n_states or u.shape[2] != 2:
+                raise ValueError(f"u_cand must have shape (B, K, 2) with B = {n_states}, got {u.shape} (or pass state_index)")
+            lead = u.shape[:2]
+            index = np.repeat(np.arange(n_states), u.shape[1])
+            u = u.reshape(-1, 2)
+        else:
+            lead = u.shape[:1]
+            index = np.asarray(state_index)
+        res = solve_cbf_qp_indexed(u, constraints.G, constraints.b, index, self.config.u_min, self.config.u_max)
+        moved = np.abs(res.u - u).max(axis=1) > INTERVENE_TOL
+        return RelabelResult(res.u.reshape(lead + (2,)), res.ok.reshape(lead), (moved | ~res.ok).reshape(lead))
+
+    def filter(self, obs: PrivilegedObservation, u_nom: np.ndarray) -> TeacherStep:
+        """Filter one command online.
+
+        Wrong shapes raise ``ValueError``. Non-finite values (a broken sensor, a NaN command) do not raise:
+        the step returns full braking (a_min, 0) with ``feasible=False`` and the field named in ``reason``;
+        an infeasible QP returns ``braking_fallback`` (full braking, least-violating yaw rate).
+        """
+        u_nom = np.asarray(u_nom, dtype=np.float64)
+        if u_nom.shape != (2,):
+            raise ValueError(f"u_nom must have shape (2,), got {u_nom.shape}")
+        m = self.config.n_rays + 1
+        bad = _non_finite_field(obs, u_nom)
+        if bad:
+            brake = np.array([self.config.limits.a_min, 0.0])
+            return TeacherStep(brake, False, True, np.zeros(m, dtype=bool), -np.inf, np.full(m, np.nan), f"non-finite input: {bad}")
+        rows = self.constraints(PrivilegedBatch.from_observations([obs]))
+        G, b, h = rows.G[0], rows.b[0], rows.h[0]
+        res = solve_cbf_qp(u_nom[None], rows.G, rows.b, self.config.u_min, self.config.u_max)
+        if res.ok[0]:
+            u = res.u[0]
+            active = rows.valid[0] & (G @ u - b <= ACTIVE_TOL * (1.0 + np.abs(b)))
+            reason = ""
+        else:
+            u = braking_fallback(G, b, self.config.u_min, self.config.u_max, omega_nom=float(u_nom[1]))
+            active = np.zeros(m, dtype=bool)
+            reason = "infeasible"
+        intervened = bool(np.abs(u - u_nom).max() > INTERVENE_TOL)
+        return TeacherStep(u, bool(res.ok[0]), intervened, active, float(h.min()), h, reason)
+
+
+def _non_finite_field(obs: PrivilegedObservation, u_nom: np.ndarray) -> str:
+    """Name of the first field holding a value the teacher cannot use, or ''."""
+    checks = {
+        "u_nom": np.all(np.isfinite(u_nom)),
+        "x": np.all(np.isfinite(np.asarray(obs.x, dtype=np.float64))),
+        "ray_bearings": np.all(np.isfinite(np.asarray(obs.ray_bearings, dtype=np.float64))),
+        "ray_ranges": not np.any(~(np.asarray(obs.ray_ranges, dtype=np.float64) >= 0.0)),
+        "human_track": np.all(np.isfinite(np.asarray(obs.human_track, dtype=np.float64))),
+        "human_radius": np.isfinite(obs.human_radius) and obs.human_radius > 0.0,
+        "stride_s": np.isfinite(obs.stride_s) and obs.stride_s > 0.0,
+    }
+    return next((name for name, ok in checks.items() if not ok), "")
+
+
+class TeacherFilter:
+    """The teacher as a ``teacher_drake.policy.SafetyFilter``: reads ``obs.privileged`` only."""
+
+    name = "teacher"
+
+    def __init__(self, config: TeacherConfig = TeacherConfig()) -> None:
+        self.teacher = Teacher(config)
+
+    def reset(self, trial: Any) -> None:
+        """Nothing to reset: the teacher keeps no state between steps (the history is in the observation)."""
+
+    def filter(self, obs: Observation, u_nom: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
+        """(2,) safe command and info (``intervened``, ``feasible``, ``fallback``, ``reason``, ``min_h``, ``active_rows``)."""
+        step = self.teacher.filter(obs.privileged, u_nom)
+        return step.u_safe, step.info()

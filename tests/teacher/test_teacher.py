@@ -1,0 +1,159 @@
+"""The teacher end to end: rows from privileged observations, online filter, fallback, relabelling."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from teacher_drake.barriers import dpcbf_terms, human_terms
+from teacher_drake.config import ConfigError, from_dict
+from teacher_drake.observation import Observation, PrivilegedObservation, RobotObservation
+from teacher_drake.perception import ray_discs
+from teacher_drake.policy import SafetyFilter
+from teacher_drake.teacher import PrivilegedBatch, Teacher, TeacherConfig, TeacherFilter
+
+CFG = TeacherConfig()
+TEACHER = Teacher(CFG)
+FAR_TRACK = np.array([[20.0, 20.0]] * 4)
+
+
+def obs(x=(0.0, 0.0, 0.0, 0.5), hit=None, track=FAR_TRACK, visible=(False, False, False)):
+    """Privileged observation; ``hit`` = (ray index, range) puts one static hit in view."""
+    ranges = np.full(CFG.n_rays, np.inf)
+    if hit is not None:
+        ranges[hit[0]] = hit[1]
+    return PrivilegedObservation(
+        x=np.array(x, float), ray_bearings=CFG.ray_bearings(), ray_ranges=ranges,
+        human_track=np.asarray(track, float), human_visible=np.array(visible), human_radius=0.3, stride_s=0.3,
+    )
+
+
+AHEAD = CFG.n_rays // 2  # bearing +fov / (2 (n_rays - 1)), nearly straight ahead
+
+
+def test_safe_command_unchanged():
+    step = TEACHER.filter(obs(hit=(AHEAD, 6.0)), np.array([0.2, 0.1]))
+    assert step.feasible and not step.intervened and not step.reason
+    assert np.array_equal(step.u_safe, [0.2, 0.1])
+    assert not step.active.any()
+    assert step.min_h > 0.0 and np.isfinite(step.h[AHEAD]) and np.isinf(step.h[0])
+
+
+def test_filtered_command_satisfies_every_row():
+    o = obs(x=(0.0, 0.0, 0.0, 0.9), hit=(AHEAD, 0.8), track=[[2.0, 1.0], [2.0, 0.8], [2.0, 0.6], [2.0, 0.4]], visible=(True, True, True))
+    step = TEACHER.filter(o, np.array([1.0, 0.0]))
+    rows = TEACHER.constraints(PrivilegedBatch.from_observations([o]))
+    assert step.feasible and step.intervened
+    assert rows.valid[0, AHEAD] and rows.valid[0, -1] and rows.valid[0].sum() == 2
+    slack = rows.G[0] @ step.u_safe - rows.b[0]
+    assert slack[rows.valid[0]].min() >= -1e-9
+    assert step.active[AHEAD] or step.active[-1]
+    assert step.u_safe[0] < 1.0
+
+
+def test_rows_are_the_barrier_terms():
+    o = obs(x=(0.5, -0.2, 0.3, 0.6), hit=(3, 1.7), track=[[3.0, 0.0], [2.8, 0.0], [2.6, 0.1], [2.4, 0.1]], visible=(False, True, False))
+    rows = TEACHER.constraints(PrivilegedBatch.from_observations([o]))
+    disc = ray_discs(o.x, o.ray_bearings, o.ray_ranges, CFG.ray_disc_radius).p_WO[3]
+    t = dpcbf_terms(o.x, disc, np.zeros(2), CFG.limits.radius + CFG.ray_disc_radius, CFG.barrier)
+    assert rows.h[0, 3] == t.h and np.array_equal(rows.G[0, 3], t.lg_h)
+    assert rows.b[0, 3] == pytest.approx(-t.lf_h - CFG.alpha * t.h, abs=0.0)
+    # Human last seen at t-D: v^ from t-2D -> t-D, extrapolated one stride.
+    v_hat = (np.array([2.6, 0.1]) - [2.8, 0.0]) / 0.3
+    hu = human_terms(o.x, np.array([2.6, 0.1]) + 0.3 * v_hat, v_hat, CFG.limits.radius + 0.3, CFG.sigma_par, CFG.sigma_perp, CFG.beta)
+    assert rows.h[0, -1] == pytest.approx(hu.h, rel=1e-12)
+    assert rows.sigma_h[0] == pytest.approx(hu.sigma_h, rel=1e-12)
+    assert np.all(rows.b[0, ~rows.valid[0]] == -np.inf) and np.all(rows.G[0, ~rows.valid[0]] == 0.0)
+
+
+def test_unseen_human_has_no_row():
+    rows = TEACHER.constraints(PrivilegedBatch.from_observations([obs(track=[[1.0, 0.0]] * 4)]))
+    assert not rows.valid[0, -1] and rows.b[0, -1] == -np.inf
+
+
+def test_infeasible_uses_braking_fallback():
+    # A human running at the robot at 3 m/s from 0.9 m while the robot drives at it: no admissible command.
+    track = [[1.8, 0.0], [1.8, 0.0], [1.8, 0.0], [0.9, 0.0]]
+    step = TEACHER.filter(obs(x=(0.0, 0.0, 0.0, 1.0), track=track, visible=(True, True, True)), np.array([0.5, 0.3]))
+    assert not step.feasible and step.reason == "infeasible" and step.intervened
+    assert step.u_safe[0] == CFG.limits.a_min
+    assert abs(step.u_safe[1]) <= CFG.limits.omega_max
+
+
+def test_non_finite_input_brakes_wrong_shape_raises():
+    step = TEACHER.filter(obs(x=(0.0, np.nan, 0.0, 0.5)), np.array([0.5, 0.0]))
+    assert not step.feasible and step.reason == "non-finite input: x"
+    assert np.array_equal(step.u_safe, [CFG.limits.a_min, 0.0])
+    assert TEACHER.filter(obs(), np.array([np.nan, 0.0])).reason == "non-finite input: u_nom"
+    with pytest.raises(ValueError, match="u_nom must have shape"):
+        TEACHER.filter(obs(), np.zeros(3))
+    with pytest.raises(ValueError, match="n_rays"):
+        Teacher(TeacherConfig(n_rays=8)).filter(obs(), np.zeros(2))
+
+
+def test_relabel_matches_online_filter_and_reuses_rows():
+    rng = np.random.default_rng(0)
+    observations = [
+        obs(x=(0.0, 0.0, rng.uniform(-0.3, 0.3), rng.uniform(0, 1)), hit=(int(rng.integers(CFG.n_rays)), rng.uniform(0.4, 3.0)),
+            track=[[2.0, 1.0], [2.0, 0.8], [2.0, 0.6], [2.0, 0.4]], visible=(False, False, bool(rng.integers(2))))
+        for _ in range(20)
+    ]
+    rows = TEACHER.constraints(PrivilegedBatch.from_observations(observations))
+    cand = rng.uniform(CFG.u_min - 0.5, CFG.u_max + 0.5, (20, 7, 2))
+    res = TEACHER.relabel(rows, cand)
+    assert res.u_safe.shape == (20, 7, 2) and res.feasible.shape == (20, 7)
+    for i in range(0, 20, 4):
+        for k in range(0, 7, 3):
+            step = TEACHER.filter(observations[i], cand[i, k])
+            assert step.feasible == res.feasible[i, k]
+            if step.feasible:
+                np.testing.assert_array_equal(step.u_safe, res.u_safe[i, k])
+                assert step.intervened == res.intervened[i, k]
+    flat = TEACHER.relabel(rows, cand.reshape(-1, 2), state_index=np.repeat(np.arange(20), 7))
+    np.testing.assert_array_equal(flat.u_safe.reshape(20, 7, 2), res.u_safe)
+    with pytest.raises(ValueError, match="u_cand must have shape"):
+        TEACHER.relabel(rows, cand[:3])
+
+
+def test_teacher_filter_is_a_safety_filter():
+    f = TeacherFilter()
+    assert isinstance(f, SafetyFilter) and f.name == "teacher"
+    f.reset(None)
+    robot = RobotObservation(frames=np.zeros((3, 4, 4, 3), np.uint8), speed=0.5, goal_R=np.array([5.0, 0.0]))
+    u, info = f.filter(Observation(robot=robot, privileged=obs(hit=(AHEAD, 0.5))), np.array([1.0, 0.0]))
+    assert info["intervened"] and info["feasible"] and AHEAD in info["active_rows"]
+    assert {"fallback", "min_h", "reason"} <= set(info) and u[0] < 1.0
+
+
+def test_config_strict_and_validated():
+    cfg = from_dict(TeacherConfig, {"alpha": 2.0, "limits": {"a_min": -3.0}, "barrier": {"k_mu": 0.7}})
+    assert cfg.alpha == 2.0 and cfg.limits.a_min == -3.0 and cfg.barrier.k_mu == 0.7 and cfg.n_rays == 32
+    with pytest.raises(ConfigError, match="unknown key"):
+        from_dict(TeacherConfig, {"alhpa": 2.0})
+    with pytest.raises(ValueError, match="sigma_perp"):
+        TeacherConfig(sigma_par=0.1, sigma_perp=0.2)
+    assert CFG.ray_bearings()[0] == pytest.approx(-CFG.fov_rad / 2)
+
+
+def test_package_import_stays_light():
+    code = (
+        "import sys, teacher_drake, teacher_drake.cli; "
+        "assert 'casadi' not in sys.modules and 'numba' not in sys.modules; "
+        "assert teacher_drake.TeacherConfig().n_rays == 32 and teacher_drake.Teacher"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_batch_shapes_checked_by_name():
+    batch = PrivilegedBatch.from_observations([obs(), obs()])
+    bad = PrivilegedBatch(**{**batch.__dict__, "ray_ranges": batch.ray_ranges[:, :-1]})
+    with pytest.raises(ValueError, match="ray_ranges must have shape"):
+        TEACHER.constraints(bad)
+    bad = PrivilegedBatch(**{**batch.__dict__, "human_track": batch.human_track[:1]})
+    with pytest.raises(ValueError, match="human_track must have shape"):
+        TEACHER.constraints(bad)
+    with pytest.raises(ValueError, match="disagree in shape"):
+        PrivilegedBatch.from_observations([obs(), PrivilegedObservation(**{**obs().__dict__, "ray_ranges": np.ones(3)})])
