@@ -108,6 +108,9 @@ class Lighting:
     lights: tuple[Light, ...] = (Light(),)
     background: tuple[float, float, float] = (0.8, 0.85, 0.9)
     """Colour where no geometry is hit (sky / far walls), RGB in [0, 1]."""
+    headlight: float = 0.5
+    """Intensity of an extra directional light travelling along the camera's +z, so surfaces facing
+    away from the scene lights are not black (0 for none)."""
 
 
 @dataclass(frozen=True)

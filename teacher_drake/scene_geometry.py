@@ -1,0 +1,208 @@
+"""Exact 2-D geometry of a scene's footprints (pure numpy): polygons, rays, distances, free space.
+
+Every obstacle is a vertical prism standing on the floor, so in the W x-y plane
+it is a disc or a convex polygon and the 3-D queries the world needs reduce to
+exact 2-D ones against these footprints (tested against Drake's SceneGraph
+queries as the reference):
+
+- ray casts from a point (nearest static hit per bearing),
+- signed distance from a point (and so from a disc) to the obstacles,
+- line-of-sight between two points,
+- an occupancy grid of the free space (inside the boundary, outside obstacles).
+
+Units are metres and radians, positions in W.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from teacher_drake.scene import Obstacle, Scene
+
+_CHUNK = 2048
+"""Points per vectorised batch (bounds the (points x edges) temporaries)."""
+CYLINDER_SEGMENTS = 32
+"""Polygon edges used to draw or mesh a disc footprint (queries use the exact disc)."""
+
+
+def box_corners(center: tuple[float, float], size: tuple[float, float], yaw: float) -> np.ndarray:
+    """(4, 2) corners, counter-clockwise, of a box footprint centred at ``center`` rotated by ``yaw``, m."""
+    hx, hy = 0.5 * size[0], 0.5 * size[1]
+    local = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
+    c, s = np.cos(yaw), np.sin(yaw)
+    return local @ np.array([[c, s], [-s, c]]) + np.asarray(center, float)
+
+
+def disc_polygon(center: tuple[float, float], radius: float, segments: int = CYLINDER_SEGMENTS) -> np.ndarray:
+    """(segments, 2) counter-clockwise polygon inscribed in the disc, m."""
+    t = np.arange(segments) * 2.0 * np.pi / segments
+    return np.asarray(center, float) + radius * np.column_stack([np.cos(t), np.sin(t)])
+
+
+def footprint_polygon(ob: Obstacle, segments: int = CYLINDER_SEGMENTS) -> np.ndarray:
+    """(K, 2) counter-clockwise footprint polygon of ``ob`` in W, m (a disc is inscribed with ``segments`` edges)."""
+    if ob.shape == "cylinder":
+        return disc_polygon(ob.center, ob.radius, segments)
+    if ob.shape == "box":
+        return box_corners(ob.center, ob.size, ob.yaw)
+    return np.asarray(ob.vertices, float)
+
+
+def polygon_area(poly: np.ndarray) -> float:
+    """Signed area of a polygon (K, 2), m^2 (positive when counter-clockwise)."""
+    x, y = poly[:, 0], poly[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+
+
+def is_convex_ccw(poly: np.ndarray, tol: float = 1e-9) -> bool:
+    """Whether ``poly`` (K >= 3, 2) is a strictly convex counter-clockwise polygon."""
+    if len(poly) < 3:
+        return False
+    e = np.roll(poly, -1, axis=0) - poly
+    cross = e[:, 0] * np.roll(e, -1, axis=0)[:, 1] - e[:, 1] * np.roll(e, -1, axis=0)[:, 0]
+    return bool(np.all(cross > tol))
+
+
+@dataclass(frozen=True)
+class Footprints:
+    """The static obstacles of a scene as exact discs and convex polygons in W, ready for vectorised queries."""
+
+    disc_centers: np.ndarray
+    """(Nd, 2) disc centres, m."""
+    disc_radii: np.ndarray
+    """(Nd,) disc radii, m."""
+    seg_a: np.ndarray
+    """(Ns, 2) start points of every polygon edge (polygons one after another, CCW), m."""
+    seg_b: np.ndarray
+    """(Ns, 2) end points of every polygon edge, m."""
+    poly_start: np.ndarray
+    """(Np,) index of each polygon's first edge in ``seg_a``."""
+    boundary: np.ndarray
+    """(Kb, 2) navigable region, CCW, m."""
+
+    @classmethod
+    def from_scene(cls, scene: Scene) -> Footprints:
+        discs = [ob for ob in scene.obstacles if ob.shape == "cylinder"]
+        polys = [footprint_polygon(ob) for ob in scene.obstacles if ob.shape != "cylinder"]
+        return cls(
+            disc_centers=np.array([ob.center for ob in discs], float).reshape(-1, 2),
+            disc_radii=np.array([ob.radius for ob in discs], float),
+            seg_a=np.concatenate(polys) if polys else np.zeros((0, 2)),
+            seg_b=np.concatenate([np.roll(p, -1, axis=0) for p in polys]) if polys else np.zeros((0, 2)),
+            poly_start=np.cumsum([0] + [len(p) for p in polys[:-1]]).astype(int) if polys else np.zeros(0, int),
+            boundary=np.asarray(scene.boundary, float),
+        )
+
+    def _inside_polygons(self, points: np.ndarray) -> np.ndarray:
+        """(M, Np) bool: point inside (or on) each convex polygon."""
+        e = self.seg_b - self.seg_a
+        r = points[:, None, :] - self.seg_a[None, :, :]
+        cross = e[None, :, 0] * r[..., 1] - e[None, :, 1] * r[..., 0]
+        return np.minimum.reduceat(cross, self.poly_start, axis=1) >= 0.0
+
+    def ray_ranges(self, p: np.ndarray, angles: np.ndarray, max_range: float = np.inf) -> np.ndarray:
+        """Distance from ``p`` (2,) along each world angle in ``angles`` (N,) rad to the first obstacle surface, m.
+
+        ``inf`` where nothing is hit within ``max_range``. A ray starting inside
+        an obstacle reports 0. The boundary is not an obstacle (walls are).
+        """
+        p = np.asarray(p, float)
+        d = np.column_stack([np.cos(angles), np.sin(angles)])
+        best = np.full(len(angles), np.inf)
+        if len(self.disc_radii):
+            m = p - self.disc_centers
+            b = d @ m.T
+            c = np.einsum("ij,ij->i", m, m) - self.disc_radii**2
+            disc = b * b - c[None, :]
+            sq = np.sqrt(np.maximum(disc, 0.0))
+            t = -b - sq
+            t = np.where(c[None, :] <= 0.0, 0.0, t)
+            t = np.where((disc >= 0.0) & (t >= 0.0), t, np.inf)
+            best = np.minimum(best, t.min(axis=1))
+        if len(self.seg_a):
+            e = self.seg_b - self.seg_a
+            w = self.seg_a - p
+            denom = d[:, None, 0] * e[None, :, 1] - d[:, None, 1] * e[None, :, 0]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = (w[None, :, 0] * e[None, :, 1] - w[None, :, 1] * e[None, :, 0]) / denom
+                s = (w[None, :, 0] * d[:, None, 1] - w[None, :, 1] * d[:, None, 0]) / denom
+            hit = (np.abs(denom) > 1e-12) & (t >= 0.0) & (s >= 0.0) & (s <= 1.0)
+            best = np.minimum(best, np.where(hit, t, np.inf).min(axis=1))
+            if np.any(self._inside_polygons(p[None, :])):
+                best[:] = 0.0
+        return np.where(best <= max_range, best, np.inf)
+
+    def signed_distance(self, points: np.ndarray) -> np.ndarray:
+        """Signed distance from each point (M, 2) to the nearest obstacle surface, m (negative inside); inf if none."""
+        points = np.atleast_2d(np.asarray(points, float))
+        if len(points) > _CHUNK:
+            return np.concatenate([self.signed_distance(points[i : i + _CHUNK]) for i in range(0, len(points), _CHUNK)])
+        best = np.full(len(points), np.inf)
+        if len(self.disc_radii):
+            dist = np.linalg.norm(points[:, None, :] - self.disc_centers[None, :, :], axis=-1) - self.disc_radii[None, :]
+            best = np.minimum(best, dist.min(axis=1))
+        if len(self.seg_a):
+            d = np.minimum.reduceat(_point_segment_distance(points, self.seg_a, self.seg_b), self.poly_start, axis=1)
+            best = np.minimum(best, np.where(self._inside_polygons(points), -d, d).min(axis=1))
+        return best
+
+    def segment_clear(self, p: np.ndarray, q: np.ndarray, clearance: float = 0.0) -> bool:
+        """Whether the segment p->q (each (2,), m) stays farther than ``clearance`` from every obstacle."""
+        p, q = np.asarray(p, float), np.asarray(q, float)
+        length = float(np.linalg.norm(q - p))
+        if length < 1e-12:
+            return bool(self.signed_distance(p[None, :])[0] > clearance)
+        if clearance <= 0.0:
+            hit = self.ray_ranges(p, np.array([np.arctan2(*(q - p)[::-1])]))[0]
+            return bool(hit > length)
+        n = max(2, int(np.ceil(length / (0.5 * clearance))) + 1)
+        pts = p + np.linspace(0.0, 1.0, n)[:, None] * (q - p)
+        return bool(np.all(self.signed_distance(pts) > clearance))
+
+    def inside_boundary(self, points: np.ndarray) -> np.ndarray:
+        """(M,) bool: points (M, 2) inside the navigable boundary polygon (even-odd rule)."""
+        return points_in_polygon(self.boundary, np.atleast_2d(points))
+
+    def boundary_distance(self, points: np.ndarray) -> np.ndarray:
+        """(M,) unsigned distance from points (M, 2) to the boundary polygon's edges, m."""
+        points = np.atleast_2d(np.asarray(points, float))
+        a = self.boundary
+        b = np.roll(a, -1, axis=0)
+        return np.concatenate([_point_segment_distance(points[i : i + _CHUNK], a, b).min(axis=1) for i in range(0, len(points), _CHUNK)])
+
+    def free_grid(self, resolution: float, clearance: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Occupancy of the free space: (xs (nx,), ys (ny,), free (ny, nx) bool).
+
+        A cell centre is free if it lies inside the boundary, at least
+        ``clearance`` from its edges and farther than ``clearance`` from every obstacle.
+        """
+        lo = self.boundary.min(axis=0)
+        hi = self.boundary.max(axis=0)
+        xs = np.arange(lo[0] + 0.5 * resolution, hi[0], resolution)
+        ys = np.arange(lo[1] + 0.5 * resolution, hi[1], resolution)
+        gx, gy = np.meshgrid(xs, ys)
+        pts = np.column_stack([gx.ravel(), gy.ravel()])
+        free = self.inside_boundary(pts) & (self.boundary_distance(pts) >= clearance) & (self.signed_distance(pts) > clearance)
+        return xs, ys, free.reshape(gy.shape)
+
+
+def points_in_polygon(poly: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(M,) bool: points (M, 2) inside the simple polygon ``poly`` (K, 2) by the even-odd rule."""
+    x, y = points[:, 0:1], points[:, 1:2]
+    a = poly[None, :, :]
+    b = np.roll(poly, -1, axis=0)[None, :, :]
+    crosses = (a[..., 1] > y) != (b[..., 1] > y)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x_at = a[..., 0] + (y - a[..., 1]) * (b[..., 0] - a[..., 0]) / (b[..., 1] - a[..., 1])
+    return (np.sum(crosses & (x < x_at), axis=1) % 2) == 1
+
+
+def _point_segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(M, S) distance from each point to each segment a->b, m."""
+    e = b - a
+    r = points[:, None, :] - a[None, :, :]
+    t = np.clip(np.einsum("msk,sk->ms", r, e) / np.maximum(np.einsum("sk,sk->s", e, e), 1e-300), 0.0, 1.0)
+    return np.linalg.norm(r - t[..., None] * e[None, :, :], axis=-1)
+
