@@ -1,0 +1,122 @@
+"""Configuration of the reconstruction pipeline: one frozen dataclass per stage.
+
+Load with ``teacher_drake.config.load_yaml(ReconstructConfig, path)``; unknown keys
+are errors. Units are SI (metres, seconds) unless a field says otherwise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class FramesConfig:
+    """Frame extraction from the video."""
+
+    num_frames: int = 120
+    """Frames kept, evenly spread over the video (fewer if the video is shorter)."""
+    max_size_px: int = 640
+    """Longest image side after downscaling, px."""
+    min_sharpness_ratio: float = 0.4
+    """Frames whose variance of Laplacian is below this fraction of the video's median are dropped (blurred)."""
+    min_frames: int = 10
+    """Fewer usable frames than this is an error (the video is too short or too blurred)."""
+
+
+@dataclass(frozen=True)
+class SfmConfig:
+    """pycolmap structure from motion (CPU)."""
+
+    camera_model: str = "SIMPLE_RADIAL"
+    """COLMAP camera model shared by all frames (one phone, one zoom)."""
+    max_num_features: int = 4096
+    """SIFT features per frame."""
+    first_octave: int = 0
+    """SIFT first octave: -1 upsamples the image 2x first (COLMAP's default, ~4x slower); 0 suits ~640 px frames."""
+    overlap: int = 6
+    """Sequential matching: each frame is matched to this many following frames."""
+    keyframe_step: int = 4
+    """Every this-many-th frame is also matched to all other such keyframes (loop closure); 0: off."""
+    min_model_frames_ratio: float = 0.5
+    """The largest model must register at least this fraction of the frames."""
+    num_threads: int = -1
+    """Threads for extraction, matching and mapping; -1: all cores."""
+    seed: int = 0
+    """pycolmap random seed (RANSAC), for repeatable models."""
+
+
+@dataclass(frozen=True)
+class ScaleConfig:
+    """Gravity (floor plane) and metric scale."""
+
+    aruco_size_m: float = 0.0
+    """Printed side length of the ArUco marker's black square, m; 0: no marker."""
+    aruco_dict: str = "DICT_4X4_50"
+    """OpenCV predefined dictionary of the marker (cv2.aruco.<name>)."""
+    known_distance: str = ""
+    """'FRAME:X1,Y1,X2,Y2,METRES': two pixels of decoded video frame FRAME and their distance, m."""
+    camera_height_m: float = 1.4
+    """Prior height of the phone above the floor, m (used only when nothing better is given)."""
+    floor_inlier_rel: float = 0.005
+    """Floor RANSAC inlier distance as a fraction of the median camera-to-point distance (scale-free)."""
+    ransac_iterations: int = 2000
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class ObstaclesConfig:
+    """Obstacle footprints and free space from the metric, gravity-aligned points."""
+
+    min_height_m: float = 0.10
+    """Points lower than this above the floor are floor, m. Below ~10 cm, features where an
+    obstacle meets the floor triangulate badly and would widen footprints by several cm."""
+    max_height_m: float = 2.0
+    """Points higher than this are ceiling or wall tops and are ignored for footprints, m."""
+    min_track_length: int = 3
+    """Points seen in fewer frames are ignored for walls and obstacles (unreliable depth)."""
+    max_point_error_px: float = 1.5
+    """Points with a larger mean reprojection error are ignored for walls and obstacles, px."""
+    outlier_neighbours: int = 4
+    outlier_distance_ratio: float = 2.0
+    """A point whose distance to its outlier_neighbours-th nearest neighbour exceeds this multiple
+    of the median such distance is a stray triangulation, ignored (density-relative)."""
+    cell_m: float = 0.05
+    """Occupancy grid cell, m."""
+    min_points_per_cell: int = 1
+    """A cell with fewer points is empty."""
+    min_area_m2: float = 0.02
+    """Footprints smaller than this are noise, m^2."""
+    wall_inlier_m: float = 0.03
+    """Vertical-plane RANSAC inlier distance for walls, m."""
+    wall_min_points: int = 150
+    """A vertical plane with fewer inliers is not a wall."""
+    wall_min_length_m: float = 1.5
+    """A vertical plane spanning less than this is an obstacle side, not a wall, m."""
+    max_walls: int = 6
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class TextureConfig:
+    """Per-face textures projected from the frames."""
+
+    px_per_m: float = 200.0
+    """Texture resolution on the surface, px per m."""
+    floor_px_per_m: float = 50.0
+    """Floor texture resolution, px per m (the floor is large: its texels cost the most)."""
+    max_face_px: int = 256
+    """Longest side of one face's texture, px."""
+    max_views: int = 8
+    """Frames blended per face (the most frontal ones)."""
+
+
+@dataclass(frozen=True)
+class ReconstructConfig:
+    """The whole pipeline: video -> scene folder."""
+
+    frames: FramesConfig = field(default_factory=FramesConfig)
+    sfm: SfmConfig = field(default_factory=SfmConfig)
+    scale: ScaleConfig = field(default_factory=ScaleConfig)
+    obstacles: ObstaclesConfig = field(default_factory=ObstaclesConfig)
+    texture: TextureConfig = field(default_factory=TextureConfig)
+    scene_name: str = "reconstructed"

@@ -1,0 +1,5 @@
+"""The error a reconstruction raises when the input cannot give a twin; its message names the cause and the remedy."""
+
+
+class ReconstructionError(RuntimeError):
+    """The video (or a stage's input) cannot be reconstructed; the message says why and what to try."""

@@ -1,0 +1,52 @@
+"""The top-down map PNG of a reconstruction: points, walls, footprints, camera path, free space (W, m)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def draw_map(path: Path, points: np.ndarray, camera_centers: np.ndarray, geometry: dict, free_space: np.ndarray, title: str = "") -> Path:
+    """Write the map to ``path`` (PNG).
+
+    Args:
+        points: (P, 3) sparse points in W, m (coloured by height).
+        camera_centers: (N, 3) registered camera centres in W, m, in video order.
+        geometry: the obstacles stage's geometry.json content.
+        free_space: boolean free-space mask on the geometry's grid (row 0 = lowest y).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    grid = geometry["grid"]
+    rows, cols = grid["shape"]
+    extent = (grid["x0"], grid["x0"] + cols * grid["cell_m"], grid["y0"], grid["y0"] + rows * grid["cell_m"])
+    fig, ax = plt.subplots(figsize=(8, 7), dpi=120)
+    ax.imshow(np.where(free_space, 1.0, np.nan), origin="lower", extent=extent, cmap="Greens", vmin=0, vmax=2.5, alpha=0.6, interpolation="nearest")
+    keep = (points[:, 2] > -0.5) & (points[:, 2] < 3.0)
+    sc = ax.scatter(points[keep, 0], points[keep, 1], c=points[keep, 2], s=0.8, cmap="viridis", vmin=0.0, vmax=2.0, linewidths=0)
+    fig.colorbar(sc, ax=ax, shrink=0.6, label="point height above floor, m")
+    boundary = np.asarray(geometry["boundary"])
+    ax.plot(*np.vstack([boundary, boundary[:1]]).T, color="green", lw=1.2, label="navigable boundary")
+    for k, wall in enumerate(geometry["walls"]):
+        ax.plot([wall["p1"][0], wall["p2"][0]], [wall["p1"][1], wall["p2"][1]], color="black", lw=3, label="walls" if k == 0 else None)
+    for k, ob in enumerate(geometry["obstacles"]):
+        fp = np.asarray(ob["footprint"])
+        ax.fill(*fp.T, facecolor="tab:red", edgecolor="darkred", alpha=0.45, label="obstacle footprints" if k == 0 else None)
+        c = fp.mean(axis=0)
+        ax.text(c[0], c[1], f"{ob['height']:.2f} m", ha="center", va="center", fontsize=7)
+    ax.plot(camera_centers[:, 0], camera_centers[:, 1], "-", color="tab:blue", lw=1, label="camera path")
+    ax.plot(camera_centers[:1, 0], camera_centers[:1, 1], "o", color="tab:blue")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x_W, m")
+    ax.set_ylabel("y_W, m")
+    ax.set_title(title or "reconstruction, top view")
+    ax.legend(loc="upper right", fontsize=7)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, bbox_inches="tight")
+    plt.close(fig)
+    return path
