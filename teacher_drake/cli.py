@@ -15,7 +15,14 @@ import sys
 from collections.abc import Sequence
 
 # name -> module. A job appears here only once it is built.
-COMMANDS: dict[str, str] = {}
+COMMANDS: dict[str, str] = {
+    "verify-barrier": "teacher_drake.commands.verify_barrier",
+    "scene": "teacher_drake.commands.scene",
+    "train-nominal": "teacher_drake.commands.train_nominal",
+    "eval": "teacher_drake.commands.eval",
+    "demo": "teacher_drake.commands.demo",
+    "reconstruct": "reconstruct.command",
+}
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,284 @@
+"""Closed-loop evaluation: every (nominal policy, safety filter) pair on one identical, seeded trial set.
+
+The trials are ``scenarios.sample_trials(scene, seed, trials)``, drawn once and
+run by every pair, so differences between rows come from the policies alone.
+Episodes run in parallel through Ray, one actor per worker, each holding its
+own world (``num_workers = 1`` runs in this process, without Ray).
+
+Metrics per pair (``episode.episode_metrics``): SR (reached within 1 m, no
+collision, within 50 s), CFR (no collision, goal or not), margin_m (minimum
+surface-to-surface distance to any obstacle per trial, failed trials counted as
+0, averaged, m), T_s (mean time to goal with failed trials at the 50 s limit,
+s) and the failure shares S (static collision), D (human collision), TO
+(timeout). Rates are fractions in [0, 1]; the markdown table shows percent.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from teacher_drake.progress import progress
+
+_log = logging.getLogger(__name__)
+
+FILTERS = ("none", "teacher")
+METRIC_KEYS = ("SR", "CFR", "margin_m", "T_s", "S", "D", "TO")
+
+
+@dataclass(frozen=True)
+class EvalResult:
+    """One (nominal, filter) pair on one trial set."""
+
+    scene: str
+    nominal: str
+    """The nominal policy's spec as given (name or path)."""
+    filter: str
+    trials: int
+    seed: int
+    metrics: dict[str, float]
+    """``METRIC_KEYS`` -> value (rates in [0, 1], margin in m, time in s)."""
+    per_trial: list[dict[str, Any]]
+    """One summary per trial, in trial-index order (see ``trial_summary``)."""
+    episodes: tuple = field(default=(), repr=False, compare=False)
+    """The ``episode.EpisodeResult`` of every trial, in trial-index order (paths for videos and plots; not in the JSON)."""
+
+    def to_json(self) -> dict[str, Any]:
+        """The JSON object: scene, nominal, filter, trials, seed, the metrics at top level, per_trial."""
+        return {"scene": self.scene, "nominal": self.nominal, "filter": self.filter, "trials": self.trials, "seed": self.seed, **self.metrics, "per_trial": self.per_trial}
+
+
+def make_filter(name: str, world):
+    """The safety filter called ``name`` ('none' -> None), matched to ``world``.
+
+    The teacher's rays, field of view and robot limits are taken from the world
+    (its camera's horizontal field of view and ray count), so its observation
+    model sees exactly what the world provides.
+    """
+    if name == "none":
+        return None
+    if name == "teacher":
+        from teacher_drake.teacher import TeacherConfig, TeacherFilter
+
+        config = TeacherConfig(n_rays=world.config.n_rays, fov_rad=float(np.deg2rad(world.camera.fov_x_deg)), limits=world.config.limits)
+        return TeacherFilter(config)
+    raise ValueError(f"unknown safety filter {name!r} (known: {', '.join(FILTERS)})")
+
+
+def trial_summary(result) -> dict[str, Any]:
+    """JSON-ready summary of one ``episode.EpisodeResult``."""
+    interventions = np.asarray(result.interventions, dtype=bool)
+    return {
+        "index": int(result.trial.index),
+        "start": [float(v) for v in result.trial.start],
+        "goal": [float(v) for v in result.trial.goal],
+        "behaviour": result.trial.human.kind,
+        "outcome": result.outcome,
+        "time_s": float(result.time_s),
+        "min_distance_m": float(result.min_distance_m),
+        "steps": int(len(interventions)),
+        "interventions": int(interventions.sum()),
+    }
+
+
+class TrialRunner:
+    """Runs trials of one scene for any (nominal, filter) pair; the policies are built once and reused."""
+
+    def __init__(self, scene: str, world_config=None):
+        from teacher_drake.world import World, WorldConfig
+
+        self.scene = scene
+        self.world = World(scene, world_config if world_config is not None else WorldConfig())
+        self._nominals: dict[str, Any] = {}
+        self._filters: dict[str, Any] = {}
+
+    def nominal(self, spec: str):
+        if spec not in self._nominals:
+            from teacher_drake.nominal.registry import load_nominal
+
+            self._nominals[spec] = load_nominal(spec, self.world)
+        return self._nominals[spec]
+
+    def safety_filter(self, name: str):
+        if name not in self._filters:
+            self._filters[name] = make_filter(name, self.world)
+        return self._filters[name]
+
+    def run(self, nominal: str, filter_name: str, trial) -> tuple[str, str, int, Any]:
+        """One episode: (nominal, filter, trial index, ``episode.EpisodeResult``), keyed for collecting parallel results."""
+        from teacher_drake.episode import run_episode
+
+        return nominal, filter_name, trial.index, run_episode(self.world, trial, self.nominal(nominal), self.safety_filter(filter_name))
+
+
+def _check_names(nominals: Sequence[str], filters: Sequence[str]) -> None:
+    if not nominals or not filters:
+        raise ValueError("evaluate needs at least one nominal policy and one filter")
+    for name in filters:
+        if name not in FILTERS:
+            raise ValueError(f"unknown safety filter {name!r} (known: {', '.join(FILTERS)})")
+
+
+def evaluate(
+    scene: str,
+    nominals: Sequence[str],
+    filters: Sequence[str] = ("none",),
+    *,
+    trials: int = 20,
+    seed: int = 0,
+    num_workers: int | None = None,
+    world_config=None,
+    quiet: bool = False,
+) -> list[EvalResult]:
+    """Run every (nominal, filter) pair on ``trials`` seeded trials of ``scene``.
+
+    Args:
+        scene: built-in scene name or scene path.
+        nominals: nominal policy specs (``nominal.registry.load_nominal``).
+        filters: 'none' and/or 'teacher'.
+        trials: trials per pair.
+        seed: trial seed (the same seed gives the same trials for every pair).
+        num_workers: parallel episode workers (default: all cores); 1 runs here, without Ray.
+        world_config: ``world.WorldConfig`` (default config when None).
+        quiet: no progress output.
+
+    Returns one ``EvalResult`` per pair, in the order nominals x filters.
+    """
+    from teacher_drake.episode import episode_metrics
+    from teacher_drake.nominal.registry import check_nominal
+    from teacher_drake.scenarios import sample_trials
+
+    _check_names(nominals, filters)
+    if trials < 1:
+        raise ValueError(f"trials must be >= 1, got {trials}")
+    workers = num_workers if num_workers is not None else os.cpu_count() or 1
+    if workers < 1:
+        raise ValueError(f"num_workers must be >= 1, got {workers}")
+    trial_set = sample_trials(scene, seed, trials)
+    for nominal in nominals:  # fail here, not inside a worker
+        check_nominal(nominal, trial_set[0].scene)
+    jobs = [(n, f, t) for n in nominals for f in filters for t in trial_set]
+    workers = min(workers, len(jobs))
+    if workers == 1:
+        runner = TrialRunner(scene, world_config)
+        outputs = [runner.run(*job) for job in progress(jobs, desc=f"eval {scene}", quiet=quiet)]
+    else:
+        outputs = _run_ray(scene, world_config, jobs, workers, quiet)
+    by_pair: dict[tuple[str, str], dict[int, Any]] = {}
+    for nominal, filter_name, index, result in outputs:
+        by_pair.setdefault((nominal, filter_name), {})[index] = result
+    results = []
+    for nominal in nominals:
+        for filter_name in filters:
+            episodes = [by_pair[(nominal, filter_name)][t.index] for t in trial_set]
+            metrics = {key: float(episode_metrics(episodes)[key]) for key in METRIC_KEYS}
+            results.append(EvalResult(str(scene), nominal, filter_name, trials, seed, metrics, [trial_summary(e) for e in episodes], tuple(episodes)))
+    return results
+
+
+def _run_ray(scene: str, world_config, jobs: list, workers: int, quiet: bool) -> list:
+    import ray
+    from ray.util import ActorPool
+
+    started = not ray.is_initialized()
+    if started:
+        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING)
+    try:
+        remote_runner = ray.remote(num_cpus=1)(TrialRunner)
+        pool = ActorPool([remote_runner.remote(scene, world_config) for _ in range(workers)])
+        stream = pool.map_unordered(lambda actor, job: actor.run.remote(*job), jobs)
+        return list(progress(stream, total=len(jobs), desc=f"eval {scene} ({workers} workers)", quiet=quiet))
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def markdown_table(results: Sequence[EvalResult]) -> str:
+    """The published table's layout: one row per (nominal, filter); rates in percent, m in metres, T in seconds."""
+    lines = [
+        "| Scene | Nominal | Filter | Trials | SR (%) | CFR (%) | m (m) | T (s) | S (%) | D (%) | TO (%) |",
+        "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in results:
+        m = r.metrics
+        lines.append(
+            f"| {r.scene} | {r.nominal} | {r.filter} | {r.trials} | {100 * m['SR']:.1f} | {100 * m['CFR']:.1f} | {m['margin_m']:.2f} | {m['T_s']:.1f} "
+            f"| {100 * m['S']:.1f} | {100 * m['D']:.1f} | {100 * m['TO']:.1f} |"
+        )
+    return "\n".join(lines)
+
+
+def write_json(results: Sequence[EvalResult], path: str | Path) -> Path:
+    """Write the results as a JSON list of ``EvalResult.to_json`` objects, one per pair; returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps([r.to_json() for r in results], indent=2))
+    return path
+
+
+@dataclass(frozen=True)
+class DemoReport:
+    folder: Path
+    """Where everything was written."""
+    table: str
+    """The markdown table (also in ``folder/results.md``)."""
+    results: list[EvalResult]
+    video_trial: int | None
+    """Index of the filmed trial; None when the teacher never intervened."""
+    video_interventions: int
+    """Steps in which the teacher changed the command in that trial."""
+    videos: list[Path]
+
+
+def pick_intervention_trial(unfiltered: EvalResult, filtered: EvalResult) -> int | None:
+    """The trial to film: one where the filter intervened, preferring a human collision it turned into a success.
+
+    Ranks by (unfiltered 'D' and filtered success, unfiltered failure and filtered success, intervention steps);
+    None when the filter never intervened.
+    """
+    best, best_key = None, None
+    for a, b in zip(unfiltered.per_trial, filtered.per_trial, strict=True):
+        if b["interventions"] == 0:
+            continue
+        saved = b["outcome"] == "success"
+        key = (a["outcome"] == "D" and saved, a["outcome"] != "success" and saved, b["interventions"])
+        if best_key is None or key > best_key:
+            best, best_key = b["index"], key
+    return best
+
+
+def run_demo(scene: str = "outside", *, trials: int = 20, seed: int = 0, out: str | Path | None = None, num_workers: int | None = None, quiet: bool = False) -> DemoReport:
+    """The README's demo: the expert with and without the teacher on ``trials`` seeded trials of ``scene``.
+
+    Writes ``results.json``, ``results.md`` and, for one trial where the teacher intervened
+    (``pick_intervention_trial``), ``trial_<i>_none.mp4`` and ``trial_<i>_teacher.mp4`` into
+    ``out`` (default ``runs/demo/<scene>-seed<seed>``); returns what it wrote.
+    """
+    from teacher_drake.scene import load_scene
+    from teacher_drake.video import write_episode_video
+
+    folder = Path(out) if out is not None else Path("runs") / "demo" / f"{Path(scene).name}-seed{seed}"
+    folder.mkdir(parents=True, exist_ok=True)
+    results = evaluate(scene, ["expert"], ["none", "teacher"], trials=trials, seed=seed, num_workers=num_workers, quiet=quiet)
+    table = markdown_table(results)
+    write_json(results, folder / "results.json")
+    (folder / "results.md").write_text(table + "\n")
+    unfiltered, filtered = results
+    index = pick_intervention_trial(unfiltered, filtered)
+    videos: list[Path] = []
+    interventions = 0
+    if index is not None:
+        position = [t["index"] for t in filtered.per_trial].index(index)
+        interventions = filtered.per_trial[position]["interventions"]
+        scene_data, scene_folder = load_scene(scene)
+        for result in (unfiltered, filtered):
+            path = folder / f"trial_{index}_{result.filter}.mp4"
+            videos.append(write_episode_video(result.episodes[position], scene_data, scene_folder, path))
+    return DemoReport(folder, table, results, index, interventions, videos)
