@@ -16,7 +16,10 @@ Quantities (all in the world frame W, SI units):
 Smooth regularisation (so h and every derivative are finite and continuous everywhere
 a robot can be; constants in ``DPCBFParams``):
     ||v_rel|| -> sqrt(||v_rel||^2 + eps_v^2)             (robot at rest by a static obstacle),
-    d -> d_+ = (d + sqrt(d^2 + eps_d^2)) / 2 > 0          (inside R_s: soft clamp, ~eps_d^2 / (4|d|) there),
+    sqrt(d) in lambda -> sqrt(d_+),  d_+ = (d + sqrt(d^2 + eps_d^2)) / 2 > 0   (soft clamp: the parabola
+                                                          keeps opening towards the robot inside R_s),
+    sqrt(d) in mu -> d / (d^2 + eps_d^2)^(1/4)            (smooth signed root: mu < 0 inside R_s, so a robot
+                                                          at rest inside R_s has h < 0 and may not creep closer),
     ||p_rel|| -> sqrt(||p_rel||^2 + eps_p^2)  in the LOS rotation (exactly on top of the obstacle).
 Away from those sets the regularised h differs from the paper's by O(eps^2).
 
@@ -58,7 +61,7 @@ class DPCBFParams:
     eps_v: float = 1e-2
     """Regulariser of ||v_rel|| in lambda, m/s."""
     eps_d: float = 1e-3
-    """Soft clamp of d = ||p_rel||^2 - R_s^2 at zero, m^2."""
+    """Smoothing of d = ||p_rel||^2 - R_s^2 at zero (soft clamp in lambda, signed root in mu), m^2."""
     eps_p: float = 1e-2
     """Regulariser of ||p_rel|| in the line-of-sight rotation, m."""
     eps_u: float = 5e-2
@@ -123,7 +126,7 @@ def dpcbf_expression(x: ca.SX, p_o: ca.SX, v_o: ca.SX, r: ca.SX, prm: ca.SX) -> 
     c = ca.sqrt(s**2 - 1) / r_s
     speed = ca.sqrt(ca.sumsqr(v_rel) + eps_v**2)
     lam = k_lambda * ca.sqrt(d_plus) * c / speed
-    mu = k_mu * ca.sqrt(d_plus) * c
+    mu = k_mu * d / (d**2 + eps_d**2) ** 0.25 * c
     return vx + lam * vy**2 + mu
 
 

@@ -157,3 +157,19 @@ def test_batch_shapes_checked_by_name():
         TEACHER.constraints(bad)
     with pytest.raises(ValueError, match="disagree in shape"):
         PrivilegedBatch.from_observations([obs(), PrivilegedObservation(**{**obs().__dict__, "ray_ranges": np.ones(3)})])
+
+
+def test_robot_at_rest_inside_safety_radius_may_not_creep_closer():
+    # Wall hit straight ahead at 0.26 m: the disc behind it is inside R_s = 1.05 (0.25 + 0.05) m.
+    # A robot at rest there has h < 0; the teacher must forbid accelerating towards the wall
+    # (the forward joystick's a = +1) while leaving turning away free.
+    o = obs(x=(0.0, 0.0, 0.0, 0.0), hit=(AHEAD, 0.26))
+    step = TEACHER.filter(o, np.array([1.0, 0.0]))
+    assert step.min_h < 0.0
+    assert step.feasible and step.intervened
+    assert step.u_safe[0] < 0.0
+    turning = TEACHER.filter(o, np.array([-1.0, 1.2]))
+    assert turning.u_safe[1] == pytest.approx(1.2, abs=1e-9)
+    # Outside R_s at rest, gentle acceleration stays allowed (h = mu > 0, a <= alpha mu / cos(bearing)).
+    free = TEACHER.filter(obs(x=(0.0, 0.0, 0.0, 0.0), hit=(AHEAD, 0.6)), np.array([0.1, 0.0]))
+    assert free.min_h > 0.0 and not free.intervened
