@@ -1,8 +1,12 @@
 """The walking human's motion (pure numpy): a route follower that varies its speed, wobbles, pauses
 and steers around static geometry by itself.
 
-The human does not react to the robot, so for a given trial its motion is the
-same whatever policy or filter drives the robot. It stands at ``waypoints[0]``
+The human does not react to a moving robot, so for a given trial its motion is
+the same whatever policy or filter drives the robot until the robot stops in its
+way: a robot at rest is, to a pedestrian, one more obstacle to walk around
+(``step(..., stopped_robot=...)``), so a filter that stops for a person is not
+walked into from the front. A person does not swerve for a robot still driving
+at them, nor see one coming from behind. It stands at ``waypoints[0]``
 until ``start_delay_s``, then walks the route at a speed that changes smoothly
 around ``speed_mps``, stops during ``pauses`` and stands at the end of the
 route. Speed changes are bounded by an acceleration, heading changes by a yaw
@@ -128,8 +132,32 @@ class HumanWalker:
         strength = min(1.0, (clearance - d[0]) / clearance)
         return float(side * strength * (0.5 * np.pi - min(abs(error), 0.5 * np.pi) + 0.3))
 
-    def step(self, dt: float) -> HumanState:
-        """Advance by ``dt`` s; returns the new state."""
+    def _pass_by(self, p: np.ndarray, heading_goal: float, p_WR: np.ndarray, radius: float) -> float:
+        """Heading, rad, that passes a standing disc (centre p_WR, radius m) on the side the walker already favours.
+
+        Unchanged when the disc is behind, beyond the look-ahead, or clear of the intended heading;
+        otherwise the tangent to the disc grown by the walker's radius and margin.
+        """
+        rel = p_WR - p
+        dist = float(np.linalg.norm(rel))
+        need = radius + self._radius + AVOID_MARGIN_M
+        if dist > AVOID_LOOKAHEAD_M + need or dist < 1e-9:
+            return heading_goal
+        bearing = float(np.arctan2(rel[1], rel[0]))
+        off = float(np.angle(np.exp(1j * (heading_goal - bearing))))
+        half = float(np.arcsin(min(1.0, need / dist)))
+        if abs(off) >= half or abs(off) > 0.5 * np.pi:
+            return heading_goal
+        return bearing + (np.sign(off) if off != 0.0 else 1.0) * half
+
+    def step(self, dt: float, stopped_robot: tuple[np.ndarray, float] | None = None) -> HumanState:
+        """Advance by ``dt`` s; returns the new state.
+
+        Args:
+            dt: time step, s.
+            stopped_robot: (p_WR (2,) m, radius m) of a robot at rest, which the human steers around
+                like static geometry; None while the robot moves (the human does not react to it).
+        """
         s = self.state
         b = self.behavior
         while self._next < len(self._route) and np.linalg.norm(self._route[self._next] - s.p_WH) < WAYPOINT_REACHED_M:
@@ -142,6 +170,8 @@ class HumanWalker:
             heading_goal = float(np.arctan2(to[1], to[0])) + wobble
             if s.speed > 0.05:
                 heading_goal += self._avoidance(s.p_WH, s.heading)
+                if stopped_robot is not None:
+                    heading_goal = self._pass_by(s.p_WH, heading_goal, *stopped_robot)
         turn = np.angle(np.exp(1j * (heading_goal - s.heading)))
         heading = s.heading + float(np.clip(turn, -YAW_RATE_MAX * dt, YAW_RATE_MAX * dt))
         speed = s.speed + float(np.clip(target_v - s.speed, -ACCEL_MAX * dt, ACCEL_MAX * dt))

@@ -2,13 +2,13 @@
 
 One control step (``history.control_period_s``, 10 Hz by default) holds the
 command over the physics steps inside it (``physics_dt_s``, 20 Hz): each
-physics step integrates the robot exactly, moves the human, and asks Drake's
-SceneGraph for the robot-static and robot-human signed distances (collision =
-distance <= 0). After the control step the camera renders one frame and the
-observation is assembled: what the robot sees (``Observation.robot``) and what
-only the teacher sees (``Observation.privileged``).
+physics step integrates the robot exactly, moves the human, and measures the
+robot-static and robot-human surface distances (collision = distance <= 0).
+After the control step the camera renders one frame (Drake SceneGraph,
+RenderEngineVtk) and the observation is assembled: what the robot sees
+(``Observation.robot``) and what only the teacher sees (``Observation.privileged``).
 
-Rays and visibility use the exact 2-D footprint queries of
+Distances, rays and visibility use the exact 2-D footprint queries of
 ``scene_geometry.Footprints`` (every obstacle is a vertical prism), tested
 against Drake's queries. Frames: W world; R robot (x forward, y left);
 C camera (+z forward, +x right, +y down).
@@ -35,6 +35,10 @@ from teacher_drake.scenarios import Trial
 from teacher_drake.scene_geometry import Footprints
 
 
+STOPPED_SPEED_MPS = 0.05
+"""Below this speed the robot counts as standing, to the human, m/s."""
+
+
 @dataclass(frozen=True)
 class WorldConfig:
     """How the world is simulated. Units SI."""
@@ -56,6 +60,9 @@ class WorldConfig:
     """Success radius around the goal, m."""
     randomization: DomainRandomization = field(default_factory=DomainRandomization)
     """Sim-to-real appearance randomisation; off by default (evaluation)."""
+    human_avoids_stopped_robot: bool = True
+    """The human steers around the robot while it is at rest (speed < ``STOPPED_SPEED_MPS``), as a
+    pedestrian walks around any standing obstacle; it never reacts to a moving robot."""
     distances: str = "footprints"
     """Robot surface distances from 'footprints' (exact 2-D disc/prism geometry, ~20 us) or 'drake'
     (SceneGraph ComputeSignedDistancePairwiseClosestPoints, the reference; slow in deep penetration)."""
@@ -168,7 +175,8 @@ class World:
         for _ in range(cfg.substeps):
             self.x = integrate(self.x, u, cfg.physics_dt_s, cfg.limits.v_max)
             self.x[2] = wrap_angle(self.x[2])
-            self.walker.step(cfg.physics_dt_s)
+            stopped = cfg.human_avoids_stopped_robot and self.x[3] < STOPPED_SPEED_MPS
+            self.walker.step(cfg.physics_dt_s, (self.x[:2].copy(), cfg.limits.radius) if stopped else None)
             ds, dh = self.robot_distances()
             d_static, d_human = min(d_static, ds), min(d_human, dh)
         self.steps += 1

@@ -50,8 +50,12 @@ def test_driving_into_a_wall_is_S_at_the_right_step(world):
     assert first.d_static_m == pytest.approx(x_contact - (t_end - 0.5), abs=1e-9)
 
 
-def test_human_walking_into_the_robot_is_D(world):
-    walker_spec = HumanBehavior(kind="head_on", waypoints=((-3.0, 0.0), (3.0, 0.0)), start_delay_s=0.0, speed_mps=1.0, speed_variation=0.0, heading_wobble_rad=0.0)
+HEAD_ON = HumanBehavior(kind="head_on", waypoints=((-3.0, 0.0), (3.0, 0.0)), start_delay_s=0.0, speed_mps=1.0, speed_variation=0.0, heading_wobble_rad=0.0)
+
+
+def test_human_walking_into_the_robot_is_D(tmp_path):
+    world = World((SCENE, tmp_path), WorldConfig(human_avoids_stopped_robot=False))
+    walker_spec = HEAD_ON
     world.reset(_trial(walker_spec))
     # the same walker alone says when the discs (0.25 + 0.25) first touch
     walker = HumanWalker(walker_spec, Footprints.from_scene(SCENE))
@@ -65,6 +69,19 @@ def test_human_walking_into_the_robot_is_D(world):
     assert first.step == expected and not first.collision_static
     assert records[expected - 2].d_human_m > 0.0
     assert first.d_human_m == pytest.approx(np.linalg.norm(first.p_WH) - 0.5, abs=0.06)
+
+
+def test_human_walks_around_a_robot_at_rest_but_not_a_moving_one(world):
+    world.reset(_trial(HEAD_ON))
+    standing = [world.step(np.zeros(2)) for _ in range(60)]
+    assert all(not r.collision_human for r in standing)
+    assert min(r.d_human_m for r in standing) > 0.0
+    assert standing[-1].p_WH[0] > 1.0  # it got past the robot
+    # A robot creeping towards the walker at 0.1 m/s is not avoided: the same walker hits it.
+    world.reset(_trial(HEAD_ON, start=(0.0, 0.0, np.pi)))
+    assert world.step(np.array([1.0, 0.0])).x[3] == pytest.approx(0.1)
+    moving = [world.step(np.zeros(2)) for _ in range(40)]
+    assert any(r.collision_human for r in moving)
 
 
 def test_observation_contract_and_history(world):
