@@ -60,6 +60,23 @@ class EpisodeResult:
         return self.outcome == "success"
 
 
+def step_outcome(record: StepRecord, config) -> str | None:
+    """How the episode ends after this step ('D', 'S', 'success', 'TO'), or None while it goes on.
+
+    A human collision outranks a static one in the same step; a collision outranks reaching the goal.
+    ``config`` is the world's ``WorldConfig``.
+    """
+    if record.collision_human:
+        return "D"
+    if record.collision_static:
+        return "S"
+    if record.goal_distance_m <= config.goal_tolerance_m:
+        return "success"
+    if record.t_s >= config.time_limit_s - 1e-9:
+        return "TO"
+    return None
+
+
 def run_episode(
     world: World,
     trial: Trial,
@@ -114,14 +131,9 @@ def run_episode(
             records.append(rec)
         if on_step is not None:
             on_step(rec)
-        if rec.collision_human:
-            outcome = "D"
-            break
-        if rec.collision_static:
-            outcome = "S"
-            break
-        if rec.goal_distance_m <= cfg.goal_tolerance_m:
-            outcome = "success"
+        ended = step_outcome(rec, cfg)
+        if ended is not None:
+            outcome = ended
             break
     return EpisodeResult(
         trial=trial,

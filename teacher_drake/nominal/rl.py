@@ -36,6 +36,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
 from teacher_drake.config import from_dict, to_dict
+from teacher_drake.episode import step_outcome
 from teacher_drake.limits import RobotLimits
 from teacher_drake.nominal.base import STATE_FEATURES, frames_chw, state_features
 from teacher_drake.nominal.files import read_policy_file, save_policy_file
@@ -160,7 +161,7 @@ class NavigationEnv(gymnasium.Env):
         u = unit_to_command(np.asarray(action, dtype=float).reshape(2), self.limits)
         for _ in range(self.control_steps):
             record = self.world.step(u)
-            outcome = _outcome(record, self.world.config)
+            outcome = step_outcome(record, self.world.config)
             if outcome is not None:
                 break
         cfg = self.reward_config
@@ -171,19 +172,6 @@ class NavigationEnv(gymnasium.Env):
         reward += cfg.success if outcome == "success" else cfg.collision if outcome in ("S", "D") else 0.0
         self._potential = potential
         return self._observe(record.observation), float(reward), terminated, truncated, {"outcome": outcome}
-
-
-def _outcome(record, world_config) -> str | None:
-    """The episode's end after this step, judged as ``episode.run_episode`` does: 'D', 'S', 'success', 'TO' or None."""
-    if record.collision_human:
-        return "D"
-    if record.collision_static:
-        return "S"
-    if record.goal_distance_m <= world_config.goal_tolerance_m:
-        return "success"
-    if record.t_s >= world_config.time_limit_s - 1e-9:
-        return "TO"
-    return None
 
 
 def _control_steps(world_config, hold_physics_steps: int) -> int:
