@@ -12,10 +12,14 @@
   (4) physics steps of the world (20 Hz), i.e. for as many of the world's
   control steps as that spans.
 - reward per agent step: ``success`` when reaching the goal, ``collision`` (< 0)
-  on a static or human collision, ``-time_penalty`` always, plus potential-based
-  shaping gamma * Phi(s') - Phi(s) with Phi = -``progress_gain`` * geodesic
-  distance to the goal on the static map (m; ``planner.GoalField``), which leaves
-  the optimal policy unchanged (Ng et al. 1999). Phi is 0 at a terminal state.
+  on a static or human collision, ``-time_penalty`` always, plus the goal-progress
+  shaping Phi(s') - Phi(s) with Phi = -``progress_gain`` * geodesic distance to the
+  goal on the static map (m; ``planner.GoalField``), terminal states included.
+  It is potential-based with an undiscounted potential: over an episode it sums to
+  the progress made, Phi(s_T) - Phi(s_0). The discounted form gamma Phi(s') - Phi(s)
+  with Phi = 0 at terminal states is not used on purpose: it pays (1 - gamma) d per
+  step for standing still d metres from the goal and +d for colliding there, a
+  trap a short SAC run falls into (it learned to stand still).
 - episodes: the k-th episode after ``reset(seed=s)`` is
   ``scenarios.sample_trial(scene, trial_seed + s, k)``, so a seed fixes every
   episode, and ``trial_seed`` keeps training trials apart from evaluation seeds.
@@ -69,7 +73,7 @@ class RLConfig:
     """Physics steps each command is held (4 at 20 Hz = 5 Hz acting)."""
     reward: RewardConfig = field(default_factory=RewardConfig)
     gamma: float = 0.99
-    """Discount, also used by the shaping term."""
+    """SAC discount."""
     buffer_size: int = 50_000
     """Replay buffer transitions (each holds two uint8 images: ~60 kB at 80 x 40)."""
     learning_starts: int = 1000
@@ -116,13 +120,12 @@ class NavigationEnv(gymnasium.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, scene: str, *, world_config=None, reward: RewardConfig = RewardConfig(), hold_physics_steps: int = 4, gamma: float = 0.99, trial_seed: int = 0):
+    def __init__(self, scene: str, *, world_config=None, reward: RewardConfig = RewardConfig(), hold_physics_steps: int = 4, trial_seed: int = 0):
         from teacher_drake.world import World, WorldConfig
 
         self.world = World(scene, world_config if world_config is not None else WorldConfig())
         self.scene = scene
         self.reward_config = reward
-        self.gamma = gamma
         self.limits: RobotLimits = self.world.config.limits
         self.control_steps = _control_steps(self.world.config, hold_physics_steps)
         """World control steps per agent step."""
@@ -167,8 +170,8 @@ class NavigationEnv(gymnasium.Env):
         cfg = self.reward_config
         terminated = outcome in ("success", "S", "D")
         truncated = outcome == "TO"
-        potential = 0.0 if terminated else self._phi(record.observation)
-        reward = self.gamma * potential - self._potential - cfg.time_penalty
+        potential = self._phi(record.observation)
+        reward = potential - self._potential - cfg.time_penalty
         reward += cfg.success if outcome == "success" else cfg.collision if outcome in ("S", "D") else 0.0
         self._potential = potential
         return self._observe(record.observation), float(reward), terminated, truncated, {"outcome": outcome}
@@ -280,7 +283,7 @@ def train_rl(scene: str, out: str | Path, config: RLConfig = RLConfig(), *, worl
     from stable_baselines3 import SAC
 
     env = NavigationEnv(
-        scene, world_config=world_config, reward=config.reward, hold_physics_steps=config.hold_physics_steps, gamma=config.gamma, trial_seed=config.trial_seed
+        scene, world_config=world_config, reward=config.reward, hold_physics_steps=config.hold_physics_steps, trial_seed=config.trial_seed
     )
     model = SAC(
         "MultiInputPolicy",

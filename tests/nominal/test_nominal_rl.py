@@ -42,9 +42,9 @@ def test_nominal_rl_env_same_seed_same_episode(env):
 
 
 def test_nominal_rl_shaped_return_telescopes():
-    """With gamma = 1 the shaping terms telescope: return = Phi(end) - Phi(start) - steps * penalty + terminal."""
+    """The shaping terms telescope: return = Phi(end) - Phi(start) - steps * penalty + terminal ."""
     reward = RewardConfig(success=3.0, collision=-7.0, time_penalty=0.01, progress_gain=1.0)
-    env = NavigationEnv(SCENE, reward=reward, gamma=1.0, trial_seed=900, world_config=WorldConfig(time_limit_s=6.0))
+    env = NavigationEnv(SCENE, reward=reward, trial_seed=900, world_config=WorldConfig(time_limit_s=6.0))
     env.reset(seed=0)
     trial = sample_trial(SCENE, 900, 0)
     field = GridMap(env.world.scene, env.limits.radius, PlannerConfig()).plan_to(np.asarray(trial.goal))
@@ -56,7 +56,7 @@ def test_nominal_rl_shaped_return_telescopes():
         steps += 1
         if terminated or truncated:
             break
-    phi_end = 0.0 if terminated else -field.geodesic_distance(env.world.x[:2])
+    phi_end = -field.geodesic_distance(env.world.x[:2])
     terminal = {"success": 3.0, "S": -7.0, "D": -7.0, "TO": 0.0}[info["outcome"]]
     assert total == pytest.approx(phi_end - phi_start - 0.01 * steps + terminal, abs=1e-9)
     assert truncated == (info["outcome"] == "TO")
