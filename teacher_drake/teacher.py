@@ -40,8 +40,9 @@ class TeacherConfig:
 
     n_rays: int = 32
     """N: static-geometry bearings across the camera's horizontal field of view."""
-    fov_rad: float = 1.5707963267948966
-    """Camera horizontal field of view, rad (90 deg); bearings lie in [-fov/2, fov/2]."""
+    fov_rad: float = 1.9198621771937625
+    """Camera horizontal field of view, rad (110 deg, the default camera's ``CameraConfig.fov_x_deg``);
+    bearings lie in [-fov/2, fov/2]."""
     ray_disc_radius: float = 0.05
     """Radius of the disc placed behind each ray hit, m."""
     alpha: float = 1.0

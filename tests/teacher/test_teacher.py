@@ -173,3 +173,13 @@ def test_robot_at_rest_inside_safety_radius_may_not_creep_closer():
     # Outside R_s at rest, gentle acceleration stays allowed (h = mu > 0, a <= alpha mu / cos(bearing)).
     free = TEACHER.filter(obs(x=(0.0, 0.0, 0.0, 0.0), hit=(AHEAD, 0.6)), np.array([0.1, 0.0]))
     assert free.min_h > 0.0 and not free.intervened
+
+
+def test_default_config_matches_the_default_world():
+    """The default teacher accepts the default world's rays (same field of view, ray count and limits)."""
+    from teacher_drake.scene import CameraConfig
+    from teacher_drake.world import WorldConfig
+
+    world = WorldConfig()
+    assert CFG.fov_rad == pytest.approx(np.deg2rad(CameraConfig().fov_x_deg), abs=1e-12)
+    assert CFG.n_rays == world.n_rays and CFG.limits == world.limits
