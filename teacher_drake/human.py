@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from teacher_drake.human_body import HumanBody
+from teacher_drake.robot import wrap_angle
 from teacher_drake.scene_geometry import Footprints
 
 BEHAVIOURS = ("crossing", "head_on", "overtaking", "standing_start")
@@ -144,7 +145,7 @@ class HumanWalker:
         if dist > AVOID_LOOKAHEAD_M + need or dist < 1e-9:
             return heading_goal
         bearing = float(np.arctan2(rel[1], rel[0]))
-        off = float(np.angle(np.exp(1j * (heading_goal - bearing))))
+        off = float(wrap_angle(heading_goal - bearing))
         half = float(np.arcsin(min(1.0, need / dist)))
         if abs(off) >= half or abs(off) > 0.5 * np.pi:
             return heading_goal
