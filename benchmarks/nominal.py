@@ -83,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--trials", type=int, default=None, help="trials per scene and filter (default 20, quick 6)")
     parser.add_argument("--seed", type=int, default=0, help="trial seed (default 0)")
     parser.add_argument("--workers", type=int, default=None, help="episode workers (default: all cores)")
-    parser.add_argument("--rl-steps", type=int, default=3000, help="agent steps for RL policies trained here (default 3000)")
+    parser.add_argument("--rl-steps", type=int, default=RLConfig().timesteps, help=f"agent steps for RL policies trained here (default {RLConfig().timesteps})")
     parser.add_argument("--vint", default=None, help="also evaluate this ViNT-style model (TorchScript or .onnx)")
     parser.add_argument("--json", default=None, help="also write the full results (per trial) here")
     args = parser.parse_args(argv)

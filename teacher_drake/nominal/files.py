@@ -4,7 +4,8 @@ A file is ``torch.save`` of a plain dict (loadable with ``weights_only=True``):
 ``format`` (``FORMAT``), ``kind`` ('il' or 'rl'), ``scene`` (the scene it was
 trained in), ``config`` (the training config as a plain dict, so a run can be
 repeated), ``image_shape`` ((H, W) of the camera frames it expects, px) and
-``weights`` (a torch ``state_dict``).
+``weights`` (a torch ``state_dict``), and ``training`` (a plain dict of what
+the run measured, e.g. RL's validation history and the step it kept; may be empty).
 """
 
 from __future__ import annotations
@@ -25,8 +26,10 @@ def default_path(kind: str, scene: str) -> Path:
     return DEFAULT_DIR / f"{kind}-{Path(scene).name}.pt"
 
 
-def save_policy_file(path: str | Path, *, kind: str, scene: str, config: dict[str, Any], image_shape: tuple[int, int], weights: dict) -> Path:
-    """Write a trained policy; returns the path (parent folders are created)."""
+def save_policy_file(
+    path: str | Path, *, kind: str, scene: str, config: dict[str, Any], image_shape: tuple[int, int], weights: dict, training: dict[str, Any] | None = None
+) -> Path:
+    """Write a trained policy; returns the path (parent folders are created). ``training``: plain values only."""
     import torch
 
     if kind not in KINDS:
@@ -34,6 +37,7 @@ def save_policy_file(path: str | Path, *, kind: str, scene: str, config: dict[st
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     record = {"format": FORMAT, "kind": kind, "scene": scene, "config": config, "image_shape": list(image_shape), "weights": weights}
+    record["training"] = dict(training or {})
     torch.save(record, path)
     return path
 

@@ -92,4 +92,6 @@ def load_nominal(spec: str, world=None):
         return ILPolicy.from_record(record, str(path), limits)
     from teacher_drake.nominal.rl import RLPolicy
 
-    return RLPolicy.from_record(record, str(path), limits, world.config.substeps if world is not None else 2)
+    if world is None:
+        return RLPolicy.from_record(record, str(path), limits)
+    return RLPolicy.from_record(record, str(path), limits, world.config.substeps, world.config.physics_dt_s)

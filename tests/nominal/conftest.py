@@ -12,7 +12,7 @@ from teacher_drake.world import World, WorldConfig
 SCENE = "lobby"
 """The built-in scene the closed-loop tests run in."""
 TINY_IL = ILConfig(expert_episodes=2, dagger_iterations=0, epochs=1, width=8, features=16, batch_size=32)
-TINY_RL = RLConfig(timesteps=24, learning_starts=12, batch_size=8, buffer_size=64, width=8, features=16, net_arch=(32,))
+TINY_RL = RLConfig(timesteps=24, learning_starts=12, batch_size=8, buffer_size=256, width=8, features=16, net_arch=(32,), demo_episodes=1, validate_every=12, validation_episodes=1)
 
 
 @pytest.fixture(scope="session")
@@ -28,7 +28,7 @@ def tiny_il_file(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def tiny_rl_file(tmp_path_factory):
-    """A SAC policy after 24 agent steps (12 gradient steps)."""
+    """A SAC policy after one demonstration episode and 24 agent steps (12 gradient steps), validated at steps 12 and 24."""
     return train_rl(SCENE, tmp_path_factory.mktemp("rl") / "rl.pt", TINY_RL, quiet=True)
 
 
