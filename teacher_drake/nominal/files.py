@@ -13,7 +13,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-FORMAT = "dcbf-nominal-1"
+FORMAT = "dcbf-nominal-2"
+"""Format 2 added ``training`` and made RL actions speed references. Format-1 IL files still load
+(with an empty ``training``); format-1 RL files are refused, since their actions meant accelerations."""
+_FORMAT_1 = "dcbf-nominal-1"
 KINDS = ("il", "rl")
 DEFAULT_DIR = Path("runs/nominal")
 """Where ``dcbf train-nominal`` writes by default and where a bare kind name is looked up (relative to the working directory)."""
@@ -53,6 +56,10 @@ def read_policy_file(path: str | Path) -> dict[str, Any]:
         record = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # torch.load raises anything from RuntimeError to struct.error on a foreign file
         raise ValueError(f"{path}: not a trained nominal policy file ({err.__class__.__name__})") from None
-    if not isinstance(record, dict) or record.get("format") != FORMAT or record.get("kind") not in KINDS:
+    if not isinstance(record, dict) or record.get("format") not in (FORMAT, _FORMAT_1) or record.get("kind") not in KINDS:
         raise ValueError(f"{path}: not a {FORMAT} policy file")
+    if record["format"] == _FORMAT_1:
+        if record["kind"] == "rl":
+            raise ValueError(f"{path}: an RL policy of format {_FORMAT_1}, whose actions were accelerations; retrain it: dcbf train-nominal rl --scene S")
+        record = {**record, "format": FORMAT, "training": {}}
     return record

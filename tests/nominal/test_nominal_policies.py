@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import torch
 
 from teacher_drake.episode import OUTCOMES, run_episode
 from teacher_drake.nominal.files import save_policy_file
@@ -69,3 +70,19 @@ def test_nominal_vint_goal_image_is_the_scene_seen_from_the_goal(lobby_world):
     assert image.std() > 5.0  # textured geometry, not a blank frame
     other = renderer(trial, goal_pose(trial) + np.array([0.0, 0.0, np.pi]))
     assert np.abs(other.astype(int) - image.astype(int)).mean() > 5.0  # looking the other way differs
+
+
+def test_nominal_format_1_files_load_as_il_and_are_refused_as_rl(tmp_path, tiny_il_file, tiny_rl_file, lobby_world):
+    """Format 1 had no ``training`` entry and RL actions that meant accelerations: IL still loads, RL must not."""
+    from teacher_drake.nominal.files import FORMAT, read_policy_file
+
+    for source, name in ((tiny_il_file, "il.pt"), (tiny_rl_file, "rl.pt")):
+        record = torch.load(source, weights_only=True)
+        record["format"] = "dcbf-nominal-1"
+        del record["training"]
+        torch.save(record, tmp_path / name)
+    il = read_policy_file(tmp_path / "il.pt")
+    assert il["format"] == FORMAT and il["training"] == {}
+    load_nominal(str(tmp_path / "il.pt"), lobby_world)
+    with pytest.raises(ValueError, match="retrain it: dcbf train-nominal rl"):
+        load_nominal(str(tmp_path / "rl.pt"), lobby_world)
