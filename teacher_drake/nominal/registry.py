@@ -92,6 +92,4 @@ def load_nominal(spec: str, world=None):
         return ILPolicy.from_record(record, str(path), limits)
     from teacher_drake.nominal.rl import RLPolicy
 
-    if world is None:
-        return RLPolicy.from_record(record, str(path), limits)
-    return RLPolicy.from_record(record, str(path), limits, world.config.substeps, world.config.physics_dt_s)
+    return RLPolicy.from_record(record, str(path), world.config if world is not None else None)

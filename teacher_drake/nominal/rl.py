@@ -186,10 +186,8 @@ class NavigationEnv(gymnasium.Env):
         self.scene = scene
         self.reward_config = reward
         self.limits: RobotLimits = self.world.config.limits
-        self.control_steps = _control_steps(self.world.config, hold_physics_steps)
-        """World control steps per agent step."""
-        self.hold_s = hold_physics_steps * self.world.config.physics_dt_s
-        """How long each agent command is held, s."""
+        self.control_steps, self.hold_s = _hold(self.world.config, hold_physics_steps)
+        """World control steps per agent step, and the same hold in seconds."""
         self.image_shape = (self.world.camera.height, self.world.camera.width)
         """(H, W) of the camera frames, px."""
         self.observation_space, self.action_space = _spaces(self.image_shape)
@@ -244,12 +242,12 @@ class NavigationEnv(gymnasium.Env):
         return self._observe(record.observation), float(reward), terminated, truncated, {"outcome": outcome}
 
 
-def _control_steps(world_config, hold_physics_steps: int) -> int:
-    """World control steps spanning ``hold_physics_steps`` physics steps; ValueError if they do not divide."""
+def _hold(world_config, hold_physics_steps: int) -> tuple[int, float]:
+    """(world control steps, seconds) spanned by ``hold_physics_steps`` physics steps; ValueError if they do not divide."""
     per_control = world_config.substeps
     if hold_physics_steps % per_control:
         raise ValueError(f"hold_physics_steps={hold_physics_steps} is not a multiple of the world's {per_control} physics steps per control step")
-    return hold_physics_steps // per_control
+    return hold_physics_steps // per_control, hold_physics_steps * world_config.physics_dt_s
 
 
 class NavFeatures(BaseFeaturesExtractor):
@@ -296,28 +294,30 @@ class RLPolicy:
         self._step = 0
 
     @classmethod
-    def load(cls, path: str | Path, limits: RobotLimits = RobotLimits(), physics_steps_per_control: int = 2, physics_dt_s: float = 0.05) -> RLPolicy:
-        """Load a file written by ``train_rl``; ``physics_steps_per_control`` and ``physics_dt_s`` are the world's (for the hold)."""
-        return cls.from_record(read_policy_file(path), str(path), limits, physics_steps_per_control, physics_dt_s)
+    def load(cls, path: str | Path, world_config=None) -> RLPolicy:
+        """Load a file written by ``train_rl`` for a world of ``world_config`` (default ``WorldConfig()``: limits and hold)."""
+        return cls.from_record(read_policy_file(path), str(path), world_config)
 
     @classmethod
-    def from_record(
-        cls, record: dict, source: str, limits: RobotLimits = RobotLimits(), physics_steps_per_control: int = 2, physics_dt_s: float = 0.05
-    ) -> RLPolicy:
+    def from_record(cls, record: dict, source: str, world_config=None) -> RLPolicy:
         """Build from a ``files.read_policy_file`` record; ``source`` names it in errors."""
         from stable_baselines3.sac.policies import MultiInputPolicy
+
+        from teacher_drake.world import WorldConfig
 
         if record["kind"] != "rl":
             raise ValueError(f"{source}: a {record['kind']!r} policy, not 'rl'")
         config = from_dict(RLConfig, record["config"], source=source)
+        world_config = world_config if world_config is not None else WorldConfig()
+        try:
+            hold_steps, hold_s = _hold(world_config, config.hold_physics_steps)
+        except ValueError as err:
+            raise ValueError(f"{source}: trained for another world: {err}") from None
         image_shape = tuple(record["image_shape"])
         obs_space, action_space = _spaces(image_shape)
         policy = MultiInputPolicy(obs_space, action_space, lambda _: config.learning_rate, **_policy_kwargs(config))
         policy.load_state_dict(record["weights"])
-        hold = config.hold_physics_steps // physics_steps_per_control
-        if hold < 1 or config.hold_physics_steps % physics_steps_per_control:
-            raise ValueError(f"{source}: trained holding {config.hold_physics_steps} physics steps, not a multiple of {physics_steps_per_control}")
-        return cls(policy, image_shape, hold, config.hold_physics_steps * physics_dt_s, limits)
+        return cls(policy, image_shape, hold_steps, hold_s, world_config.limits)
 
     def reset(self, trial) -> None:
         self._step = 0

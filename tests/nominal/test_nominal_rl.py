@@ -73,7 +73,7 @@ def test_nominal_rl_shaped_return_telescopes():
 
 
 def test_nominal_rl_policy_acts_at_5hz_from_its_file(tiny_rl_file, lobby_world):
-    policy = RLPolicy.load(tiny_rl_file, lobby_world.config.limits, lobby_world.config.substeps)
+    policy = RLPolicy.load(tiny_rl_file, lobby_world.config)
     assert policy.hold_steps == 2
     trial = sample_trial(SCENE, 0, 0)
     obs = lobby_world.reset(trial)
@@ -201,3 +201,9 @@ def test_nominal_rl_validation_runs_the_same_episodes_every_time(tiny_rl_file):
             total = 0.0
             obs, _ = env.reset()
     assert first["return"] == pytest.approx(np.mean(returns), rel=1e-6)
+
+
+def test_nominal_rl_policy_refuses_a_world_whose_control_step_does_not_divide_its_hold(tiny_rl_file):
+    with pytest.raises(ValueError, match="trained for another world: hold_physics_steps=4 is not a multiple of the world's 3"):
+        RLPolicy.load(tiny_rl_file, WorldConfig(physics_dt_s=0.1 / 3))
+    assert RLPolicy.load(tiny_rl_file, WorldConfig(physics_dt_s=0.1)).hold_s == pytest.approx(0.4)  # 4 physics steps of 0.1 s

@@ -21,7 +21,7 @@ def test_nominal_rl_small_budget_beats_random_goal_progress(tmp_path):
         path = train_rl(SCENE, tmp_path / "rl.pt", LEARNABLE, quiet=True)
         world = World(SCENE, WorldConfig(time_limit_s=15.0))
         trials = sample_trials(SCENE, 99, 4)  # not a training, demonstration or validation trial
-        rl = _goal_progress(world, RLPolicy.load(path, world.config.limits, world.config.substeps, world.config.physics_dt_s), trials)
+        rl = _goal_progress(world, RLPolicy.load(path, world.config), trials)
         rand = _goal_progress(world, RandomPolicy(), trials)
     finally:
         torch.set_num_threads(threads)
