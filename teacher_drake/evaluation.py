@@ -25,11 +25,11 @@ from typing import Any
 
 import numpy as np
 
+from teacher_drake.filters import check_filter, make_filter
 from teacher_drake.progress import progress
 
 _log = logging.getLogger(__name__)
 
-FILTERS = ("none", "teacher")
 METRIC_KEYS = ("SR", "CFR", "margin_m", "T_s", "S", "D", "TO")
 
 
@@ -53,23 +53,6 @@ class EvalResult:
     def to_json(self) -> dict[str, Any]:
         """The JSON object: scene, nominal, filter, trials, seed, the metrics at top level, per_trial."""
         return {"scene": self.scene, "nominal": self.nominal, "filter": self.filter, "trials": self.trials, "seed": self.seed, **self.metrics, "per_trial": self.per_trial}
-
-
-def make_filter(name: str, world):
-    """The safety filter called ``name`` ('none' -> None), matched to ``world``.
-
-    The teacher's rays, field of view and robot limits are taken from the world
-    (its camera's horizontal field of view and ray count), so its observation
-    model sees exactly what the world provides.
-    """
-    if name == "none":
-        return None
-    if name == "teacher":
-        from teacher_drake.teacher import TeacherConfig, TeacherFilter
-
-        config = TeacherConfig(n_rays=world.config.n_rays, fov_rad=float(np.deg2rad(world.camera.fov_x_deg)), limits=world.config.limits)
-        return TeacherFilter(config)
-    raise ValueError(f"unknown safety filter {name!r} (known: {', '.join(FILTERS)})")
 
 
 def trial_summary(result) -> dict[str, Any]:
@@ -122,8 +105,7 @@ def _check_names(nominals: Sequence[str], filters: Sequence[str]) -> None:
     if not nominals or not filters:
         raise ValueError("evaluate needs at least one nominal policy and one filter")
     for name in filters:
-        if name not in FILTERS:
-            raise ValueError(f"unknown safety filter {name!r} (known: {', '.join(FILTERS)})")
+        check_filter(name)
 
 
 def evaluate(
@@ -142,7 +124,7 @@ def evaluate(
     Args:
         scene: built-in scene name or scene path.
         nominals: nominal policy specs (``nominal.registry.load_nominal``).
-        filters: 'none' and/or 'teacher'.
+        filters: safety filter specs (``filters.make_filter``: 'none', 'teacher', ...).
         trials: trials per pair.
         seed: trial seed (the same seed gives the same trials for every pair).
         num_workers: parallel episode workers (default: all cores); 1 runs here, without Ray.
@@ -154,6 +136,7 @@ def evaluate(
     from teacher_drake.episode import episode_metrics
     from teacher_drake.nominal.registry import check_nominal
     from teacher_drake.scenarios import sample_trials
+    from teacher_drake.seeds import eval_trial_seed
 
     _check_names(nominals, filters)
     if trials < 1:
@@ -161,7 +144,7 @@ def evaluate(
     workers = num_workers if num_workers is not None else os.cpu_count() or 1
     if workers < 1:
         raise ValueError(f"num_workers must be >= 1, got {workers}")
-    trial_set = sample_trials(scene, seed, trials)
+    trial_set = sample_trials(scene, eval_trial_seed(seed), trials)
     for nominal in nominals:  # fail here, not inside a worker
         check_nominal(nominal, trial_set[0].scene)
     jobs = [(n, f, t) for n in nominals for f in filters for t in trial_set]

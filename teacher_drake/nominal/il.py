@@ -21,6 +21,8 @@ of unit actions over the aggregated data. Trials are sampled with
 
 from __future__ import annotations
 
+from teacher_drake.seeds import NOMINAL_TRAINING_BASE
+
 import logging
 from dataclasses import dataclass
 from pathlib import Path
@@ -59,7 +61,7 @@ class ILConfig:
     """Channels of the CNN's wider layers."""
     features: int = 128
     """Image feature size."""
-    trial_seed: int = 7001
+    trial_seed: int = NOMINAL_TRAINING_BASE + 7001
     """Seed of the training trials (evaluation uses its own seeds)."""
     seed: int = 0
     """Seed of the network initialisation, batching and DAgger mixing."""

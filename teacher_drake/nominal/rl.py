@@ -48,6 +48,8 @@
 
 from __future__ import annotations
 
+from teacher_drake.seeds import NOMINAL_TRAINING_BASE
+
 import logging
 import math
 from dataclasses import dataclass, field
@@ -117,7 +119,7 @@ class RLConfig:
     """Agent steps between validations (0 = none: the final policy is kept)."""
     validation_episodes: int = 20
     """Fixed validation episodes per validation."""
-    trial_seed: int = 8001
+    trial_seed: int = NOMINAL_TRAINING_BASE + 8001
     """Seed of the training trials (evaluation uses its own seeds); demonstrations use trial_seed + DEMO_SEED_OFFSET."""
     seed: int = 0
     """Seed of SAC (networks, exploration, replay sampling)."""
