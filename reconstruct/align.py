@@ -1,8 +1,8 @@
 """Stage 3: gravity and metric scale, i.e. the similarity ``world_from_model`` from COLMAP's frame M to W.
 
 Gravity: the floor is the largest plane (RANSAC on the sparse points) whose
-normal is within 30 deg of the cameras' mean "up" (-y of the OpenCV camera
-frame; phones are held roughly upright) and that lies below the cameras; its
+normal is within 40 deg of the cameras' "up" (perpendicular to the cameras'
+level image rows; phones are held upright) and that lies below the cameras; its
 normal is +z_W and the plane is z = 0.
 
 Metric scale, in order of preference:
@@ -14,6 +14,10 @@ Metric scale, in order of preference:
    keep a white margin round it, measure the black square's side with a ruler
    and pass it as ``--aruco-size`` (m). Its corners are triangulated from every
    registered frame that detects it; scale = size / mean triangulated side.
+   Each such frame also gives its own scale (solvePnP with the known size against
+   that frame's SfM pose, :func:`marker_pnp_scales`); their spread is reported and
+   gated (reconstruct.quality), and their median is the scale when the corners do
+   not triangulate to a square.
 2. ``known_distance``: two pixels of one registered frame and their real
    distance: ``FRAME:X1,Y1,X2,Y2,METRES`` where FRAME is the decoded video frame
    index (0-based) and pixels are in the video's own resolution. Each pixel's
@@ -92,8 +96,20 @@ def parse_known_distance(text: str) -> KnownDistance:
 
 
 def camera_up(cam_from_world: np.ndarray) -> np.ndarray:
-    """Mean 'up' (-y axis of the OpenCV camera frames) in the world frame of ``cam_from_world`` (N, 3, 4); unit."""
-    up = -cam_from_world[:, 1, :3].mean(axis=0)
+    """Rough 'up' in the world frame of ``cam_from_world`` (N, 3, 4); unit.
+
+    A phone held upright keeps its image rows level, so every camera's +x axis
+    is horizontal whatever its tilt: up is the direction most perpendicular to
+    all of them (their smallest singular vector), signed like the cameras' mean
+    -y. When the walk never turns (the x axes span no plane), the mean -y axis
+    itself, which leans by the phone's tilt.
+    """
+    mean_up = -cam_from_world[:, 1, :3].mean(axis=0)
+    mean_up /= np.linalg.norm(mean_up)
+    _, sigma, vt = np.linalg.svd(cam_from_world[:, 0, :3])
+    if sigma[1] < 0.2 * sigma[0]:
+        return mean_up
+    up = vt[2] if vt[2] @ mean_up > 0 else -vt[2]
     return up / np.linalg.norm(up)
 
 
@@ -102,7 +118,7 @@ def fit_floor(points: np.ndarray, centers: np.ndarray, up_hint: np.ndarray, rel_
 
     Args:
         points: (P, 3) sparse points. centers: (N, 3) camera centres.
-        up_hint: rough up direction; the floor normal must be within 30 deg of it.
+        up_hint: rough up direction; the floor normal must be within 40 deg of it.
         rel_threshold: inlier distance as a fraction of the median camera-to-point distance.
     Returns:
         unit normal n, offset d, inlier mask. Raises ReconstructionError when no
@@ -116,7 +132,7 @@ def fit_floor(points: np.ndarray, centers: np.ndarray, up_hint: np.ndarray, rel_
         if available.sum() < 3:
             break
         try:
-            normal, offset, inl = ransac_plane(points[available], threshold, iterations, rng, axis=up_hint, max_angle_deg=30.0)
+            normal, offset, inl = ransac_plane(points[available], threshold, iterations, rng, axis=up_hint, max_angle_deg=40.0)
         except ValueError:  # no near-horizontal plane hypothesis at all
             break
         inliers = np.zeros(len(points), bool)
@@ -185,13 +201,87 @@ def triangulate_robust(cam_from_world: list[np.ndarray], rays: list[np.ndarray],
     return None
 
 
+@dataclass(frozen=True)
+class MarkerEvidence:
+    """What the marker frames say about the model: the scale and how consistent it is.
+
+    ``distortion`` is how far the triangulated corners of the most-seen marker are
+    from a square (max relative spread of sides and diagonals; None when they
+    could not be triangulated). ``pnp_metres_per_unit`` holds one scale per frame
+    that detects that marker: the camera-to-marker distance from solvePnP with the
+    marker's known size (m) over the same distance in the model, from that
+    frame's SfM pose to the marker centre fitted to all frames' PnP directions.
+    """
+
+    marker_id: int | None
+    frames_seen: int
+    distortion: float | None
+    pnp_metres_per_unit: tuple[float, ...]
+    estimate: ScaleEstimate | None
+
+    @property
+    def pnp_median(self) -> float | None:
+        return float(np.median(self.pnp_metres_per_unit)) if self.pnp_metres_per_unit else None
+
+    @property
+    def pnp_spread(self) -> float | None:
+        """Robust relative spread of the per-frame scales (1.4826 MAD / median); None with fewer than 3 frames."""
+        if len(self.pnp_metres_per_unit) < 3:
+            return None
+        values = np.asarray(self.pnp_metres_per_unit)
+        return float(1.4826 * np.median(np.abs(values - np.median(values))) / np.median(values))
+
+    def summary(self) -> dict:
+        return {"marker_id": self.marker_id, "frames_seen": self.frames_seen, "distortion": self.distortion,
+                "pnp_metres_per_unit_median": self.pnp_median, "pnp_spread": self.pnp_spread,
+                "pnp_frames": len(self.pnp_metres_per_unit)}
+
+
+def marker_pnp_scales(model: model_io.SparseModel, views: list[tuple[int, np.ndarray]], size_m: float) -> tuple[float, ...]:
+    """Per-frame metres per model unit from solvePnP of one marker of side ``size_m`` (m) in each view (frame row, OpenCV corners).
+
+    PnP gives the marker centre in each camera, t_i (m); rotated into the model
+    frame, d_i = R_i^T t_i. The centre M and units-per-metre k solve
+    M - k d_i = C_i (C_i: SfM camera centres) in least squares; each frame's
+    scale is |t_i| / |M - C_i|. Empty when the fit is degenerate (k <= 0).
+    """
+    h = size_m / 2
+    square = np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
+    t_C, d_M, centers = [], [], []
+    for i, corners in views:
+        rays = model.rays(corners + model_io.OPENCV_TO_COLMAP_PX)
+        ok, _, tvec = cv2.solvePnP(square, rays, np.eye(3), None, flags=cv2.SOLVEPNP_IPPE_SQUARE)
+        if not ok:
+            continue
+        t = tvec.ravel()
+        t_C.append(t)
+        d_M.append(model.cam_from_world[i, :, :3].T @ t)
+        centers.append(model.centers[i])
+    if len(t_C) < 2:
+        return ()
+    A = np.vstack([np.column_stack([np.eye(3), -d[:, None]]) for d in d_M])
+    solution, *_ = np.linalg.lstsq(A, np.concatenate(centers), rcond=None)
+    M, k = solution[:3], solution[3]
+    if k <= 0:
+        return ()
+    return tuple(float(np.linalg.norm(t) / max(np.linalg.norm(M - c), 1e-12)) for t, c in zip(t_C, centers))
+
+
 def marker_scale(model: model_io.SparseModel, image_dir: Path, dictionary_name: str, size_m: float) -> ScaleEstimate | None:
-    """Scale from the triangulated corners of the markers seen in at least 3 registered frames; None when none is.
+    """Scale from the markers seen in at least 3 registered frames; None when none is (see :func:`marker_evidence`)."""
+    return marker_evidence(model, image_dir, dictionary_name, size_m).estimate
+
+
+def marker_evidence(model: model_io.SparseModel, image_dir: Path, dictionary_name: str, size_m: float) -> MarkerEvidence:
+    """Scale from the triangulated corners of the markers seen in at least 3 registered frames, with per-frame PnP scales.
 
     Markers that do not triangulate to a square are ignored. Of the rest, the
     one seen in the most frames sets the scale, averaged with any other whose
     scale agrees within MARKER_AGREEMENT; the others are logged and ignored
     (a square patch of texture can decode as a marker of a small dictionary).
+    When no marker triangulates, the median per-frame PnP scale of the most-seen
+    marker is the estimate. The evidence also carries the most-seen marker's
+    distortion and per-frame PnP scales, for the quality gate.
     """
     seen: dict[int, list[tuple[int, np.ndarray]]] = {}
     for i, name in enumerate(model.names):
@@ -200,23 +290,38 @@ def marker_scale(model: model_io.SparseModel, image_dir: Path, dictionary_name: 
             seen.setdefault(marker_id, []).append((i, corners))
     max_error = 1.5 / float(model.camera.mean_focal_length())
     markers: list[tuple[int, int, np.ndarray, float]] = []  # (views, id, sides in model units, mean side in px)
+    distortions: dict[int, float | None] = {}
     for marker_id, views in seen.items():
         if len(views) < 3:
             continue
         poses = [model.cam_from_world[i] for i, _ in views]
         corners_M = [triangulate_robust(poses, [model.rays(c[k : k + 1] + model_io.OPENCV_TO_COLMAP_PX)[0] for _, c in views], max_error) for k in range(4)]
         if any(c is None for c in corners_M):
+            distortions[marker_id] = None
             continue
         sides = np.array([np.linalg.norm(corners_M[k] - corners_M[(k + 1) % 4]) for k in range(4)])
         diagonals = np.array([np.linalg.norm(corners_M[0] - corners_M[2]), np.linalg.norm(corners_M[1] - corners_M[3])])
         distortion = max(np.ptp(sides) / sides.mean(), np.ptp(diagonals) / diagonals.mean(), abs(diagonals.mean() / sides.mean() / np.sqrt(2) - 1))
+        distortions[marker_id] = float(distortion)
         if distortion > MAX_MARKER_DISTORTION:
             _log.warning("align: marker %d (%d frames) triangulates to a %.0f%% distorted square: a false detection, ignored", marker_id, len(views), 100 * distortion)
             continue
         side_px = float(np.mean([np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1).mean() for _, c in views]))
         markers.append((len(views), marker_id, sides, side_px))
+    if not seen:
+        return MarkerEvidence(None, 0, None, (), None)
+    # The marker the gate judges: the most-seen square one, else the most-seen one.
+    chosen = max(markers, key=lambda m: m[0])[1] if markers else max(seen, key=lambda m: len(seen[m]))
+    pnp = marker_pnp_scales(model, seen[chosen], size_m) if len(seen[chosen]) >= 3 else ()
+    evidence = dict(marker_id=chosen, frames_seen=len(seen[chosen]), distortion=distortions.get(chosen), pnp_metres_per_unit=pnp)
     if not markers:
-        return None
+        if len(pnp) < 3:
+            return MarkerEvidence(**evidence, estimate=None)
+        median = float(np.median(pnp))
+        spread = float(1.4826 * np.median(np.abs(np.asarray(pnp) - median)) / median)
+        estimate = ScaleEstimate("aruco", median, float(np.hypot(spread / np.sqrt(len(pnp)), 0.01)),
+                                 f"per-frame PnP of {dictionary_name} marker id {chosen} in {len(pnp)} frames (its corners do not triangulate to a square); spread {spread:.2%}")
+        return MarkerEvidence(**evidence, estimate=estimate)
     markers.sort(key=lambda m: -m[0])
     reference = markers[0][2].mean()
     used = [m for m in markers if abs(m[2].mean() / reference - 1) <= MARKER_AGREEMENT]
@@ -229,7 +334,9 @@ def marker_scale(model: model_io.SparseModel, image_dir: Path, dictionary_name: 
     systematic = MARKER_CORNER_PX / float(np.mean([m[3] for m in used]))
     rel = float(np.hypot(all_sides.std(ddof=1) / mean / np.sqrt(len(all_sides)), systematic))
     ids = ", ".join(f"id {m[1]} in {m[0]} frames" for m in used)
-    return ScaleEstimate("aruco", size_m / mean, rel, f"{dictionary_name} marker(s) {ids}; side spread {all_sides.std() / mean:.2%}")
+    pnp_text = f"; per-frame PnP median {np.median(pnp) * mean / size_m - 1:+.2%} off, spread {MarkerEvidence(**evidence, estimate=None).pnp_spread or 0:.2%}" if pnp else ""
+    estimate = ScaleEstimate("aruco", size_m / mean, rel, f"triangulated {dictionary_name} marker(s) {ids}; side spread {all_sides.std() / mean:.2%}{pnp_text}")
+    return MarkerEvidence(**evidence, estimate=estimate)
 
 
 def known_distance_scale(model: model_io.SparseModel, known: KnownDistance, image_scale: float) -> ScaleEstimate:
@@ -285,7 +392,8 @@ def main(conf: ScaleConfig, frames_json: Path, sfm_dir: Path, out_dir: Path) -> 
     """Estimate floor, scale and ``world_from_model``; returns ``out_dir/align.json`` (skips if it exists).
 
     align.json: world_from_model {scale, R, t}; scale {source, metres_per_unit,
-    rel_uncertainty, detail}; floor {inliers, rms_m}; marker/known-distance/height details.
+    rel_uncertainty, detail}; floor {inliers, points, rms_m}; camera_height_m {median, min, max};
+    marker (when a marker size is given): MarkerEvidence.summary().
     """
     out_file = Path(out_dir) / ALIGN_JSON
     if out_file.is_file():
@@ -296,11 +404,12 @@ def main(conf: ScaleConfig, frames_json: Path, sfm_dir: Path, out_dir: Path) -> 
     centers = model.centers
     normal, offset, inliers = fit_floor(model.points, centers, camera_up(model.cam_from_world), conf.floor_inlier_rel, conf.ransac_iterations, conf.seed)
     heights = centers @ normal + offset
-    estimate = None
+    estimate, marker = None, None
     if conf.aruco_size_m > 0:
-        estimate = marker_scale(model, Path(frames_json).parent / IMAGES_DIR, conf.aruco_dict, conf.aruco_size_m)
+        marker = marker_evidence(model, Path(frames_json).parent / IMAGES_DIR, conf.aruco_dict, conf.aruco_size_m)
+        estimate = marker.estimate
         if estimate is None:
-            _log.warning("align: no %s marker seen in 3 or more registered frames; falling back", conf.aruco_dict)
+            _log.warning("align: no %s marker usable in 3 or more registered frames; falling back", conf.aruco_dict)
     if estimate is None and conf.known_distance:
         estimate = known_distance_scale(model, parse_known_distance(conf.known_distance), frames_info["image_scale"])
     if estimate is None:
@@ -310,9 +419,11 @@ def main(conf: ScaleConfig, frames_json: Path, sfm_dir: Path, out_dir: Path) -> 
     result = {
         "world_from_model": {"scale": s, "R": R.tolist(), "t": t.tolist()},
         "scale": asdict(estimate),
-        "floor": {"inliers": int(inliers.sum()), "rms_m": float(np.sqrt(np.mean(residual_m**2)))},
+        "floor": {"inliers": int(inliers.sum()), "points": len(model.points), "rms_m": float(np.sqrt(np.mean(residual_m**2)))},
         "camera_height_m": {"median": float(np.median(heights) * s), "min": float(heights.min() * s), "max": float(heights.max() * s)},
     }
+    if marker is not None:
+        result["marker"] = marker.summary()
     out_file.parent.mkdir(parents=True, exist_ok=True)
     out_file.write_text(json.dumps(result, indent=1))
     _log.info("align: scale from %s (%.4f m/unit, +-%.1f%%), floor %d inliers", estimate.source, s, 100 * estimate.rel_uncertainty, inliers.sum())

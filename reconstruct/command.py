@@ -16,6 +16,12 @@ Metric scale, best first:
   --camera-height M   otherwise the phone is assumed to be M above the floor
                       (least accurate; the report says so).
 
+Quality gates: a twin whose cameras lie below its floor (or spread in height),
+whose marker is inconsistent with the model, whose focal length moved far from
+the initial guess, or whose floor plane has too few points is refused (exit 1,
+each cause and a remedy on stderr) unless --accept-low-quality; the report's
+quality section lists every check, its value, threshold and verdict.
+
 Stages write under DIR/work/ and are skipped on rerun when complete.
 """
 
@@ -36,6 +42,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--camera-height", type=float, metavar="M", help="phone height above the floor, m (prior, default 1.4)")
     parser.add_argument("--frames", type=int, metavar="N", help="frames kept from the video (default 120)")
     parser.add_argument("--name", help="scene name (default: the video's file name)")
+    parser.add_argument("--accept-low-quality", action="store_true",
+                        help="write the twin even when a quality check fails (cameras below the floor, inconsistent marker, "
+                             "focal length far from the initial guess, too few floor points); the report's quality section says which")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
 
 
@@ -60,7 +69,8 @@ def build_config(args: argparse.Namespace):
     if args.camera_height is not None:
         scale = replace(scale, camera_height_m=args.camera_height)
     frames = replace(conf.frames, num_frames=args.frames) if args.frames else conf.frames
-    return replace(conf, scale=scale, frames=frames, scene_name=args.name or Path(args.video).stem)
+    checks = replace(conf.quality, accept_low_quality=True) if args.accept_low_quality else conf.quality
+    return replace(conf, scale=scale, frames=frames, quality=checks, scene_name=args.name or Path(args.video).stem)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -81,6 +91,9 @@ def run(args: argparse.Namespace) -> int:
     report = json.loads(report_path.read_text())
     scale = report["scale"]
     objects = sum(1 for ob in report["obstacles"] if ob["kind"] == "object")
+    failed = [c["name"] for c in report["quality"]["checks"] if not c["passed"]]
+    if failed:
+        log.warning("%s: LOW QUALITY twin written (--accept-low-quality): failed %s; see the report's quality section", args.out, ", ".join(failed))
     log.info(
         "%s: %d/%d frames registered, %.2f px reprojection, scale from %s (+-%.1f%%), %d obstacles, %d walls, %.1f m^2 free",
         args.out, report["frames"]["registered"], report["frames"]["kept"], report["sfm"]["mean_reprojection_error_px"],

@@ -25,18 +25,26 @@ class FramesConfig:
 
 @dataclass(frozen=True)
 class SfmConfig:
-    """pycolmap structure from motion (CPU)."""
+    """pycolmap structure from motion (CPU).
+
+    Everything is pycolmap's default except the SIFT features (4096 per frame from
+    first octave 0 instead of 8192 from octave -1): on the test family
+    (benchmarks/reconstruct_family.py) they give the same registration and accuracy
+    in a fraction of the time. Options that did not win there went: all-pairs
+    keyframe matching (its long-range pairs tie repeated textures far apart in the
+    video together) and a sequential overlap of 6 instead of 10.
+    """
 
     camera_model: str = "SIMPLE_RADIAL"
     """COLMAP camera model shared by all frames (one phone, one zoom)."""
     max_num_features: int = 4096
-    """SIFT features per frame."""
+    """SIFT features per frame (pycolmap: 8192)."""
     first_octave: int = 0
-    """SIFT first octave: -1 upsamples the image 2x first (COLMAP's default, ~4x slower); 0 suits ~640 px frames."""
-    overlap: int = 6
-    """Sequential matching: each frame is matched to this many following frames."""
-    keyframe_step: int = 4
-    """Every this-many-th frame is also matched to all other such keyframes (loop closure); 0: off."""
+    """SIFT first octave: -1 upsamples the image 2x first (pycolmap's default, ~4x slower); 0 suits ~640 px frames."""
+    overlap: int = 10
+    """Sequential matching: each frame is matched to this many following frames (pycolmap's default)."""
+    quadratic_overlap: bool = True
+    """Sequential matching also pairs each frame with the frames 2^k after it (pycolmap's default)."""
     min_model_frames_ratio: float = 0.5
     """The largest model must register at least this fraction of the frames."""
     num_threads: int = -1
@@ -111,6 +119,33 @@ class TextureConfig:
 
 
 @dataclass(frozen=True)
+class QualityConfig:
+    """Quality gates: a twin failing any of them is refused (exit 1) unless ``accept_low_quality``."""
+
+    accept_low_quality: bool = False
+    """Write the twin even when a check fails (the report's ``quality`` section still says which)."""
+    min_registered_fraction: float = 0.95
+    """Registered frames over kept frames (the frames that did not register are lost views)."""
+    min_camera_height_m: float = 0.0
+    """Lowest camera above the floor, m: a camera under the floor means a wrong floor or a broken model."""
+    max_camera_height_spread: float = 0.5
+    """(highest - lowest camera height) / median height: a hand-held phone stays within a few tens of cm,
+    a tilted floor plane or a bent model spreads the heights along the walk."""
+    max_focal_change: float = 0.5
+    """|f / f0 - 1| for the fitted focal length f and SfM's initial guess f0 (COLMAP: 1.2 x the longest image side;
+    phones film at 0.55-0.7 of that)."""
+    min_floor_inliers: int = 200
+    """Sparse points on the floor plane."""
+    min_floor_inlier_fraction: float = 0.05
+    """Floor points over all sparse points."""
+    max_marker_inconsistency: float = 0.05
+    """Spread of the marker's per-frame PnP scales, or their disagreement with the triangulated scale
+    (reconstruct.quality.marker_inconsistency; fractions); checked when a marker size is given."""
+    min_marker_frames: int = 3
+    """Registered frames that must detect the marker when a marker size is given."""
+
+
+@dataclass(frozen=True)
 class ReconstructConfig:
     """The whole pipeline: video -> scene folder."""
 
@@ -119,4 +154,5 @@ class ReconstructConfig:
     scale: ScaleConfig = field(default_factory=ScaleConfig)
     obstacles: ObstaclesConfig = field(default_factory=ObstaclesConfig)
     texture: TextureConfig = field(default_factory=TextureConfig)
+    quality: QualityConfig = field(default_factory=QualityConfig)
     scene_name: str = "reconstructed"

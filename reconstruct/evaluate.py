@@ -34,9 +34,10 @@ def compare(report: dict, X_WC_true: np.ndarray, true_footprints: dict[str, np.n
     Args:
         report: reconstruction_report.json as a dict (cameras and obstacles in its W).
         X_WC_true: (F, 4, 4) true camera poses per decoded video frame, m.
+            ``registered_fraction`` is over the frames the pipeline kept.
         true_footprints: name -> (K, 2) true footprint polygon in the truth W, m.
     Returns:
-        registered_fraction, centre errors after similarity alignment (max/rms, m),
+        registered_fraction, centre errors after similarity alignment (max/median/rms, m),
         scale_error (|s - 1|), floor_normal_error_deg, and per obstacle the best IoU.
     """
     cams = report["cameras"]
@@ -57,8 +58,9 @@ def compare(report: dict, X_WC_true: np.ndarray, true_footprints: dict[str, np.n
             best = max(best, polygon_iou(moved, truth))
         ious[name] = best
     return {
-        "registered_fraction": len(idx) / len(X_WC_true),
+        "registered_fraction": len(idx) / report["frames"]["kept"],
         "center_error_max_m": float(errors.max()),
+        "center_error_median_m": float(np.median(errors)),
         "center_error_rms_m": float(np.sqrt(np.mean(errors**2))),
         "scale_error": abs(s - 1.0),
         "floor_normal_error_deg": float(np.degrees(np.arccos(np.clip(up[2], -1.0, 1.0)))),

@@ -1,7 +1,7 @@
 """Stage 1: frames from a video.
 
 Reads every frame with OpenCV, scores sharpness by the variance of the
-Laplacian, drops blurred frames (well below the median sharpness), keeps an even spread over time, downscales to
+Laplacian, drops blurred frames (well below the local median sharpness), keeps an even spread over time, downscales to
 ``max_size_px`` and writes ``frames/NNNNNN.png`` (NNNNNN = index of the decoded
 video frame, counting from 0) plus ``frames.json`` with indices, timestamps (s) and ``image_scale`` (saved px / video px).
 """
@@ -42,13 +42,21 @@ def sharpness(image_bgr: np.ndarray) -> float:
 def select_frames(scores: np.ndarray, num_frames: int, min_sharpness_ratio: float) -> list[int]:
     """Indices of an even spread of sharp frames.
 
-    Frames whose sharpness is below ``min_sharpness_ratio`` times the video's
-    median are dropped (motion blur); the timeline is cut into ``num_frames``
-    equal bins and the sharpest remaining frame of each bin is kept, so the
-    spread stays even where blur is bunched.
+    Frames whose sharpness is below ``min_sharpness_ratio`` times the median of
+    their neighbourhood (five bins' worth of frames around them) are dropped
+    (motion blur); the timeline is cut into ``num_frames`` equal bins and the
+    sharpest remaining frame of each bin is kept, so the spread stays even where
+    blur is bunched. The reference is local because sharpness also follows the
+    content: a close-up of a plain wall scores low without any blur, and
+    dropping it against the whole video's median would cut a gap into the
+    sequence exactly where matching is hardest.
     """
+    from scipy.ndimage import median_filter
+
     scores = np.asarray(scores, float)
-    sharp = np.flatnonzero(scores >= min_sharpness_ratio * np.median(scores))
+    window = max(5, 5 * int(np.ceil(len(scores) / max(num_frames, 1))))
+    reference = median_filter(scores, size=min(window, len(scores)) | 1, mode="nearest")
+    sharp = np.flatnonzero(scores >= min_sharpness_ratio * reference)
     if len(sharp) <= num_frames:
         return sharp.tolist()
     edges = np.linspace(0, len(scores), num_frames + 1)

@@ -18,7 +18,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from reconstruct import align, export, frames, obstacles, sfm
+from reconstruct import align, export, frames, obstacles, quality, sfm
 from reconstruct.config import ReconstructConfig
 from reconstruct.geometry import X_WC_from_cam_from_world
 from reconstruct.report import draw_map
@@ -33,7 +33,9 @@ def run(conf: ReconstructConfig, video: Path, out_dir: Path, quiet: bool = False
     """Reconstruct ``video`` into the scene folder ``out_dir``; returns the report path.
 
     Raises reconstruct.errors.ReconstructionError (cause and remedy in the message)
-    when the video cannot give a twin.
+    when the video cannot give a twin, and its subclass LowQualityError when the
+    twin fails a quality gate (reconstruct.quality) and ``conf.quality.accept_low_quality``
+    is off; the stage outputs under ``work/`` stay, so a rerun that accepts it is quick.
     """
     video, out_dir = Path(video), Path(out_dir)
     work = out_dir / "work"
@@ -50,14 +52,31 @@ def run(conf: ReconstructConfig, video: Path, out_dir: Path, quiet: bool = False
         stage("scene", lambda: export.main(conf.texture, conf.scene_name, paths["frames"], work / "sfm", paths["align"], paths["obstacles"], out_dir)),
     )
     timings: dict[str, float] = {}
+    gate: dict = {}
     for name, do in progress(stages, desc="reconstruct", quiet=quiet):
         start = time.perf_counter()
         do()
         timings[name] = time.perf_counter() - start
-    return write_report(video, paths, align.load_world_model(work / "sfm", paths["align"]), timings, out_dir)
+        if name == "align":
+            gate = quality_gate(conf, paths["sfm"], paths["align"])
+    return write_report(video, paths, align.load_world_model(work / "sfm", paths["align"]), timings, out_dir, gate)
 
 
-def write_report(video: Path, paths: dict[str, Path], world_model, timings: dict[str, float], out_dir: Path) -> Path:
+def quality_gate(conf: ReconstructConfig, sfm_json: Path, align_json: Path) -> dict:
+    """Run the quality checks on the SfM and align outputs; returns the report's ``quality`` section.
+
+    Raises reconstruct.errors.LowQualityError (each failed check, its cause and a remedy)
+    unless ``conf.quality.accept_low_quality``; then failures are logged as warnings.
+    """
+    all_checks = quality.checks(conf.quality, json.loads(Path(sfm_json).read_text()), json.loads(Path(align_json).read_text()), conf.scale.aruco_size_m > 0)
+    quality.enforce(all_checks, conf.quality.accept_low_quality)
+    for c in all_checks:
+        if not c.passed:
+            _log.warning("quality: %s = %.3g fails (needs %s %.3g): %s; accepted (--accept-low-quality)", c.name, c.value, c.comparison, c.threshold, c.cause)
+    return quality.section(all_checks, conf.quality.accept_low_quality)
+
+
+def write_report(video: Path, paths: dict[str, Path], world_model, timings: dict[str, float], out_dir: Path, quality_section: dict) -> Path:
     """Write reconstruction_report.json and map.png into ``out_dir``; returns the report path.
 
     Everything spatial is in the scene's W (metres, z up, floor z = 0);
@@ -77,6 +96,8 @@ def write_report(video: Path, paths: dict[str, Path], world_model, timings: dict
         "scale": align_info["scale"],
         "floor": align_info["floor"],
         "camera_height_m": align_info["camera_height_m"],
+        "marker": align_info.get("marker"),
+        "quality": quality_section,
         "cameras": camera_poses(world_model),
         "obstacles": [{"name": ob["name"], "kind": ob["kind"], "shape": ob["shape"], "footprint": ob["footprint"], "height": ob["height"]} for ob in items],
         "walls": geometry["walls"],

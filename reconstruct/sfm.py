@@ -1,7 +1,7 @@
 """Stage 2: sparse structure from motion with pycolmap on CPU.
 
-SIFT extraction (one shared camera), sequential matching plus all pairs of
-every few keyframes (loop closure), incremental mapping; the largest model is kept. Poses in the model are ``cam_from_world`` in the
+SIFT extraction (one shared camera), sequential matching, incremental mapping
+(pycolmap's defaults but for the SIFT settings, see SfmConfig); the largest model is kept. Poses in the model are ``cam_from_world`` in the
 arbitrary model frame M of COLMAP (no scale, no gravity: the next stage fixes both).
 """
 
@@ -22,16 +22,6 @@ MODEL_DIR = "sparse"
 SFM_JSON = "sfm.json"
 MIN_PAIR_INLIERS = 30
 """A frame pair with fewer verified matches does not count as connected."""
-
-
-def keyframe_pairs(names: list[str], step: int, overlap: int) -> list[tuple[str, str]]:
-    """All pairs of every ``step``-th frame that sequential matching (``overlap``) did not already try.
-
-    These long-range pairs close loops (a walk that returns to its start) and
-    tie far-apart parts of the video together, which limits drift.
-    """
-    keys = list(range(0, len(names), step))
-    return [(names[a], names[b]) for i, a in enumerate(keys) for b in keys[i + 1 :] if b - a > overlap]
 
 
 def main(conf: SfmConfig, frames_json: Path, out_dir: Path) -> Path:
@@ -98,14 +88,9 @@ def _run(conf: SfmConfig, frames_json: Path, out_dir: Path) -> Path:
     matching.num_threads = conf.num_threads
     pairing = pycolmap.SequentialPairingOptions()
     pairing.overlap = conf.overlap
+    pairing.quadratic_overlap = conf.quadratic_overlap
     pairing.num_threads = conf.num_threads
     pycolmap.match_sequential(database, matching_options=matching, pairing_options=pairing, device=pycolmap.Device.cpu)
-    if conf.keyframe_step > 0:
-        pairs_file = out_dir / "keyframe_pairs.txt"
-        pairs_file.write_text("".join(f"{a} {b}\n" for a, b in keyframe_pairs(names, conf.keyframe_step, conf.overlap)))
-        imported = pycolmap.ImportedPairingOptions()
-        imported.match_list_path = pairs_file
-        pycolmap.match_image_pairs(database, matching_options=matching, pairing_options=imported, device=pycolmap.Device.cpu)
     with pycolmap.Database.open(str(database)) as db:
         _, inliers = db.read_two_view_geometry_num_inliers()
     verified = sum(1 for n in inliers if n >= MIN_PAIR_INLIERS)
@@ -121,7 +106,6 @@ def _run(conf: SfmConfig, frames_json: Path, out_dir: Path) -> Path:
     options = pycolmap.IncrementalPipelineOptions()
     options.num_threads = conf.num_threads
     options.random_seed = conf.seed
-    options.min_model_size = 5
     model_root = out_dir / "models"
     shutil.rmtree(model_root, ignore_errors=True)
     model_root.mkdir()
@@ -144,13 +128,15 @@ def _run(conf: SfmConfig, frames_json: Path, out_dir: Path) -> Path:
     model_dir.mkdir()
     best.write(str(model_dir))
     shutil.rmtree(model_root)
+    camera = next(iter(best.cameras.values()))
     summary = {
         "frames_total": len(names),
         "frames_registered": registered,
         "points": best.num_points3D(),
         "mean_reprojection_error_px": best.compute_mean_reprojection_error(),
         "models_found": len(models),
-        "camera": _camera_summary(next(iter(best.cameras.values()))),
+        "camera": _camera_summary(camera),
+        "initial_focal_px": reader.default_focal_length_factor * max(camera.width, camera.height),
         "timings": timings,
     }
     summary_file.write_text(json.dumps(summary, indent=1))

@@ -1,16 +1,23 @@
-"""A seeded, textured test room and a phone-like video of it, for round-trip checks.
+"""Seeded, textured test rooms and phone-like videos of them, for round trips and benchmarks.
 
-The room (walls as thin textured boxes, textured floor, a few box and cylinder
-obstacles, an ArUco marker on a wall shown as a textured mesh quad) is written
-as a scene folder and rendered with ``teacher_drake.render.SceneRenderer`` along
-a walking loop at phone height. The truth (scene, X_WC per frame, marker size)
-comes back with the video, so tests and benchmarks compare against it.
+A room (walls as thin textured boxes, a textured floor, box / cylinder / prism
+obstacles, an ArUco marker on a wall, on the floor or none, shown as a textured
+mesh quad) is written as a scene folder and rendered with
+``teacher_drake.render.SceneRenderer`` along a walk: a loop looking across the
+room, an S-walk looking ahead, straight out and back with a turn at the far
+end, or a walk with one full turn on the spot. The truth (scene, X_WC per
+frame, marker size) comes back with the video.
+
+:class:`RoomSpec` and :class:`WalkSpec` describe one case; :func:`family_case`
+draws a seeded one from the family (size, textures, obstacles, marker, camera
+height and tilt, walk pattern, frame rate); :func:`render_case` renders it.
+:func:`render_video` is the original test room and loop (the CI round trip).
 Frames: W (metres, z up, floor at z = 0); C OpenCV (+z forward, +x right, +y down).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -20,6 +27,61 @@ from teacher_drake.scene import Floor, Light, Lighting, Obstacle, Scene, save_sc
 
 MARKER_ID = 7
 MARKER_DICT = "DICT_4X4_50"
+WALK_PATTERNS = ("loop", "s_walk", "out_and_back", "turn_on_spot")
+MARKER_PLACEMENTS = ("wall", "floor", "none")
+WALL_T = 0.1
+"""Wall thickness, m."""
+HAND_FORWARD_M = 0.3
+"""The phone is held this far in front of the body's vertical axis, m (a turn on the spot moves it on a circle)."""
+
+DEFAULT_OBJECTS = (
+    Obstacle(name="box_a", shape="box", height=0.8, center=(0.55, 0.35), size=(0.6, 0.4), yaw=0.4),
+    Obstacle(name="box_b", shape="box", height=0.5, center=(-0.6, -0.3), size=(0.5, 0.5), yaw=-0.2),
+    Obstacle(name="drum", shape="cylinder", height=1.0, center=(-0.35, 0.6), radius=0.2),
+)
+
+
+@dataclass(frozen=True)
+class RoomSpec:
+    """A test room: its size, obstacles, marker and textures. The defaults are the original 6 m x 5 m room."""
+
+    seed: int = 0
+    """Texture seed."""
+    half_x: float = 3.0
+    half_y: float = 2.5
+    """Half extents of the floor inside the walls, m."""
+    wall_height: float = 2.4
+    objects: tuple[Obstacle, ...] = DEFAULT_OBJECTS
+    """Free-standing obstacles (untextured: textures are drawn from ``seed``)."""
+    marker: str = "wall"
+    """'wall' (on the +x wall), 'floor' (lying at ``marker_xy``) or 'none'."""
+    marker_size_m: float = 0.4
+    """Side of the marker's black square, m."""
+    marker_xy: tuple[float, float] = (0.0, -0.8)
+    """Floor marker: centre (x, y) in W, m. Wall marker: y along the +x wall (x ignored), m."""
+    texture_contrast: float = 1.0
+    """Amplitude of the texture's shading (1: the original; lower: flatter, fewer features)."""
+    floor_tile_m: float = 0.0
+    """Floor texture tile edge, m (0: one tile over the whole floor; smaller: a repeating floor, like tiles or carpet)."""
+    wall_tile_m: float = 0.0
+    """Wall texture tile edge, m (0: one tile over the whole wall; smaller: repeating wallpaper)."""
+
+
+@dataclass(frozen=True)
+class WalkSpec:
+    """A walk through a room with the phone (see :func:`body_path` and :func:`walk_poses`)."""
+
+    pattern: str = "loop"
+    """One of WALK_PATTERNS."""
+    num_frames: int = 48
+    """Frames rendered (the video's length is num_frames / fps)."""
+    fps: float = 10.0
+    height_m: float = 1.4
+    """Phone height above the floor, m."""
+    tilt_deg: float = 20.0
+    """Phone pitched down by this much, deg."""
+    seed: int = 0
+    """Jitter seed."""
 
 
 @dataclass(frozen=True)
@@ -32,11 +94,22 @@ class SyntheticVideo:
     X_WC: np.ndarray
     """(N, 4, 4) pose of the camera in W for decoded frame n, m."""
     marker_size_m: float
+    """Marker side, m (0 when the room has none)."""
     objects: tuple[str, ...]
     """Names of the free-standing obstacles (not walls, not the marker)."""
+    fov_y_deg: float = 50.0
+    width: int = 640
+    height: int = 480
+    meta: dict = field(default_factory=dict)
+    """What the case is (room and walk parameters), for benchmark tables."""
+
+    @property
+    def focal_px(self) -> float:
+        """True focal length of the rendering camera, px."""
+        return 0.5 * self.height / np.tan(0.5 * np.radians(self.fov_y_deg))
 
 
-def _noise_texture(rng: np.random.Generator, color: tuple[float, float, float], size: int) -> np.ndarray:
+def _noise_texture(rng: np.random.Generator, color: tuple[float, float, float], size: int, contrast: float = 1.0) -> np.ndarray:
     """Blotchy multi-scale noise under random discs and squares of 3-24 texels: sharp blobs and
     corners at every scale (plenty of SIFT features) and nothing repeats. RGB uint8, (size, size, 3)."""
     img = np.zeros((size, size), np.float32)
@@ -53,6 +126,8 @@ def _noise_texture(rng: np.random.Generator, color: tuple[float, float, float], 
             cv2.circle(img, (x, y), r, value, -1, lineType=cv2.LINE_AA)
         else:
             cv2.rectangle(img, (x - r, y - r), (x + r, y + r), value, -1)
+    if contrast != 1.0:  # (at contrast 1 the arithmetic is left as it was, so the original room stays bit for bit)
+        img = 0.5 + contrast * (img - 0.5)
     shade = 0.35 + 1.0 * img[:, :, None]
     return np.clip(np.asarray(color)[None, None, :] * shade * 255, 0, 255).astype(np.uint8)
 
@@ -79,16 +154,24 @@ def _marker_mesh(folder: Path, corners_W: np.ndarray, image_rgb: np.ndarray) -> 
 
 
 def build_room(folder: Path, seed: int = 0, marker_size_m: float = 0.4) -> tuple[Scene, tuple[str, ...]]:
-    """Write a 6 m x 5 m test room scene into ``folder``; returns it and the free-standing obstacle names.
+    """Write the original 6 m x 5 m test room (marker on the +x wall) into ``folder``; see :func:`build_spec_room`."""
+    return build_spec_room(folder, RoomSpec(seed=seed, marker_size_m=marker_size_m))
 
-    Walls are 0.1 m thick boxes 2.4 m high just outside the boundary; the ArUco
-    marker (``MARKER_DICT`` id ``MARKER_ID``, ``marker_size_m`` black square plus a
-    white border of one module) hangs on the +x wall, centre 1.2 m high.
+
+def build_spec_room(folder: Path, room: RoomSpec) -> tuple[Scene, tuple[str, ...]]:
+    """Write the scene of ``room`` into ``folder``; returns it and the free-standing obstacle names.
+
+    Walls are 0.1 m thick boxes ``wall_height`` high just outside the boundary.
+    The ArUco marker (``MARKER_DICT`` id ``MARKER_ID``, a ``marker_size_m`` black
+    square plus a white border of one module) hangs on the +x wall with its
+    centre 1.2 m high, or lies on the floor, or is absent.
     """
+    if room.marker not in MARKER_PLACEMENTS:
+        raise ValueError(f"marker placement {room.marker!r}: use one of {MARKER_PLACEMENTS}")
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    rng = np.random.default_rng(seed)
-    hx, hy, wall_h, t = 3.0, 2.5, 2.4, 0.1
+    rng = np.random.default_rng(room.seed)
+    hx, hy, wall_h, t = room.half_x, room.half_y, room.wall_height, WALL_T
     obstacles = []
     walls = {
         "wall_px": ((hx + t / 2, 0.0), (t, 2 * hy + 2 * t)),
@@ -96,36 +179,39 @@ def build_room(folder: Path, seed: int = 0, marker_size_m: float = 0.4) -> tuple
         "wall_py": ((0.0, hy + t / 2), (2 * hx, t)),
         "wall_ny": ((0.0, -hy - t / 2), (2 * hx, t)),
     }
-    for k, (name, (center, size)) in enumerate(walls.items()):
+    span = 2 * max(hx, hy) + 2 * t
+    for name, (center, size) in walls.items():
         color = tuple(rng.uniform(0.4, 0.9, 3))
         # One texture tile spans the whole wall: a repeating pattern would make false matches.
-        tex = _write_png(folder / f"{name}.png", _noise_texture(rng, color, 1024))
-        obstacles.append(Obstacle(name=name, shape="box", height=wall_h, center=center, size=size, texture=tex, texture_size_m=2 * hx + 2 * t))
-    objects = [
-        Obstacle(name="box_a", shape="box", height=0.8, center=(0.55, 0.35), size=(0.6, 0.4), yaw=0.4),
-        Obstacle(name="box_b", shape="box", height=0.5, center=(-0.6, -0.3), size=(0.5, 0.5), yaw=-0.2),
-        Obstacle(name="drum", shape="cylinder", height=1.0, center=(-0.35, 0.6), radius=0.2),
-    ]
-    for ob in objects:
-        tex = _write_png(folder / f"{ob.name}.png", _noise_texture(rng, tuple(rng.uniform(0.3, 0.9, 3)), 512))
+        tex = _write_png(folder / f"{name}.png", _noise_texture(rng, color, 1024, room.texture_contrast))
+        obstacles.append(Obstacle(name=name, shape="box", height=wall_h, center=center, size=size, texture=tex, texture_size_m=room.wall_tile_m or span))
+    for ob in room.objects:
+        tex = _write_png(folder / f"{ob.name}.png", _noise_texture(rng, tuple(rng.uniform(0.3, 0.9, 3)), 512, room.texture_contrast))
         obstacles.append(Obstacle(**{**ob.__dict__, "texture": tex, "texture_size_m": 2.0}))
-    # The marker: a quad 5 mm in front of the +x wall's inner face, facing -x.
-    dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, MARKER_DICT))
-    modules = 6  # 4x4 bits plus the black border; the white margin adds one module a side
-    marker = cv2.aruco.generateImageMarker(dictionary, MARKER_ID, 40 * modules)
-    marker = cv2.copyMakeBorder(marker, 40, 40, 40, 40, cv2.BORDER_CONSTANT, value=255)
-    full = marker_size_m * (modules + 2) / modules
-    x, yc, zc, h = hx - 0.005, -0.8, 1.2, full / 2
-    # Seen from inside (looking along +x), +y is to the left.
-    corners = np.array([[x, yc + h, zc + h], [x, yc - h, zc + h], [x, yc - h, zc - h], [x, yc + h, zc - h]])
-    mesh = _marker_mesh(folder, corners, cv2.cvtColor(marker, cv2.COLOR_GRAY2RGB))
-    obstacles.append(Obstacle(name="marker", shape="box", height=zc + h, center=(hx + 0.02, yc), size=(0.02, full), mesh=mesh))
-    floor_tex = _write_png(folder / "floor.png", _noise_texture(rng, (0.75, 0.7, 0.6), 2048))
+    if room.marker != "none":
+        dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, MARKER_DICT))
+        modules = 6  # 4x4 bits plus the black border; the white margin adds one module a side
+        image = cv2.aruco.generateImageMarker(dictionary, MARKER_ID, 40 * modules)
+        image = cv2.cvtColor(cv2.copyMakeBorder(image, 40, 40, 40, 40, cv2.BORDER_CONSTANT, value=255), cv2.COLOR_GRAY2RGB)
+        h = room.marker_size_m * (modules + 2) / modules / 2
+        if room.marker == "wall":
+            # A quad 5 mm in front of the +x wall's inner face, facing -x; seen from inside, +y is to the left.
+            x, yc, zc = hx - 0.005, room.marker_xy[1], 1.2
+            corners = np.array([[x, yc + h, zc + h], [x, yc - h, zc + h], [x, yc - h, zc - h], [x, yc + h, zc - h]])
+            mesh = _marker_mesh(folder, corners, image)
+            obstacles.append(Obstacle(name="marker", shape="box", height=zc + h, center=(hx + 0.02, yc), size=(0.02, 2 * h), mesh=mesh))
+        else:
+            (xc, yc), z = room.marker_xy, 0.002
+            # Lying face up; its top edge points to +x.
+            corners = np.array([[xc + h, yc + h, z], [xc + h, yc - h, z], [xc - h, yc - h, z], [xc - h, yc + h, z]])
+            mesh = _marker_mesh(folder, corners, image)
+            obstacles.append(Obstacle(name="marker", shape="box", height=2 * z, center=(xc, yc), size=(2 * h, 2 * h), mesh=mesh))
+    floor_tex = _write_png(folder / "floor.png", _noise_texture(rng, (0.75, 0.7, 0.6), 2048, room.texture_contrast))
     scene = Scene(
-        name=f"test_room_{seed}",
+        name=f"test_room_{room.seed}",
         boundary=((-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy)),
         obstacles=tuple(obstacles),
-        floor=Floor(color=(0.8, 0.8, 0.8), texture=floor_tex, texture_size_m=2 * hx),
+        floor=Floor(color=(0.8, 0.8, 0.8), texture=floor_tex, texture_size_m=room.floor_tile_m or 2 * hx),
         lighting=Lighting(
             # Lights from four sides and above, so every face is lit (no black sides) and
             # shading does not change with the viewpoint (no headlight).
@@ -136,7 +222,7 @@ def build_room(folder: Path, seed: int = 0, marker_size_m: float = 0.4) -> tuple
         description="Seeded round-trip test room for reconstruct/.",
     )
     save_scene(scene, folder)
-    return scene, tuple(ob.name for ob in objects)
+    return scene, tuple(ob.name for ob in room.objects)
 
 
 def walking_loop(num_frames: int, seed: int = 0, height_m: float = 1.4) -> np.ndarray:
@@ -157,20 +243,210 @@ def walking_loop(num_frames: int, seed: int = 0, height_m: float = 1.4) -> np.nd
     return np.array(poses)
 
 
+def phone_pose(p_WC: np.ndarray, heading: float, tilt_rad: float, roll_rad: float = 0.0) -> np.ndarray:
+    """4x4 X_WC of a phone at ``p_WC`` (m) looking along ``heading`` (rad from +x_W), pitched down ``tilt_rad``, rolled ``roll_rad``."""
+    forward = np.array([np.cos(heading), np.sin(heading), 0.0])
+    z = np.cos(tilt_rad) * forward - np.sin(tilt_rad) * np.array([0.0, 0.0, 1.0])
+    x = np.array([np.sin(heading), -np.cos(heading), 0.0])
+    y = np.cross(z, x)
+    c, s = np.cos(roll_rad), np.sin(roll_rad)
+    X = np.eye(4)
+    X[:3, :3] = np.column_stack([c * x + s * y, -s * x + c * y, z])
+    X[:3, 3] = p_WC
+    return X
+
+
+def _segments_path(segments: list[tuple], speed_mps: float, turn_rad_s: float, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Body position (N, 2) and heading (N,) at phase ``u`` in [0, 1] along segments walked at constant speed.
+
+    Segments: ('line', p0, p1) walked looking ahead; ('arc', centre, radius, a0, sweep)
+    walked looking along the tangent; ('spin', p, heading0, sweep) turned on the spot.
+    """
+    durations = []
+    for seg in segments:
+        if seg[0] == "line":
+            durations.append(np.linalg.norm(np.subtract(seg[2], seg[1])) / speed_mps)
+        elif seg[0] == "arc":
+            durations.append(abs(seg[2] * seg[4]) / speed_mps)
+        else:
+            durations.append(abs(seg[3]) / turn_rad_s)
+    ends = np.cumsum(durations)
+    p, heading = np.zeros((len(u), 2)), np.zeros(len(u))
+    for i, t in enumerate(u * ends[-1]):
+        k = int(min(np.searchsorted(ends, t), len(segments) - 1))
+        f = float(np.clip((t - (ends[k] - durations[k])) / durations[k], 0.0, 1.0))
+        seg = segments[k]
+        if seg[0] == "line":
+            a, b = np.asarray(seg[1], float), np.asarray(seg[2], float)
+            p[i], heading[i] = a + f * (b - a), np.arctan2(b[1] - a[1], b[0] - a[0])
+        elif seg[0] == "arc":
+            _, c, r, a0, sweep = seg
+            a = a0 + f * sweep
+            p[i], heading[i] = np.asarray(c) + r * np.array([np.cos(a), np.sin(a)]), a + np.sign(sweep) * np.pi / 2
+        else:
+            _, q, h0, sweep = seg
+            p[i], heading[i] = q, h0 + f * sweep
+    return p, heading
+
+
+def body_path(pattern: str, hx: float, hy: float, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Body position (N, 2, m) and viewing heading (N, rad) at walk phase ``u`` in [0, 1] in a room of half extents hx, hy (m).
+
+    loop: an ellipse, looking across the room (the original test walk, scaled);
+    s_walk: three legs along x joined by half circles, looking ahead;
+    out_and_back: along x, a 180 deg turn on the spot, back; turn_on_spot: along x with one 360 deg turn half way.
+    """
+    if pattern == "loop":
+        a = 2 * np.pi * u
+        p = np.column_stack([0.73 * hx * np.cos(a), 0.72 * hy * np.sin(a)])
+        d = -0.3 * np.column_stack([hx * np.cos(a + 0.5), hy * np.sin(a + 0.5)]) - p
+        return p, np.arctan2(d[:, 1], d[:, 0])
+    lx, y0 = 0.55 * hx, -0.2 * hy
+    if pattern == "s_walk":
+        r = 0.2 * hy
+        segments = [
+            ("line", (-lx, -2 * r), (lx, -2 * r)), ("arc", (lx, -r), r, -np.pi / 2, np.pi),
+            ("line", (lx, 0.0), (-lx, 0.0)), ("arc", (-lx, r), r, -np.pi / 2, -np.pi),
+            ("line", (-lx, 2 * r), (lx, 2 * r)),
+        ]
+    elif pattern == "out_and_back":
+        segments = [("line", (-lx, y0), (lx, y0)), ("spin", (lx, y0), 0.0, np.pi), ("line", (lx, y0), (-lx, y0))]
+    elif pattern == "turn_on_spot":
+        segments = [("line", (-lx, y0), (0.0, y0)), ("spin", (0.0, y0), 0.0, 2 * np.pi), ("line", (0.0, y0), (lx, y0))]
+    else:
+        raise ValueError(f"walk pattern {pattern!r}: use one of {WALK_PATTERNS}")
+    return _segments_path(segments, 0.5, 0.8, u)
+
+
+def walk_poses(walk: WalkSpec, room: RoomSpec) -> np.ndarray:
+    """(N, 4, 4) X_WC of the phone along ``walk`` in ``room``: held HAND_FORWARD_M ahead of the body, with seeded jitter
+    (height 3 cm, heading 2 deg, tilt 2 deg, roll 1.5 deg) like a hand-held phone."""
+    rng = np.random.default_rng(walk.seed)
+    u = np.arange(walk.num_frames) / (walk.num_frames if walk.pattern == "loop" else walk.num_frames - 1)
+    body, heading = body_path(walk.pattern, room.half_x, room.half_y, u)
+    heading = heading + np.radians(2.0) * rng.standard_normal(len(u))
+    poses = []
+    for (x, y), h in zip(body, heading):
+        p = np.array([x + HAND_FORWARD_M * np.cos(h), y + HAND_FORWARD_M * np.sin(h), walk.height_m + 0.03 * rng.standard_normal()])
+        poses.append(phone_pose(p, h, np.radians(walk.tilt_deg + 2.0 * rng.standard_normal()), np.radians(1.5 * rng.standard_normal())))
+    return np.array(poses)
+
+
+def _clear_of(xy: np.ndarray, radius: float, path_xy: np.ndarray, placed: list[tuple[np.ndarray, float]], margin: float) -> bool:
+    if np.min(np.linalg.norm(path_xy - xy, axis=1)) < radius + margin:
+        return False
+    return all(np.linalg.norm(xy - c) >= radius + r + 0.3 for c, r in placed)
+
+
+def family_case(seed: int) -> tuple[RoomSpec, WalkSpec]:
+    """A seeded room and walk of the test family.
+
+    The walk pattern cycles with the seed (loop, s_walk, out_and_back, turn_on_spot)
+    and so does the marker (wall, floor, none); the rest is drawn from ``seed``:
+    floor 5-9 m x 4-6.6 m, walls 2.3-2.8 m, texture contrast 0.6-1, in half the rooms
+    textures repeating every 1-2.5 m on floor and walls (tiles, wallpaper), 2-6 obstacles
+    (boxes, cylinders, prisms; 0.3-0.9 m wide, 0.4-1.3 m high) clear of the walk,
+    a 0.25-0.4 m marker, phone 1.2-1.6 m high tilted 10-35 deg down, and the
+    same walk filmed at 10, 15 or 20 fps (48, 72 or 96 frames).
+    """
+    rng = np.random.default_rng(10_000 + seed)
+    pattern = WALK_PATTERNS[seed % len(WALK_PATTERNS)]
+    marker = MARKER_PLACEMENTS[seed % len(MARKER_PLACEMENTS)]
+    hx, hy = float(rng.uniform(2.5, 4.5)), float(rng.uniform(2.0, 3.3))
+    num_frames = int(rng.choice([48, 72, 96]))
+    walk = WalkSpec(pattern=pattern, num_frames=num_frames, fps=10.0 * num_frames / 48,
+                    height_m=float(rng.uniform(1.2, 1.6)), tilt_deg=float(rng.uniform(10.0, 35.0)), seed=seed)
+    repeats = bool(rng.random() < 0.5)
+    room = RoomSpec(seed=seed, half_x=hx, half_y=hy, wall_height=float(rng.uniform(2.3, 2.8)), objects=(), marker=marker,
+                    marker_size_m=float(rng.uniform(0.25, 0.4)), texture_contrast=float(rng.uniform(0.6, 1.0)),
+                    floor_tile_m=float(rng.uniform(1.0, 2.5)) if repeats else 0.0, wall_tile_m=float(rng.uniform(1.0, 2.5)) if repeats else 0.0)
+    X_WC = walk_poses(walk, room)
+    path = np.vstack([X_WC[:, :2, 3], body_path(pattern, hx, hy, np.linspace(0, 1, 200))[0]])
+    placed: list[tuple[np.ndarray, float]] = []
+    if marker == "floor":
+        # In view early in the walk: 1.6 m ahead of the phone a fifth of the way along.
+        k = len(X_WC) // 5
+        ahead = X_WC[k, :2, 2] / np.linalg.norm(X_WC[k, :2, 2])
+        xy = np.clip(X_WC[k, :2, 3] + 1.6 * ahead, [-hx + 0.5, -hy + 0.5], [hx - 0.5, hy - 0.5])
+        room = replace(room, marker_xy=(float(xy[0]), float(xy[1])))
+        placed.append((xy, room.marker_size_m))
+    elif marker == "wall":
+        room = replace(room, marker_xy=(0.0, float(rng.uniform(-0.5, 0.5) * hy)))
+    objects = []
+    for k in range(int(rng.integers(2, 7))):
+        for _ in range(200):
+            shape = str(rng.choice(["box", "cylinder", "prism"]))
+            width = float(rng.uniform(0.3, 0.9))
+            xy = rng.uniform([-hx + 0.4, -hy + 0.4], [hx - 0.4, hy - 0.4])
+            if _clear_of(xy, width / 2 * 1.42, path, placed, 0.45):
+                break
+        else:
+            continue
+        height = float(rng.uniform(0.4, 1.3))
+        center = (float(xy[0]), float(xy[1]))
+        if shape == "box":
+            ob = Obstacle(name=f"ob{k}", shape="box", height=height, center=center, size=(width, float(rng.uniform(0.3, 1.0)) * width), yaw=float(rng.uniform(-np.pi, np.pi)))
+        elif shape == "cylinder":
+            ob = Obstacle(name=f"ob{k}", shape="cylinder", height=height, center=center, radius=width / 2)
+        else:
+            angles = np.sort(rng.uniform(0, 2 * np.pi, int(rng.integers(5, 8))))
+            angles = np.linspace(0, 2 * np.pi, len(angles), endpoint=False) + 0.3 * (angles - angles.mean()) / len(angles)
+            radii = width / 2 * rng.uniform(0.8, 1.0, len(angles))
+            ob = Obstacle(name=f"ob{k}", shape="prism", height=height, vertices=tuple((float(xy[0] + r * np.cos(a)), float(xy[1] + r * np.sin(a))) for r, a in zip(radii, angles)))
+        placed.append((xy, width / 2 * 1.42))
+        objects.append(ob)
+    return replace(room, objects=tuple(objects)), walk
+
+
+def issue_case() -> tuple[RoomSpec, WalkSpec]:
+    """The room of issue 15: 9 x 6.5 m, six boxes, a 0.30 m marker on the floor, phone at 1.4 m on an S-walk, 240 frames."""
+    room, walk = family_case(1)
+    boxes = []
+    rng = np.random.default_rng(15)
+    room = replace(room, half_x=4.5, half_y=3.25, marker="floor", marker_size_m=0.30)
+    walk = replace(walk, pattern="s_walk", num_frames=240, height_m=1.4, tilt_deg=20.0, fps=30.0)
+    X_WC = walk_poses(walk, room)
+    path = X_WC[:, :2, 3]
+    k = len(X_WC) // 5
+    xy = X_WC[k, :2, 3] + 1.6 * X_WC[k, :2, 2] / np.linalg.norm(X_WC[k, :2, 2])
+    placed = [(xy, 0.3)]
+    while len(boxes) < 6:
+        c = rng.uniform([-3.9, -2.7], [3.9, 2.7])
+        w = float(rng.uniform(0.4, 0.9))
+        if _clear_of(c, w * 0.71, path, placed, 0.5):
+            placed.append((c, w * 0.71))
+            boxes.append(Obstacle(name=f"box{len(boxes)}", shape="box", height=float(rng.uniform(0.5, 1.2)), center=(float(c[0]), float(c[1])),
+                                  size=(w, float(rng.uniform(0.4, 0.9))), yaw=float(rng.uniform(-np.pi, np.pi))))
+    return replace(room, objects=tuple(boxes), marker_xy=(float(xy[0]), float(xy[1]))), walk
+
+
+def render_case(folder: Path, room: RoomSpec, walk: WalkSpec, width: int = 640, height: int = 480, fov_y_deg: float = 50.0, reuse: bool = False) -> SyntheticVideo:
+    """Build ``room`` in ``folder/room``, render ``walk`` and write ``folder/room.mp4`` (one frame per pose, at walk.fps).
+
+    With ``reuse``, an existing ``folder/room.mp4`` is kept (the case is deterministic) and only the truth is rebuilt.
+    """
+    return _render(Path(folder), room, walk_poses(walk, room), width, height, fov_y_deg, walk.fps, reuse,
+                   meta={"pattern": walk.pattern, "marker": room.marker, "room_m": [2 * room.half_x, 2 * room.half_y], "objects": len(room.objects),
+                         "height_m": walk.height_m, "tilt_deg": walk.tilt_deg, "fps": walk.fps, "frames": walk.num_frames})
+
+
 def render_video(folder: Path, num_frames: int = 48, width: int = 640, height: int = 480, fov_y_deg: float = 50.0, seed: int = 0, fps: float = 10.0) -> SyntheticVideo:
-    """Build the room in ``folder/room``, render the loop and write ``folder/room.mp4`` (one frame per pose)."""
+    """The original test room (seed ``seed``) and walking loop rendered into ``folder/room`` and ``folder/room.mp4``."""
+    return _render(Path(folder), RoomSpec(seed=seed), walking_loop(num_frames, seed=seed), width, height, fov_y_deg, fps, False, meta={"pattern": "loop", "marker": "wall"})
+
+
+def _render(folder: Path, room: RoomSpec, X_WC: np.ndarray, width: int, height: int, fov_y_deg: float, fps: float, reuse: bool, meta: dict) -> SyntheticVideo:
     from teacher_drake.render import SceneRenderer
 
-    folder = Path(folder)
     scene_dir = folder / "room"
-    marker_size_m = 0.4
-    scene, objects = build_room(scene_dir, seed=seed, marker_size_m=marker_size_m)
-    X_WC = walking_loop(num_frames, seed=seed)
-    renderer = SceneRenderer(scene, scene_dir)
+    scene, objects = build_spec_room(scene_dir, room)
     video = folder / "room.mp4"
-    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"mp4v"), fps, (width, height))
-    for X in X_WC:
-        rgb = renderer.render(X, width, height, np.radians(fov_y_deg))
-        writer.write(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
-    writer.release()
-    return SyntheticVideo(video=video, scene_dir=scene_dir, scene=scene, X_WC=X_WC, marker_size_m=marker_size_m, objects=objects)
+    if not (reuse and video.is_file()):
+        renderer = SceneRenderer(scene, scene_dir)
+        writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"mp4v"), fps, (width, height))
+        for X in X_WC:
+            rgb = renderer.render(X, width, height, np.radians(fov_y_deg))
+            writer.write(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+        writer.release()
+    return SyntheticVideo(video=video, scene_dir=scene_dir, scene=scene, X_WC=X_WC, marker_size_m=room.marker_size_m if room.marker != "none" else 0.0,
+                          objects=objects, fov_y_deg=fov_y_deg, width=width, height=height, meta=meta)

@@ -25,6 +25,8 @@ def test_flags_override_the_config(tmp_path):
     assert conf.sfm.overlap == 3 and conf.scale.camera_height_m == 1.1  # from the file
     assert (conf.scale.aruco_size_m, conf.scale.aruco_dict, conf.scale.known_distance) == (0.15, "DICT_6X6_250", "12:1,2,3,4,0.5")
     assert conf.frames.num_frames == 60 and conf.scene_name == "walk"
+    assert conf.quality.accept_low_quality is False
+    assert command.build_config(parse(["walk.mp4", "--out", "o", "--accept-low-quality"])).quality.accept_low_quality is True
 
 
 def test_unknown_config_key_and_bad_known_distance_fail_early(tmp_path):

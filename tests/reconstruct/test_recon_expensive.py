@@ -25,3 +25,54 @@ def test_round_trip_meets_every_target(tmp_path, num_frames, seed):
     assert acc["floor_normal_error_deg"] < 1.0
     assert acc["scale_error"] < 0.02
     assert min(acc["obstacle_iou"].values()) >= 0.5, acc["obstacle_iou"]
+
+
+def family_twin(tmp_path, seed):
+    """Reconstruct family room ``seed`` with the default settings; returns (video, report) or (video, the error)."""
+    from reconstruct.errors import ReconstructionError
+    from reconstruct.pipeline import run
+    from reconstruct.synthetic import family_case, render_case
+
+    room, walk = family_case(seed)
+    video = render_case(tmp_path, room, walk)
+    conf = ReconstructConfig(frames=FramesConfig(num_frames=48), scale=ScaleConfig(aruco_size_m=video.marker_size_m))
+    try:
+        return video, json.loads(run(conf, video.video, tmp_path / "twin", quiet=True).read_text())
+    except ReconstructionError as err:
+        return video, err
+
+
+@pytest.mark.expensive
+@pytest.mark.parametrize("seed", range(8))
+def test_family_room_model_meets_the_targets_or_is_refused(tmp_path, seed):
+    """Issue 15's bar for the model on every room of the family: 95 % registered, median camera error < 5 cm,
+    up axis < 2 deg, scale < 3 % with a marker; or a non-zero exit (a ReconstructionError) naming the cause."""
+    from reconstruct.errors import LowQualityError, ReconstructionError
+
+    video, report = family_twin(tmp_path, seed)
+    if isinstance(report, LowQualityError):
+        assert "Remedy:" in str(report) and "--accept-low-quality" in str(report)
+        return
+    if isinstance(report, ReconstructionError):  # SfM could not build a model: the message names the cause
+        assert len(str(report)) > 40
+        return
+    acc = compare(report, video.X_WC, {})
+    assert report["quality"]["passed"]
+    assert acc["registered_fraction"] >= 0.95
+    assert acc["center_error_median_m"] < 0.05
+    assert acc["floor_normal_error_deg"] < 2.0
+    if video.marker_size_m > 0:
+        assert report["scale"]["source"] == "aruco" and acc["scale_error"] < 0.03
+
+
+@pytest.mark.expensive
+@pytest.mark.xfail(reason="obstacle stage: footprints of obstacles seen from one side or only from across the room are wrong "
+                          "(benchmarks/reconstruct_family.py: min IoU < 0.5 in most family rooms)", strict=False)
+@pytest.mark.parametrize("seed", [0, 6])
+def test_family_room_footprints(tmp_path, seed):
+    """Every obstacle footprint IoU >= 0.5 on family rooms whose model is right (rooms 0 and 6)."""
+    from teacher_drake.scene_geometry import footprint_polygon
+
+    video, report = family_twin(tmp_path, seed)
+    truth = {ob.name: footprint_polygon(ob) for ob in video.scene.obstacles if ob.name in video.objects}
+    assert min(compare(report, video.X_WC, truth)["obstacle_iou"].values()) >= 0.5

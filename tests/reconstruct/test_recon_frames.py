@@ -34,6 +34,17 @@ def test_select_frames_spreads_evenly_and_drops_blur():
     assert select_frames(np.ones(5), 10, 0.4) == [0, 1, 2, 3, 4]
 
 
+def test_a_stretch_of_low_texture_is_not_blur():
+    """Sharpness dips for 20 frames because of the content (a close-up of a plain wall): no gap is cut there, but a
+    blurred frame inside the dip is still dropped."""
+    scores = np.ones(200)
+    scores[80:100] = 0.2
+    scores[90] = 0.01
+    chosen = select_frames(scores, 100, min_sharpness_ratio=0.4)
+    assert len(chosen) == 100 and 90 not in chosen
+    assert np.diff(chosen).max() <= 3
+
+
 def test_sharpness_ranks_blurred_lower():
     img = (np.random.default_rng(1).random((120, 160, 3)) * 255).astype(np.uint8)
     assert sharpness(cv2.GaussianBlur(img, (0, 0), 3)) < 0.1 * sharpness(img)

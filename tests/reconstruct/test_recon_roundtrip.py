@@ -42,7 +42,7 @@ def test_reconstruction_matches_the_truth(roundtrip):
     assert acc["floor_normal_error_deg"] < 1.0
     assert report["scale"]["source"] == "aruco"
     assert acc["scale_error"] < 0.02
-    assert min(acc["obstacle_iou"].values()) >= 0.5, acc["obstacle_iou"]
+    assert min(acc["obstacle_iou"].values()) >= 0.8, acc["obstacle_iou"]  # measured 0.90 (box_a), 0.94, 0.97
     assert [c["frame_index"] for c in report["cameras"]] == sorted(c["frame_index"] for c in report["cameras"])
     walls = [ob for ob in report["obstacles"] if ob["kind"] == "wall"]
     assert len(walls) == 4
@@ -108,3 +108,32 @@ def test_cli_rejects_a_malformed_known_distance(tmp_path):
 
     assert main(["reconstruct", str(tmp_path / "v.mp4"), "--out", str(tmp_path / "o"), "--known-distance", "1,2,3"]) == 1
     assert not (tmp_path / "o").exists()
+
+
+def test_quality_gates_pass_on_the_good_twin_and_trip_when_its_frames_are_shuffled(roundtrip, tmp_path):
+    """The good twin passes every check (per-frame marker PnP agrees within 1 %); the same SfM model with the frame
+    images shuffled (each image paired with another frame's pose) is refused, naming the marker, unless accepted."""
+    import shutil
+
+    from reconstruct.errors import LowQualityError
+    from reconstruct.frames import IMAGES_DIR
+    from reconstruct.pipeline import run
+
+    video, twin, report = roundtrip
+    quality = report["quality"]
+    assert quality["passed"] is True and not quality["accepted_low_quality"]
+    assert {c["name"] for c in quality["checks"]} >= {"min_camera_height_m", "camera_height_spread", "focal_change", "floor_inliers", "marker_inconsistency"}
+    assert report["marker"]["pnp_frames"] >= 3 and report["marker"]["pnp_spread"] < 0.01
+
+    broken = tmp_path / "broken"
+    for stage in ("frames", "sfm"):
+        shutil.copytree(twin / "work" / stage, broken / "work" / stage)
+    images = sorted((broken / "work" / "frames" / IMAGES_DIR).iterdir())
+    data = [p.read_bytes() for p in images]
+    order = np.random.default_rng(0).permutation(len(images))
+    for p, k in zip(images, order):
+        p.write_bytes(data[k])
+    conf = ReconstructConfig(frames=FramesConfig(num_frames=NUM_FRAMES), scale=ScaleConfig(aruco_size_m=video.marker_size_m))
+    with pytest.raises(LowQualityError, match="(?s)marker_inconsistency.*Remedy.*--accept-low-quality"):
+        run(conf, video.video, broken, quiet=True)
+    assert not (broken / "scene.yaml").exists() and not (broken / "reconstruction_report.json").exists()

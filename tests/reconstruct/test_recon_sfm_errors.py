@@ -9,7 +9,7 @@ import pytest
 from reconstruct.config import SfmConfig
 from reconstruct.errors import ReconstructionError
 from reconstruct.frames import FRAMES_JSON, IMAGES_DIR, frame_name
-from reconstruct.sfm import keyframe_pairs, main
+from reconstruct.sfm import main
 
 pytest.importorskip("pycolmap")
 
@@ -35,12 +35,4 @@ def test_unrelated_frames_have_too_few_matches(tmp_path):
     images = [cv2.resize((rng.random((60, 80, 3)) * 255).astype(np.uint8), (320, 240), interpolation=cv2.INTER_NEAREST) for _ in range(10)]
     frames = write_frames(tmp_path / "f", images)
     with pytest.raises(ReconstructionError, match="too few matches.*Move more slowly"):
-        main(SfmConfig(num_threads=1, keyframe_step=0), frames, tmp_path / "sfm")
-
-
-def test_keyframe_pairs_skip_pairs_sequential_matching_covers():
-    names = [frame_name(k) for k in range(20)]
-    pairs = keyframe_pairs(names, step=4, overlap=6)
-    assert (names[0], names[8]) in pairs and (names[0], names[16]) in pairs
-    assert (names[0], names[4]) not in pairs  # within the sequential overlap
-    assert all(int(a[:6]) % 4 == 0 and int(b[:6]) % 4 == 0 for a, b in pairs)
+        main(SfmConfig(num_threads=1), frames, tmp_path / "sfm")

@@ -1,0 +1,122 @@
+"""Quality gates of a reconstruction: each check's value, threshold and verdict, with the cause and a remedy.
+
+Pure functions of the SfM summary (``sfm.json``) and the align stage's
+measurements (``align.json``). :func:`enforce` raises
+:class:`~reconstruct.errors.LowQualityError` naming every failed check unless
+the user accepts a low-quality twin.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+from reconstruct.config import QualityConfig
+from reconstruct.errors import LowQualityError
+
+DEFAULT_FOCAL_FACTOR = 1.2
+"""COLMAP's initial focal guess without EXIF: this times the longest image side, px."""
+
+
+@dataclass(frozen=True)
+class Check:
+    """One quality check: ``value`` compared with ``threshold`` (``comparison`` is '>=' or '<=' for a pass)."""
+
+    name: str
+    value: float
+    threshold: float
+    comparison: str
+    passed: bool
+    cause: str
+    """What a failure means, with the numbers."""
+    remedy: str
+
+
+def _check(name: str, value: float, threshold: float, comparison: str, cause: str, remedy: str) -> Check:
+    passed = bool(value >= threshold) if comparison == ">=" else bool(value <= threshold)
+    return Check(name, float(value), float(threshold), comparison, passed, cause, remedy)
+
+
+def marker_inconsistency(marker: dict, scale: dict) -> float:
+    """How far the marker disagrees with the model, as a fraction (see align.MarkerEvidence for the fields).
+
+    With 3+ per-frame PnP scales: their robust spread, or their median's
+    disagreement with the triangulated scale when that set the scale, whichever
+    is larger. A wrong model (or wrong poses) scatters the per-frame scales by
+    tens of percent; a right one keeps them within ~1 %. The triangulated
+    square's distortion is not part of it: on short baselines (a turn on the
+    spot) triangulation is noisy where the model is right. Without PnP scales,
+    the distortion itself (inf when the corners do not triangulate).
+    """
+    if marker.get("pnp_spread") is not None:
+        parts = [marker["pnp_spread"]]
+        if scale.get("detail", "").startswith("triangulated") and marker.get("pnp_metres_per_unit_median"):
+            parts.append(abs(marker["pnp_metres_per_unit_median"] / scale["metres_per_unit"] - 1.0))
+        return float(max(parts))
+    return float("inf") if marker.get("distortion") is None else float(marker["distortion"])
+
+
+def checks(conf: QualityConfig, sfm_info: dict, align_info: dict, marker_requested: bool) -> list[Check]:
+    """All quality checks of one reconstruction (see QualityConfig for each threshold)."""
+    kept, registered = sfm_info["frames_total"], sfm_info["frames_registered"]
+    camera = sfm_info["camera"]
+    focal = float(camera["params"][0])
+    focal_guess = float(sfm_info.get("initial_focal_px") or DEFAULT_FOCAL_FACTOR * max(camera["width"], camera["height"]))
+    height = align_info["camera_height_m"]
+    floor = align_info["floor"]
+    result = [
+        _check("registered_fraction", registered / kept, conf.min_registered_fraction, ">=",
+               f"structure from motion registered {registered} of {kept} kept frames",
+               "film one continuous, slow pass with overlapping views; avoid fast turns and blank walls"),
+        _check("min_camera_height_m", height["min"], conf.min_camera_height_m, ">=",
+               f"the lowest camera is {height['min']:.2f} m above the fitted floor (below it when negative): the floor plane or the model is wrong",
+               "keep more floor in view (tilt the phone down), walk over textured floor, and film slowly so the model holds together"),
+        _check("camera_height_spread", (height["max"] - height["min"]) / max(abs(height["median"]), 1e-9), conf.max_camera_height_spread, "<=",
+               f"camera heights range {height['min']:.2f}..{height['max']:.2f} m around a median of {height['median']:.2f} m: "
+               "a hand-held phone stays level, so the floor plane is tilted or the model bends",
+               "hold the phone at a steady height, keep the floor in view, and film slowly (more overlap between frames)"),
+        _check("focal_change", abs(focal / focal_guess - 1.0), conf.max_focal_change, "<=",
+               f"the fitted focal length {focal:.0f} px is far from the initial guess {focal_guess:.0f} px: self-calibration failed",
+               "film with translation (walk, do not only turn), keep the zoom fixed, and film textured surfaces at several depths"),
+        _check("floor_inliers", floor["inliers"], conf.min_floor_inliers, ">=",
+               f"only {floor['inliers']} sparse points lie on the fitted floor plane",
+               "keep more floor in view (tilt the phone down ~20 deg); a plain floor needs a rug, tape or newspaper on it"),
+        _check("floor_inlier_fraction", floor["inliers"] / max(floor.get("points", floor["inliers"]), 1), conf.min_floor_inlier_fraction, ">=",
+               f"{floor['inliers']} of {floor.get('points', floor['inliers'])} sparse points lie on the fitted floor plane",
+               "keep more floor in view (tilt the phone down ~20 deg); a plain floor needs a rug, tape or newspaper on it"),
+    ]
+    if marker_requested:
+        marker = align_info.get("marker") or {"frames_seen": 0}
+        seen = marker["frames_seen"]
+        result.append(_check("marker_frames", seen, conf.min_marker_frames, ">=",
+                             f"the marker was detected in {seen} registered frames: the scale falls back to {align_info['scale']['source']}",
+                             "film the marker from 3+ places, large and sharp in the frame (or check --aruco-dict); without a marker, drop --aruco-size"))
+        if seen >= conf.min_marker_frames:
+            result.append(_check("marker_inconsistency", marker_inconsistency(marker, align_info["scale"]), conf.max_marker_inconsistency, "<=",
+                                 f"the marker seen in {seen} frames is inconsistent with the model (corner distortion {_pct(marker['distortion']) if marker['distortion'] is not None else ': the corners do not triangulate'}, "
+                                 f"per-frame PnP scale spread {_pct(marker['pnp_spread'])}): the model is distorted or the marker is not flat",
+                                 "film slowly with the marker and its surroundings in view from several places; print the marker flat on stiff card"))
+    return result
+
+
+def _pct(value: float | None) -> str:
+    return "n/a" if value is None else f"{100 * value:.1f} %"
+
+
+def section(all_checks: list[Check], accepted: bool) -> dict:
+    """The report's ``quality`` section."""
+    return {
+        "passed": all(c.passed for c in all_checks),
+        "accepted_low_quality": accepted,
+        "checks": [{k: v for k, v in asdict(c).items() if k not in ("cause", "remedy")} | ({} if c.passed else {"cause": c.cause, "remedy": c.remedy}) for c in all_checks],
+    }
+
+
+def enforce(all_checks: list[Check], accept_low_quality: bool) -> None:
+    """Raise LowQualityError naming every failed check with its cause and remedy, unless ``accept_low_quality``."""
+    failed = [c for c in all_checks if not c.passed]
+    if failed and not accept_low_quality:
+        lines = [f"- {c.name} = {c.value:.3g} (needs {c.comparison} {c.threshold:.3g}): {c.cause}. Remedy: {c.remedy}." for c in failed]
+        raise LowQualityError(
+            f"the twin failed {len(failed)} quality check(s):\n" + "\n".join(lines)
+            + "\nRerun with --accept-low-quality to write it anyway (stages already done are reused)."
+        )

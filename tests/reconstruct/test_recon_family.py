@@ -1,0 +1,123 @@
+"""The seeded family of test rooms and walks: deterministic, varied, physically sensible, and the marker in view."""
+
+import numpy as np
+import pytest
+
+from reconstruct.synthetic import MARKER_PLACEMENTS, WALK_PATTERNS, RoomSpec, WalkSpec, body_path, family_case, issue_case, walk_poses
+from teacher_drake.scene_geometry import footprint_polygon
+
+SEEDS = range(8)
+
+
+def test_same_seed_same_case_and_eight_seeds_cover_every_pattern_and_marker():
+    assert family_case(3) == family_case(3)
+    cases = [family_case(s) for s in SEEDS]
+    assert {w.pattern for _, w in cases} == set(WALK_PATTERNS)
+    assert {r.marker for r, _ in cases} == set(MARKER_PLACEMENTS)
+    assert len({(round(r.half_x, 3), round(r.half_y, 3)) for r, _ in cases}) == 8
+    assert len({w.num_frames for _, w in cases}) > 1 and any(r.floor_tile_m > 0 for r, _ in cases) and any(r.floor_tile_m == 0 for r, _ in cases)
+    assert {ob.shape for r, _ in cases for ob in r.objects} == {"box", "cylinder", "prism"}
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_walk_stays_in_the_room_clear_of_obstacles_at_phone_height(seed):
+    room, walk = family_case(seed)
+    X = walk_poses(walk, room)
+    assert X.shape == (walk.num_frames, 4, 4)
+    R = X[:, :3, :3]
+    np.testing.assert_allclose(np.einsum("nji,njk->nik", R, R), np.broadcast_to(np.eye(3), R.shape), atol=1e-9)
+    assert np.allclose(np.linalg.det(R), 1.0)
+    p = X[:, :3, 3]
+    assert (np.abs(p[:, 0]) < room.half_x - 0.3).all() and (np.abs(p[:, 1]) < room.half_y - 0.3).all()
+    assert np.abs(p[:, 2] - walk.height_m).max() < 0.15
+    # Image rows stay nearly level (small roll) and the phone looks down by about the tilt.
+    assert np.degrees(np.arcsin(np.abs(R[:, 2, 0]))).max() < 6.0
+    assert np.median(np.degrees(np.arcsin(-R[:, 2, 2]))) == pytest.approx(walk.tilt_deg, abs=3.0)
+    # Neither the phone nor the body walks through an obstacle (0.3 m clearance).
+    from shapely.geometry import Point, Polygon
+
+    for ob in room.objects:
+        poly = Polygon(footprint_polygon(ob))
+        assert min(poly.distance(Point(*q)) for q in p[:, :2]) > 0.3, ob.name
+    assert len(room.objects) >= 2
+
+
+@pytest.mark.parametrize("pattern", WALK_PATTERNS)
+def test_walk_patterns_have_their_shape(pattern):
+    u = np.linspace(0, 1, 400, endpoint=pattern != "loop")
+    xy, heading = body_path(pattern, 4.0, 3.0, u)
+    step = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+    turn = np.abs(np.angle(np.exp(1j * np.diff(heading))))
+    assert step.max() < 0.2 and turn.max() < 0.2  # continuous
+    total_turn = np.degrees(np.sum(np.angle(np.exp(1j * np.diff(heading)))))
+    if pattern == "turn_on_spot":
+        assert total_turn == pytest.approx(360, abs=1)
+        assert np.sum(step < 1e-9) > 50  # standing while turning
+    if pattern == "out_and_back":
+        assert total_turn == pytest.approx(180, abs=1) and np.linalg.norm(xy[0] - xy[-1]) < 1e-6
+    if pattern == "s_walk":
+        # Back and forth (headings along +x and -x) while crossing the room in y.
+        assert abs(total_turn) < 1 and np.cos(heading).max() > 0.99 and np.cos(heading).min() < -0.99 and np.ptp(xy[:, 1]) > 0.7 * 3.0
+
+
+def test_floor_marker_is_in_view_of_the_walk():
+    """The floor marker lies where the phone looks a fifth of the way along the walk: its centre projects inside the image."""
+    for seed in SEEDS:
+        room, walk = family_case(seed)
+        if room.marker != "floor":
+            continue
+        X = walk_poses(walk, room)
+        centre = np.array([*room.marker_xy, 0.0])
+        in_view = 0
+        for X_WC in X:
+            p_C = X_WC[:3, :3].T @ (centre - X_WC[:3, 3])
+            if p_C[2] > 0.3:
+                u, v = 515 * p_C[:2] / p_C[2] + [320, 240]
+                in_view += 0 < u < 640 and 0 < v < 480
+        assert in_view >= 3, seed
+
+
+def test_issue_room_is_the_reported_one():
+    room, walk = issue_case()
+    assert (2 * room.half_x, 2 * room.half_y) == (9.0, 6.5)
+    assert len(room.objects) == 6 and {ob.shape for ob in room.objects} == {"box"}
+    assert room.marker == "floor" and room.marker_size_m == 0.30
+    assert (walk.pattern, walk.num_frames, walk.height_m) == ("s_walk", 240, 1.4)
+
+
+def test_bad_specs_are_refused(tmp_path):
+    from reconstruct.synthetic import build_spec_room
+
+    with pytest.raises(ValueError, match="walk pattern"):
+        walk_poses(WalkSpec(pattern="zigzag"), RoomSpec())
+    with pytest.raises(ValueError, match="marker placement"):
+        build_spec_room(tmp_path, RoomSpec(marker="ceiling"))
+
+
+@pytest.mark.expensive
+def test_rendered_floor_marker_is_detected_where_it_projects(tmp_path):
+    """One rendered frame of a family room: the floor marker is detected at the pixels where the truth projects it."""
+    pytest.importorskip("pydrake")
+    from dataclasses import replace
+
+    from reconstruct.align import detect_marker_corners
+    from reconstruct.synthetic import MARKER_DICT, MARKER_ID, build_spec_room
+    from teacher_drake.render import SceneRenderer
+
+    room, walk = family_case(1)
+    X = walk_poses(walk, room)
+    centre = np.array([*room.marker_xy, 0.002])
+    # The frame that sees the marker largest (nearest, in view).
+    best, best_d = None, np.inf
+    for k, X_WC in enumerate(X):
+        p_C = X_WC[:3, :3].T @ (centre - X_WC[:3, 3])
+        u, v = 514.68 * p_C[:2] / max(p_C[2], 1e-9) + [320, 240]
+        if p_C[2] > 0.5 and 60 < u < 580 and 60 < v < 420 and p_C[2] < best_d:
+            best, best_d = k, p_C[2]
+    scene, _ = build_spec_room(tmp_path, replace(room, objects=()))
+    rgb = SceneRenderer(scene, tmp_path).render(X[best], 640, 480, np.radians(50.0))
+    found = detect_marker_corners(rgb[:, :, ::-1].copy(), MARKER_DICT)
+    assert MARKER_ID in found
+    p_C = X[best][:3, :3].T @ (centre - X[best][:3, 3])
+    expected = 0.5 * 480 / np.tan(np.radians(25)) * p_C[:2] / p_C[2] + [319.5, 239.5]
+    np.testing.assert_allclose(found[MARKER_ID].mean(axis=0), expected, atol=3.0)
