@@ -64,13 +64,20 @@ class PrivilegedObservation:
     """(N,) distance from the robot centre to the nearest static surface along each bearing, m;
     ``inf`` where nothing is hit within the camera's far range."""
     human_track: np.ndarray
-    """(4, 2) true human position in W at t-3D, t-2D, t-D, t, m (t-3D lets a velocity be differenced at t-2D)."""
+    """(4, 2) true human position in W at t-3D, t-2D, t-D, t, m. The last three entries are the history
+    frames' steps; the teacher estimates the human from those only (``perception.estimate_human``), the
+    first (one stride before the oldest frame) is kept for offline analysis."""
     human_visible: np.ndarray
     """(3,) bool: human inside the field of view and not occluded at t-2D, t-D, t."""
     human_radius: float
     """Radius of the human's footprint disc, m."""
     stride_s: float
-    """D in seconds (time between consecutive entries of ``human_track``)."""
+    """D in seconds (nominal time between consecutive history frames)."""
+    history_age_s: np.ndarray | None = None
+    """(3,) age of the history frames t-2D, t-D, t (and of ``human_track[1:]``), s: (2D, D, 0) once 2D
+    steps have passed; before that the indices clamp at the episode's first step, so the ages are smaller
+    (at step k: (min(k, 2D), min(k, D), 0) control periods). The teacher divides by these actual gaps.
+    None: evenly spaced (2D, D, 0)."""
 
 
 @dataclass(frozen=True)

@@ -6,11 +6,17 @@ frames, so the distilled filter has a chance to match it:
 - Static geometry: the nearest hit per bearing inside the camera's field of view
   becomes one small disc whose surface touches the hit point. Bearings with no hit
   (``inf`` range) give masked rows.
-- The human: only if seen (inside the field of view, not occluded) at one of the
-  history steps t-2D, t-D, t. With t - tau the most recent such step (tau in
-  {0, D, 2D}), the velocity estimate is the backward difference over one stride at
-  that step, v^ = (p(t-tau) - p(t-tau-D)) / D (stale by tau), and the position is
-  extrapolated at that velocity, p^ = p(t-tau) + tau v^.
+- The human: only if seen (inside the field of view, not occluded) in one of the
+  history frames t-2D, t-D, t, and estimated only from those frames (never from a
+  step the student does not see). Each frame j has an age a_j >= 0 (s before t);
+  normally (2D, D, 0), less at the start of an episode, where the history repeats
+  the first frame. With j2 the most recent sighting (tau = a_j2) and j1 the most
+  recent earlier sighting taken at a different time (a_j1 > a_j2), the velocity is
+  the difference over their actual time gap, v^ = (p_j2 - p_j1) / (a_j1 - a_j2),
+  and the position is extrapolated at that velocity, p^ = p_j2 + tau v^.
+  Fallback when the human was seen at one time only: v^ = 0, ``velocity_known``
+  False; the teacher then takes the velocity covariance isotropic at its largest
+  (sigma_par in every direction), since a standing and a walking human look alike.
 
 Frames: positions and velocities in the world frame W; ray bearings relative to
 the robot heading, counter-clockwise positive.
@@ -45,6 +51,9 @@ class HumanEstimate:
     """(...) bool: seen at t-2D, t-D or t."""
     tau_s: np.ndarray
     """(...) age of the most recent sighting, s (0 at t; 0 where not seen)."""
+    velocity_known: np.ndarray
+    """(...) bool: seen at two different times inside the history, so ``v_WH`` is a difference;
+    False (v^ = 0, the fallback) where seen at one time only or not at all."""
 
 
 def ray_discs(x: np.ndarray, bearings: np.ndarray, ranges: np.ndarray, disc_radius: float) -> RayDiscs:
@@ -76,13 +85,24 @@ def ray_discs(x: np.ndarray, bearings: np.ndarray, ranges: np.ndarray, disc_radi
     return RayDiscs(np.where(valid[..., None], p, 0.0), valid)
 
 
-def estimate_human(track: np.ndarray, visible: np.ndarray, stride_s: np.ndarray | float) -> HumanEstimate:
-    """p^, v^ from the human's track and per-frame visibility.
+def history_ages(stride_s: np.ndarray | float) -> np.ndarray:
+    """(..., 3) ages of evenly spaced history frames t-2D, t-D, t: (2D, D, 0), s."""
+    stride = np.asarray(stride_s, dtype=np.float64)
+    return stride[..., None] * np.array([2.0, 1.0, 0.0])
+
+
+def estimate_human(
+    track: np.ndarray, visible: np.ndarray, stride_s: np.ndarray | float, age_s: np.ndarray | None = None
+) -> HumanEstimate:
+    """p^, v^ from the human's track and per-frame visibility (see the module docstring).
 
     Args:
-        track: (..., 4, 2) true human position in W at t-3D, t-2D, t-D, t, m.
-        visible: (..., 3) bool, seen at t-2D, t-D, t.
+        track: (..., 4, 2) true human position in W at t-3D, t-2D, t-D, t, m. Only the last three
+            entries (the history frames) are used; the first is kept for the observation contract.
+        visible: (..., 3) bool, seen in frames t-2D, t-D, t.
         stride_s: (...) D, s (> 0).
+        age_s: (..., 3) age of each history frame, s (non-increasing, >= 0, last entry 0);
+            None: evenly spaced, ``history_ages(stride_s)``.
     """
     track = np.asarray(track, dtype=np.float64)
     visible = np.asarray(visible)
@@ -97,13 +117,26 @@ def estimate_human(track: np.ndarray, visible: np.ndarray, stride_s: np.ndarray 
         raise ValueError("human_track contains NaN or inf")
     if not np.all(stride > 0.0) or not np.all(np.isfinite(stride)):
         raise ValueError(f"stride_s must be finite and > 0, got {stride_s}")
+    if age_s is None:
+        age = np.broadcast_to(history_ages(stride), visible.shape)
+    else:
+        age = np.broadcast_to(np.asarray(age_s, dtype=np.float64), visible.shape)
+        if not (np.all(np.isfinite(age)) and np.all(age >= 0.0) and np.all(np.diff(age, axis=-1) <= 0.0)):
+            raise ValueError("history_age_s must be finite, >= 0 and non-increasing (oldest frame first)")
+    frames = track[..., 1:, :]
     seen = visible.any(axis=-1)
-    # Most recent seen history step j in {0: t-2D, 1: t-D, 2: t}; its track index is j + 1.
-    latest = 2 - np.argmax(visible[..., ::-1], axis=-1)
-    s = np.where(seen, latest + 1, 1)
-    at = np.take_along_axis(track, s[..., None, None].repeat(2, axis=-1), axis=-2)[..., 0, :]
-    before = np.take_along_axis(track, (s - 1)[..., None, None].repeat(2, axis=-1), axis=-2)[..., 0, :]
-    v = (at - before) / stride[..., None]
-    tau = np.where(seen, (3 - s) * stride, 0.0)
-    p = at + tau[..., None] * v
-    return HumanEstimate(np.where(seen[..., None], p, 0.0), np.where(seen[..., None], v, 0.0), seen, tau)
+    # j2: most recent sighting in {0: t-2D, 1: t-D, 2: t}.
+    j2 = 2 - np.argmax(visible[..., ::-1], axis=-1)
+    a2 = np.take_along_axis(age, j2[..., None], axis=-1)[..., 0]
+    # j1: most recent sighting strictly older than j2 (a different time stamp).
+    earlier = visible & (age > a2[..., None])
+    known = earlier.any(axis=-1)
+    j1 = 2 - np.argmax(earlier[..., ::-1], axis=-1)
+    a1 = np.take_along_axis(age, j1[..., None], axis=-1)[..., 0]
+    p2 = np.take_along_axis(frames, j2[..., None, None].repeat(2, axis=-1), axis=-2)[..., 0, :]
+    p1 = np.take_along_axis(frames, j1[..., None, None].repeat(2, axis=-1), axis=-2)[..., 0, :]
+    gap = np.where(known, a1 - a2, 1.0)
+    v = np.where(known[..., None], (p2 - p1) / gap[..., None], 0.0)
+    tau = np.where(seen, a2, 0.0)
+    p = p2 + tau[..., None] * v
+    return HumanEstimate(np.where(seen[..., None], p, 0.0), np.where(seen[..., None], v, 0.0), seen, tau, known & seen)

@@ -13,6 +13,9 @@ to the interval left by the box and the rows added before it (an empty interval 
 problem infeasible). Every step is closed-form, so the answer is exact up to
 rounding; the kernel is compiled with numba and loops over the batch.
 
+The box may differ per state (``u_min``/``u_max`` of shape (B, 2)): the teacher bounds the
+acceleration by what the next control period can realise at the state's speed.
+
 Padding: a row with b_i = -inf is always satisfied (use G_i = 0, b_i = -inf), so
 batches can mix obstacle counts. Infeasible problems get ``ok = False`` and
 ``u = NaN``, never u_nom.
@@ -122,7 +125,8 @@ def _solve_one(un0, un1, G, b, k, lo0, lo1, hi0, hi1):
 @numba.njit(cache=True)
 def _solve_batch(u_nom, G, b, index, u_min, u_max, out_u, out_ok):
     for p in range(u_nom.shape[0]):
-        a, w, ok = _solve_one(u_nom[p, 0], u_nom[p, 1], G, b, index[p], u_min[0], u_min[1], u_max[0], u_max[1])
+        k = index[p]
+        a, w, ok = _solve_one(u_nom[p, 0], u_nom[p, 1], G, b, k, u_min[k, 0], u_min[k, 1], u_max[k, 0], u_max[k, 1])
         out_u[p, 0] = a
         out_u[p, 1] = w
         out_ok[p] = ok
@@ -136,6 +140,20 @@ def _check_box(u_min: np.ndarray, u_max: np.ndarray) -> tuple[np.ndarray, np.nda
     if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(lo <= hi)):
         raise ValueError(f"need finite u_min <= u_max, got u_min={lo}, u_max={hi}")
     return lo, hi
+
+
+def _check_boxes(u_min: np.ndarray, u_max: np.ndarray, n_states: int) -> tuple[np.ndarray, np.ndarray]:
+    """(B, 2) per-state boxes from one (2,) box or (B, 2) boxes; ValueError when empty or non-finite."""
+    lo = np.asarray(u_min, dtype=np.float64)
+    hi = np.asarray(u_max, dtype=np.float64)
+    if lo.shape == (2,) and hi.shape == (2,):
+        lo, hi = _check_box(lo, hi)
+    elif lo.shape != (n_states, 2) or hi.shape != (n_states, 2):
+        raise ValueError(f"u_min and u_max must have shape (2,) or (B, 2) = ({n_states}, 2), got {lo.shape} and {hi.shape}")
+    elif not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(lo <= hi)):
+        bad = int(np.flatnonzero(~(np.isfinite(lo) & np.isfinite(hi) & (lo <= hi)).all(axis=1))[0])
+        raise ValueError(f"need finite u_min <= u_max for every state, state {bad} has u_min={lo[bad]}, u_max={hi[bad]}")
+    return (np.ascontiguousarray(np.broadcast_to(lo, (n_states, 2))), np.ascontiguousarray(np.broadcast_to(hi, (n_states, 2))))
 
 
 @numba.njit(cache=True)
@@ -177,10 +195,10 @@ def solve_cbf_qp_indexed(
         u_nom: (P, 2) commands to filter.
         G: (B, N, 2) row coefficients. b: (B, N) right-hand sides (-inf pads).
         index: (P,) integer state index of each problem, in [0, B).
-        u_min, u_max: (2,) box on (a, omega).
+        u_min, u_max: (2,) box on (a, omega) shared by all states, or (B, 2) one box per state.
     """
-    lo, hi = _check_box(u_min, u_max)
     G, b = _check_rows(G, b)
+    lo, hi = _check_boxes(u_min, u_max, G.shape[0])
     u_nom = np.ascontiguousarray(u_nom, dtype=np.float64)
     if u_nom.ndim != 2 or u_nom.shape[1] != 2:
         raise ValueError(f"u_nom must have shape (P, 2), got {u_nom.shape}")
@@ -203,7 +221,7 @@ def solve_cbf_qp(u_nom: np.ndarray, G: np.ndarray, b: np.ndarray, u_min: np.ndar
     Args:
         u_nom: (B, 2) nominal commands (a m/s^2, omega rad/s).
         G: (B, N, 2) row coefficients (Lg h). b: (B, N) right-hand sides (-Lf h - alpha h); -inf pads.
-        u_min, u_max: (2,) box on (a, omega).
+        u_min, u_max: (2,) box on (a, omega), or (B, 2) one box per problem.
     Returns:
         ``QPResult`` with ``u`` (B, 2) (NaN where infeasible) and ``ok`` (B,).
     """
@@ -266,20 +284,21 @@ def solve_cbf_qp_reference(
     """The same problems solved one at a time by a library solver (the oracle for tests and checks).
 
     Args:
-        as ``solve_cbf_qp``; solver: ``"clarabel"`` (interior point, tolerances 1e-12) or ``"osqp"``
-        (ADMM, eps_abs = eps_rel = 1e-8).
+        as ``solve_cbf_qp`` (one box or one per problem); solver: ``"clarabel"`` (interior point,
+        tolerances 1e-12) or ``"osqp"`` (ADMM, eps_abs = eps_rel = 1e-8).
     """
     import clarabel
     import osqp
     from scipy import sparse
 
-    lo, hi = _check_box(u_min, u_max)
     G, b = _check_rows(G, b)
+    los, his = _check_boxes(u_min, u_max, G.shape[0])
     u_nom = np.asarray(u_nom, dtype=np.float64)
     P = sparse.csc_matrix(2.0 * np.eye(2))
     out_u = np.full((G.shape[0], 2), np.nan)
     out_ok = np.zeros(G.shape[0], dtype=bool)
     for k in range(G.shape[0]):
+        lo, hi = los[k], his[k]
         live = b[k] > -np.inf
         A = sparse.csc_matrix(np.vstack([G[k, live], np.eye(2)]))
         lower = np.concatenate([b[k, live], lo])

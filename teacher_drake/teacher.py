@@ -6,7 +6,11 @@ human when seen,
 
     Lf h_i + Lg h_i u >= -alpha h_i   <=>   G_i u >= b_i,  G_i = Lg h_i,  b_i = -Lf h_i - alpha h_i,
 
-then any number of commands are filtered against them: one online (``Teacher.filter``,
+inside the state's action box: a_min <= a <= a_max and |omega| <= omega_max intersected with
+what one control period T can realise given that the speed is clipped to [0, v_max],
+-v/T <= a <= (v_max - v)/T (``TeacherConfig.action_box``). A label is therefore a command
+the plant executes as written; a state that needs more (reversing at rest) is infeasible.
+Then any number of commands are filtered against them: one online (``Teacher.filter``,
 with the braking fallback when infeasible) or millions offline (``Teacher.relabel``,
 infeasible samples flagged for the dataset to discard).
 
@@ -25,7 +29,7 @@ import numpy as np
 from teacher_drake.barriers import DPCBFParams, dpcbf_terms, human_terms
 from teacher_drake.limits import RobotLimits
 from teacher_drake.observation import Observation, PrivilegedObservation
-from teacher_drake.perception import estimate_human, ray_discs
+from teacher_drake.perception import estimate_human, history_ages, ray_discs
 from teacher_drake.qp import braking_fallback, solve_cbf_qp, solve_cbf_qp_indexed
 
 ACTIVE_TOL = 1e-9
@@ -56,16 +60,20 @@ class TeacherConfig:
     human_radius: float = 0.3
     """Human footprint radius where a batch carries none, m."""
     limits: RobotLimits = field(default_factory=RobotLimits)
-    """Robot radius and the QP's box: a_min <= a <= a_max, |omega| <= omega_max."""
+    """Robot radius, the QP's box a_min <= a <= a_max, |omega| <= omega_max, and v_max (the speed clip
+    that, with ``control_period_s``, narrows the box per state: ``action_box``)."""
     barrier: DPCBFParams = field(default_factory=DPCBFParams)
     """DP-CBF shape and regularisation."""
+    control_period_s: float = 0.1
+    """T: the command is held for one control period (the world's ``HistoryConfig.control_period_s``), s;
+    bounds the acceleration to what T can realise, -v/T <= a <= (v_max - v)/T (v_max: ``limits.v_max``)."""
 
     def __post_init__(self) -> None:
         if self.n_rays < 1:
             raise ValueError(f"TeacherConfig.n_rays must be >= 1, got {self.n_rays}")
         if not 0.0 < self.fov_rad < 2.0 * np.pi:
             raise ValueError(f"TeacherConfig.fov_rad must lie in (0, 2 pi), got {self.fov_rad}")
-        for name in ("ray_disc_radius", "alpha", "human_radius"):
+        for name in ("ray_disc_radius", "alpha", "human_radius", "control_period_s"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"TeacherConfig.{name} must be > 0, got {getattr(self, name)}")
         if not (self.beta >= 0.0 and 0.0 <= self.sigma_perp <= self.sigma_par):
@@ -80,6 +88,20 @@ class TeacherConfig:
     def u_max(self) -> np.ndarray:
         """(2,) upper box corner (a_max m/s^2, omega_max rad/s)."""
         return np.array([self.limits.a_max, self.limits.omega_max])
+
+    def action_box(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(B, 2) lower and upper corners of the box of realisable commands at speeds ``v`` (B,) m/s.
+
+        a in [max(a_min, -v/T), min(a_max, (v_max - v)/T)], omega in [-omega_max, omega_max]; the speed is
+        taken clipped to [0, v_max] as the plant clips it, so the box is never empty.
+        """
+        v = np.clip(np.asarray(v, dtype=np.float64), 0.0, self.limits.v_max)
+        T = self.control_period_s
+        lo = np.broadcast_to(self.u_min, v.shape + (2,)).copy()
+        hi = np.broadcast_to(self.u_max, v.shape + (2,)).copy()
+        lo[..., 0] = np.maximum(self.limits.a_min, -v / T)
+        hi[..., 0] = np.minimum(self.limits.a_max, (self.limits.v_max - v) / T)
+        return lo, hi
 
     def ray_bearings(self) -> np.ndarray:
         """(n_rays,) bearings relative to the heading, rad, evenly spaced over the field of view (CCW positive)."""
@@ -106,6 +128,8 @@ class PrivilegedBatch:
     """(B,) D, s."""
     human_radius: np.ndarray | None = None
     """(B,) human radius, m; None: ``TeacherConfig.human_radius``."""
+    history_age_s: np.ndarray | None = None
+    """(B, 3) age of the history frames t-2D, t-D, t, s; None: evenly spaced (2D, D, 0)."""
 
     @classmethod
     def from_observations(cls, observations: Sequence[PrivilegedObservation]) -> PrivilegedBatch:
@@ -119,6 +143,9 @@ class PrivilegedBatch:
                 raise ValueError(f"{name}: observations disagree in shape: {sorted({v.shape for v in values})}")
             return np.stack(values)
 
+        ages = np.stack([history_ages(o.stride_s) if o.history_age_s is None else np.asarray(o.history_age_s, np.float64) for o in observations])
+        if ages.shape != (len(observations), 3):
+            raise ValueError(f"history_age_s must have shape (3,) per observation, got {ages.shape[1:]}")
         return cls(
             x=stack("x"),
             ray_bearings=stack("ray_bearings"),
@@ -127,6 +154,7 @@ class PrivilegedBatch:
             human_visible=stack("human_visible", np.bool_),
             stride_s=stack("stride_s"),
             human_radius=stack("human_radius"),
+            history_age_s=ages,
         )
 
     def __len__(self) -> int:
@@ -147,6 +175,10 @@ class Constraints:
     """(B, M) bool: the row constrains the command."""
     sigma_h: np.ndarray
     """(B,) the human row's margin sigma_h, m/s (0 where unseen)."""
+    u_min: np.ndarray
+    """(B, 2) lower corner of each state's realisable action box (``TeacherConfig.action_box``)."""
+    u_max: np.ndarray
+    """(B, 2) upper corner of each state's realisable action box."""
 
     @property
     def min_h(self) -> np.ndarray:
@@ -227,7 +259,10 @@ class Teacher:
         if stride.shape not in ((), (n_batch,)):
             raise ValueError(f"stride_s must have shape ({n_batch},), got {stride.shape}")
         discs = ray_discs(x, bearings, batch.ray_ranges, cfg.ray_disc_radius)
-        human = estimate_human(batch.human_track, batch.human_visible, stride)
+        ages = None if batch.history_age_s is None else np.asarray(batch.history_age_s, dtype=np.float64)
+        if ages is not None and ages.shape != (n_batch, 3):
+            raise ValueError(f"history_age_s must have shape ({n_batch}, 3), got {ages.shape}")
+        human = estimate_human(batch.human_track, batch.human_visible, stride, ages)
 
         m = cfg.n_rays + 1
         G = np.zeros((n_batch, m, 2))
@@ -245,10 +280,13 @@ class Teacher:
         seen = np.flatnonzero(human.seen)
         if seen.size:
             r = cfg.limits.radius + np.broadcast_to(radius, (n_batch,))[seen]
-            terms = human_terms(x[seen], human.p_WH[seen], human.v_WH[seen], r, cfg.sigma_par, cfg.sigma_perp, cfg.beta, cfg.barrier)
+            # Fallback of a single sighting (v^ = 0): the covariance isotropic at its largest, sigma_par.
+            sigma_perp = np.where(human.velocity_known[seen], cfg.sigma_perp, cfg.sigma_par)
+            terms = human_terms(x[seen], human.p_WH[seen], human.v_WH[seen], r, cfg.sigma_par, sigma_perp, cfg.beta, cfg.barrier)
             self._fill(G, b, h, seen, np.full(seen.size, cfg.n_rays), terms.h, terms.lf_h, terms.lg_h)
             sigma[seen] = terms.sigma_h
-        return Constraints(G, b, h, valid, sigma)
+        u_lo, u_hi = cfg.action_box(x[:, 3])
+        return Constraints(G, b, h, valid, sigma, u_lo, u_hi)
 
     def _fill(self, G, b, h, rows, cols, h_val, lf, lg) -> None:
         G[rows, cols] = lg
@@ -276,7 +314,7 @@ class Teacher:
         else:
             lead = u.shape[:1]
             index = np.asarray(state_index)
-        res = solve_cbf_qp_indexed(u, constraints.G, constraints.b, index, self.config.u_min, self.config.u_max)
+        res = solve_cbf_qp_indexed(u, constraints.G, constraints.b, index, constraints.u_min, constraints.u_max)
         moved = np.abs(res.u - u).max(axis=1) > INTERVENE_TOL
         return RelabelResult(res.u.reshape(lead + (2,)), res.ok.reshape(lead), (moved | ~res.ok).reshape(lead))
 
@@ -285,7 +323,8 @@ class Teacher:
 
         Wrong shapes raise ``ValueError``. Non-finite values (a broken sensor, a NaN command) do not raise:
         the step returns full braking (a_min, 0) with ``feasible=False`` and the field named in ``reason``;
-        an infeasible QP returns ``braking_fallback`` (full braking, least-violating yaw rate).
+        an infeasible QP returns ``braking_fallback`` (full braking, least-violating yaw rate) over the
+        static box: braking at a_min stops the robot soonest, and the plant clips the speed at 0.
         """
         u_nom = np.asarray(u_nom, dtype=np.float64)
         if u_nom.shape != (2,):
@@ -297,7 +336,7 @@ class Teacher:
             return TeacherStep(brake, False, True, np.zeros(m, dtype=bool), -np.inf, np.full(m, np.nan), f"non-finite input: {bad}")
         rows = self.constraints(PrivilegedBatch.from_observations([obs]))
         G, b, h = rows.G[0], rows.b[0], rows.h[0]
-        res = solve_cbf_qp(u_nom[None], rows.G, rows.b, self.config.u_min, self.config.u_max)
+        res = solve_cbf_qp(u_nom[None], rows.G, rows.b, rows.u_min, rows.u_max)
         if res.ok[0]:
             u = res.u[0]
             active = rows.valid[0] & (G @ u - b <= ACTIVE_TOL * (1.0 + np.abs(b)))
@@ -320,6 +359,7 @@ def _non_finite_field(obs: PrivilegedObservation, u_nom: np.ndarray) -> str:
         "human_track": np.all(np.isfinite(np.asarray(obs.human_track, dtype=np.float64))),
         "human_radius": np.isfinite(obs.human_radius) and obs.human_radius > 0.0,
         "stride_s": np.isfinite(obs.stride_s) and obs.stride_s > 0.0,
+        "history_age_s": obs.history_age_s is None or bool(np.all(np.isfinite(np.asarray(obs.history_age_s, dtype=np.float64)))),
     }
     return next((name for name, ok in checks.items() if not ok), "")
 

@@ -267,6 +267,7 @@ class World:
         stride = self.config.history.stride_steps
         idx = [max(0, k - j * stride) for j in range(HISTORY_LENGTH - 1, -1, -1)]
         track_idx = [max(0, k - j * stride) for j in range(HISTORY_LENGTH, -1, -1)]
+        period = self.config.history.control_period_s
         c, s = np.cos(self.x[2]), np.sin(self.x[2])
         d = self.goal - self.x[:2]
         robot = RobotObservation(
@@ -282,5 +283,6 @@ class World:
             human_visible=np.array([self._visible[i] for i in idx], bool),
             human_radius=float(self.trial.human.body.radius_m),  # type: ignore[union-attr]
             stride_s=self.config.history.stride_s,
+            history_age_s=np.array([(k - i) * period for i in idx]),
         )
         return Observation(robot=robot, privileged=privileged)

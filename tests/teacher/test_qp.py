@@ -72,6 +72,36 @@ def test_random_batch_matches_clarabel():
     assert np.all(ours.u[ours.ok] >= LO) and np.all(ours.u[ours.ok] <= HI)
 
 
+def test_per_state_boxes_match_clarabel():
+    # Each problem has its own box (the teacher's realisable acceleration range at the state's speed).
+    rng = np.random.default_rng(17)
+    u_nom, G, b = verification.random_qp_rows(rng, 200, 8)
+    v = rng.uniform(0.0, 1.0, 200)
+    lo = np.stack([np.maximum(LO[0], -v / 0.1), np.full(200, LO[1])], axis=1)
+    hi = np.stack([np.minimum(HI[0], (1.0 - v) / 0.1), np.full(200, HI[1])], axis=1)
+    ours = solve_cbf_qp(u_nom, G, b, lo, hi)
+    ref = solve_cbf_qp_reference(u_nom, G, b, lo, hi)
+    assert np.array_equal(ours.ok, ref.ok) and 0 < ours.ok.sum() < 200
+    assert np.max(np.abs(ours.u[ours.ok] - ref.u[ours.ok])) < 1e-7
+    assert np.all(ours.u[ours.ok] >= lo[ours.ok] - 1e-12) and np.all(ours.u[ours.ok] <= hi[ours.ok] + 1e-12)
+    # Indexed: problem p uses the box of its state.
+    index = rng.integers(0, 200, 300)
+    cand = rng.uniform(-3, 3, (300, 2))
+    ind = solve_cbf_qp_indexed(cand, G, b, index, lo, hi)
+    gat = solve_cbf_qp(cand, G[index], b[index], lo[index], hi[index])
+    assert np.array_equal(ind.ok, gat.ok) and np.array_equal(ind.u[ind.ok], gat.u[gat.ok])
+    # One box per state broadcast equals the shared box.
+    same = solve_cbf_qp(u_nom, G, b, np.tile(LO, (200, 1)), np.tile(HI, (200, 1)))
+    shared = solve_cbf_qp(u_nom, G, b, LO, HI)
+    assert np.array_equal(same.ok, shared.ok) and np.array_equal(same.u[same.ok], shared.u[shared.ok])
+    with pytest.raises(ValueError, match=r"\(B, 2\)"):
+        solve_cbf_qp(u_nom, G, b, lo[:5], hi[:5])
+    bad = lo.copy()
+    bad[3, 0] = hi[3, 0] + 1.0
+    with pytest.raises(ValueError, match="state 3"):
+        solve_cbf_qp(u_nom, G, b, bad, hi)
+
+
 def test_osqp_reference_agrees():
     u_nom, G, b = verification.random_qp_rows(np.random.default_rng(8), 40, 6)
     ours = solve_cbf_qp(u_nom, G, b, LO, HI)
@@ -134,3 +164,24 @@ def test_fallback_brakes_and_steers_least_violating():
     # 0.5 - omega and 0.5 + omega; the least worst violation is at omega = 0.
     u = braking_fallback(np.array([[-1.0, 1.0], [-1.0, -1.0], [0.0, 0.0]]), np.array([2.5, 2.5, -np.inf]), LO, HI, 1.0)
     np.testing.assert_allclose(u, [-2.0, 0.0], atol=1e-15)
+
+
+def test_fallback_asymmetric_rows_meet_where_their_violations_cross():
+    # -a + 2 omega >= 3 and -a - omega >= 2.5 (infeasible: omega >= 0.5 and omega <= -0.5 at best a = -2).
+    # At a = -2 the violations are 1 - 2 omega and 0.5 + omega; the worst of them is least where they are
+    # equal: omega = 1/6, worst violation 2/3 (straight ahead, omega = 0, leaves 1; the nominal 1.0 leaves 1.5).
+    G, b = np.array([[-1.0, 2.0], [-1.0, -1.0]]), np.array([3.0, 2.5])
+    assert not solve_cbf_qp(np.array([[0.0, 1.0]]), G[None], b[None], LO, HI).ok[0]
+    u = braking_fallback(G, b, LO, HI, omega_nom=1.0)
+    np.testing.assert_allclose(u, [-2.0, 1.0 / 6.0], atol=1e-12)
+    worst = np.max(b - G @ u)
+    assert worst == pytest.approx(2.0 / 3.0)
+
+
+def test_fallback_takes_the_minimiser_nearest_the_nominal_yaw_rate():
+    # a >= 1.5 is violated by 3.5 whatever omega; 2 omega >= 5 is violated by 5 - 2 omega, below 3.5 from
+    # omega = 0.75 on. Every omega in [0.75, 1.5] is a minimiser: the one nearest omega_nom is kept.
+    G, b = np.array([[1.0, 0.0], [0.0, 2.0]]), np.array([1.5, 5.0])
+    np.testing.assert_allclose(braking_fallback(G, b, LO, HI, omega_nom=-1.0), [-2.0, 0.75], atol=1e-12)
+    np.testing.assert_allclose(braking_fallback(G, b, LO, HI, omega_nom=1.2), [-2.0, 1.2], atol=1e-12)
+    np.testing.assert_allclose(braking_fallback(G, b, LO, HI, omega_nom=9.0), [-2.0, 1.5], atol=1e-12)

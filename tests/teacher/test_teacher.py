@@ -7,12 +7,16 @@ import sys
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from teacher_drake.barriers import dpcbf_terms, human_terms
 from teacher_drake.config import ConfigError, from_dict
 from teacher_drake.observation import Observation, PrivilegedObservation, RobotObservation
 from teacher_drake.perception import ray_discs
 from teacher_drake.policy import SafetyFilter
+from teacher_drake.qp import solve_cbf_qp
+from teacher_drake.robot import integrate
 from teacher_drake.teacher import PrivilegedBatch, Teacher, TeacherConfig, TeacherFilter
 
 CFG = TeacherConfig()
@@ -55,7 +59,7 @@ def test_filtered_command_satisfies_every_row():
 
 
 def test_rows_are_the_barrier_terms():
-    o = obs(x=(0.5, -0.2, 0.3, 0.6), hit=(3, 1.7), track=[[3.0, 0.0], [2.8, 0.0], [2.6, 0.1], [2.4, 0.1]], visible=(False, True, False))
+    o = obs(x=(0.5, -0.2, 0.3, 0.6), hit=(3, 1.7), track=[[3.0, 0.0], [2.8, 0.0], [2.6, 0.1], [2.4, 0.1]], visible=(True, True, False))
     rows = TEACHER.constraints(PrivilegedBatch.from_observations([o]))
     disc = ray_discs(o.x, o.ray_bearings, o.ray_ranges, CFG.ray_disc_radius).p_WO[3]
     t = dpcbf_terms(o.x, disc, np.zeros(2), CFG.limits.radius + CFG.ray_disc_radius, CFG.barrier)
@@ -162,12 +166,14 @@ def test_batch_shapes_checked_by_name():
 def test_robot_at_rest_inside_safety_radius_may_not_creep_closer():
     # Wall hit straight ahead at 0.26 m: the disc behind it is inside R_s = 1.05 (0.25 + 0.05) m.
     # A robot at rest there has h < 0; the teacher must forbid accelerating towards the wall
-    # (the forward joystick's a = +1) while leaving turning away free.
+    # (the forward joystick's a = +1) while leaving turning away free. Backing off (a < 0) is what the
+    # barrier asks, but a robot at rest cannot reverse: the state is infeasible and the filter brakes,
+    # which the plant realises as staying at rest.
     o = obs(x=(0.0, 0.0, 0.0, 0.0), hit=(AHEAD, 0.26))
     step = TEACHER.filter(o, np.array([1.0, 0.0]))
     assert step.min_h < 0.0
-    assert step.feasible and step.intervened
-    assert step.u_safe[0] < 0.0
+    assert not step.feasible and step.intervened and step.reason == "infeasible"
+    assert step.u_safe[0] == CFG.limits.a_min
     turning = TEACHER.filter(o, np.array([-1.0, 1.2]))
     assert turning.u_safe[1] == pytest.approx(1.2, abs=1e-9)
     # Outside R_s at rest, gentle acceleration stays allowed (h = mu > 0, a <= alpha mu / cos(bearing)).
@@ -183,3 +189,70 @@ def test_default_config_matches_the_default_world():
     world = WorldConfig()
     assert CFG.fov_rad == pytest.approx(np.deg2rad(CameraConfig().fov_x_deg), abs=1e-12)
     assert CFG.n_rays == world.n_rays and CFG.limits == world.limits
+
+
+# -- labels the robot can execute (issue 10) --------------------------------------------------------
+
+
+def test_single_sighting_uses_zero_velocity_and_isotropic_covariance():
+    # Seen only at t-D: no velocity from inside the history, so v^ = 0 at p(t-D) and Sigma = sigma_par^2 I.
+    track = [[3.0, 0.0], [2.8, 0.0], [2.6, 0.1], [2.4, 0.1]]
+    o = obs(x=(0.5, -0.2, 0.3, 0.6), track=track, visible=(False, True, False))
+    rows = TEACHER.constraints(PrivilegedBatch.from_observations([o]))
+    r = CFG.limits.radius + 0.3
+    hu = human_terms(o.x, np.array([2.6, 0.1]), np.zeros(2), r, CFG.sigma_par, CFG.sigma_par, CFG.beta)
+    assert rows.h[0, -1] == pytest.approx(hu.h, rel=1e-12) and rows.sigma_h[0] == pytest.approx(hu.sigma_h, rel=1e-12)
+    # The anisotropic covariance would give a different (smaller) margin: the fallback is the largest one.
+    aniso = human_terms(o.x, np.array([2.6, 0.1]), np.zeros(2), r, CFG.sigma_par, CFG.sigma_perp, CFG.beta)
+    assert hu.sigma_h >= aniso.sigma_h - 1e-12
+
+
+def test_human_uses_actual_time_gaps_at_episode_start():
+    # One control period after reset with D = 3 steps: the frames are (step 0, step 0, step 1), ages (0.1, 0.1, 0).
+    track = [[2.0, 0.0], [2.0, 0.0], [2.0, 0.0], [1.9, 0.0]]
+    o = obs(x=(0.0, 0.0, 0.0, 0.5), track=track, visible=(True, True, True))
+    early = PrivilegedObservation(**{**o.__dict__, "history_age_s": np.array([0.1, 0.1, 0.0])})
+    rows = TEACHER.constraints(PrivilegedBatch.from_observations([early]))
+    hu = human_terms(early.x, np.array([1.9, 0.0]), np.array([-1.0, 0.0]), CFG.limits.radius + 0.3, CFG.sigma_par, CFG.sigma_perp, CFG.beta)
+    assert rows.h[0, -1] == pytest.approx(hu.h, rel=1e-12)
+
+
+def test_acceleration_bounded_by_what_one_period_realises():
+    # At rest with a human approaching head-on, the static box allows a reversing command (a < 0) that
+    # the plant ignores; the realisable box [max(a_min, -v/T), min(a_max, (v_max - v)/T)] flags the state.
+    track = [[2.6, 0.0], [2.4, 0.0], [2.2, 0.0], [2.0, 0.0]]
+    o = obs(x=(0.0, 0.0, 0.0, 0.0), track=track, visible=(True, True, True))
+    rows = TEACHER.constraints(PrivilegedBatch.from_observations([o]))
+    static = solve_cbf_qp(np.zeros((1, 2)), rows.G, rows.b, CFG.u_min, CFG.u_max)
+    assert static.ok[0] and static.u[0, 0] < 0.0
+    assert not TEACHER.relabel(rows, np.zeros((1, 1, 2))).feasible[0, 0]
+    assert not TEACHER.filter(o, np.zeros(2)).feasible
+    np.testing.assert_array_equal(rows.u_min[0], [0.0, -CFG.limits.omega_max])
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(0.0, 1.0), st.floats(-3.0, 2.0), st.floats(-2.0, 2.0), st.floats(0.3, 4.0), st.integers(0, 31))
+def test_every_feasible_label_is_executed_as_written(v, a, omega, hit, ray):
+    # Property: the plant (exact integration, speed clipped to [0, v_max]) realises a feasible label's
+    # acceleration over one control period, so v(T) = v + a T without clipping.
+    o = obs(x=(0.0, 0.0, 0.0, v), hit=(ray, hit))
+    res = TEACHER.relabel(TEACHER.constraints(PrivilegedBatch.from_observations([o])), np.array([[[a, omega]]]))
+    if res.feasible[0, 0]:
+        u = res.u_safe[0, 0]
+        x = integrate(np.array([0.0, 0.0, 0.0, v]), u, CFG.control_period_s, CFG.limits.v_max)
+        assert x[3] == pytest.approx(v + u[0] * CFG.control_period_s, abs=1e-9)
+        assert CFG.limits.a_min <= u[0] <= CFG.limits.a_max and abs(u[1]) <= CFG.limits.omega_max + 1e-12
+
+
+def test_action_box_matches_world():
+    from teacher_drake.filters import teacher_config_for
+    from teacher_drake.observation import HistoryConfig
+    from teacher_drake.world import World, WorldConfig
+
+    world = World("lobby", WorldConfig(history=HistoryConfig(control_period_s=0.2), render=False))
+    cfg = teacher_config_for(world)
+    assert cfg.control_period_s == 0.2 and cfg.limits.v_max == world.config.limits.v_max
+    lo, hi = cfg.action_box(np.array([0.0, 0.1, 0.95, 1.0, 1.2]))
+    np.testing.assert_allclose(lo[:, 0], [0.0, -0.5, -2.0, -2.0, -2.0])
+    np.testing.assert_allclose(hi[:, 0], [1.0, 1.0, 0.25, 0.0, 0.0])
+    assert np.all(lo[:, 1] == -cfg.limits.omega_max) and np.all(hi[:, 1] == cfg.limits.omega_max)

@@ -113,6 +113,26 @@ def test_observation_contract_and_history(world):
     assert np.allclose(last.robot.goal_R, [np.cos(psi) * d[0] + np.sin(psi) * d[1], -np.sin(psi) * d[0] + np.cos(psi) * d[1]])
     assert last.robot.speed == pytest.approx(p.x[3])
     assert frames[-1].std() > 5.0  # the wall and the human are in view, not a blank image
+    assert np.allclose(p.history_age_s, [2 * D * 0.1, D * 0.1, 0.0])
+
+
+def test_history_ages_at_episode_start_match_the_frames(world):
+    # Before 2D steps the history indices clamp at step 0: the frames, the track and the ages agree.
+    human = HumanBehavior(kind="crossing", waypoints=((3.0, -2.0), (3.0, 2.0)), start_delay_s=0.0, speed_mps=1.2)
+    obs = world.reset(_trial(human, start=(0.0, 0.0, 0.2), goal=(-4.0, 2.0)))
+    D, T = world.config.history.stride_steps, world.config.history.control_period_s
+    assert np.allclose(obs.privileged.history_age_s, 0.0)
+    positions = [obs.privileged.human_track[-1].copy()]
+    frames = [obs.robot.frames[-1]]
+    for k in range(1, 2 * D + 2):
+        o = world.step(np.array([0.2, 0.0])).observation
+        positions.append(o.privileged.human_track[-1].copy())
+        frames.append(o.robot.frames[-1])
+        steps = [max(0, k - 2 * D), max(0, k - D), k]
+        np.testing.assert_allclose(o.privileged.history_age_s, [(k - i) * T for i in steps], atol=1e-12)
+        for j, i in enumerate(steps):
+            assert np.array_equal(o.robot.frames[j], frames[i])
+            np.testing.assert_allclose(o.privileged.human_track[j + 1], positions[i])
 
 
 def test_human_behind_the_wall_is_not_visible(world):
