@@ -6,12 +6,15 @@ privileged filter raises the averages from SR 48.9 % to 76.8 % and CFR 53.0 % to
 Here the expected pattern is: unfiltered policies reach goals often and hit the human
 often; with the teacher, CFR and the margin m rise for every policy.
 
-Policies: expert, forward, il, rl (the trained files runs/nominal/{il,rl}-<scene>.pt;
-missing ones are trained first: IL at its default budget, RL for --rl-steps agent steps),
-and vint:MODEL with --vint.
+Policies: expert, forward, il, rl and vint:MODEL with --vint. il and rl resolve as
+``dcbf eval`` resolves them (``nominal.registry``): runs/nominal/{il,rl}-<scene>.pt when
+trained there, else the policy shipped with the package for a built-in scene, so a
+fresh clone runs without training. With --train, a policy that resolves to nothing
+(a scene of your own) is trained first: IL at its default budget, RL for --rl-steps
+agent steps; without it, it is skipped. The JSON names each pair's policy file and hash.
 
   python benchmarks/nominal.py            # 20 trials per scene and filter, seed 0
-  python benchmarks/nominal.py --quick    # 6 trials, no training (IL/RL only if already trained)
+  python benchmarks/nominal.py --quick    # 6 trials
 
 Prints the results as JSON (metrics per scene, policy and filter), the markdown table on
 stderr, then a one-line summary.
@@ -31,6 +34,7 @@ import numpy as np
 from teacher_drake.evaluation import evaluate, markdown_table, write_json
 from teacher_drake.nominal.files import default_path
 from teacher_drake.nominal.il import ILConfig, train_il
+from teacher_drake.nominal.registry import policy_file
 from teacher_drake.nominal.rl import RLConfig, train_rl
 from teacher_drake.scene import builtin_scenes
 
@@ -38,14 +42,16 @@ _log = logging.getLogger("benchmarks.nominal")
 
 
 def trained_nominals(scene: str, *, train: bool, rl_steps: int, quiet: bool) -> list[str]:
-    """'il' and 'rl' for the scene, training the missing files when ``train``; skipped (logged) otherwise."""
+    """'il' and 'rl' for the scene: the file each resolves to (runs/ or shipped), else trained into runs/ when ``train``, else skipped (logged)."""
     names = []
     for kind in ("il", "rl"):
-        path = default_path(kind, scene)
-        if not path.is_file():
+        try:
+            _log.info("%s: %s is %s", scene, kind, policy_file(kind, scene))
+        except ValueError as err:
             if not train:
-                _log.warning("%s: no %s, skipping %s (run without --quick to train it)", scene, path, kind)
+                _log.warning("%s: skipping %s (--train trains it): %s", scene, kind, err)
                 continue
+            path = default_path(kind, scene)
             start = time.perf_counter()
             if kind == "il":
                 train_il(scene, path, ILConfig(), quiet=quiet)
@@ -78,7 +84,8 @@ def summary(results) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="6 trials per scene, no training")
+    parser.add_argument("--quick", action="store_true", help="6 trials per scene")
+    parser.add_argument("--train", action="store_true", help="train il/rl where neither runs/nominal/ nor the package has one (default: skip them)")
     parser.add_argument("--scenes", default=",".join(builtin_scenes()), help="comma-separated scenes (default: every built-in)")
     parser.add_argument("--trials", type=int, default=None, help="trials per scene and filter (default 20, quick 6)")
     parser.add_argument("--seed", type=int, default=0, help="trial seed (default 0)")
@@ -92,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     start = time.perf_counter()
     results = []
     for scene in [s for s in args.scenes.split(",") if s]:
-        nominals = ["expert", "forward", *trained_nominals(scene, train=not args.quick, rl_steps=args.rl_steps, quiet=True)]
+        nominals = ["expert", "forward", *trained_nominals(scene, train=args.train, rl_steps=args.rl_steps, quiet=True)]
         if args.vint:
             nominals.append(f"vint:{args.vint}")
         results += evaluate(scene, nominals, ["none", "teacher"], trials=trials, seed=args.seed, num_workers=args.workers, quiet=True)

@@ -5,11 +5,29 @@ A file is ``torch.save`` of a plain dict (loadable with ``weights_only=True``):
 trained in), ``config`` (the training config as a plain dict, so a run can be
 repeated), ``image_shape`` ((H, W) of the camera frames it expects, px) and
 ``weights`` (a torch ``state_dict``), and ``training`` (a plain dict of what
-the run measured, e.g. RL's validation history and the step it kept; may be empty).
+the run measured, e.g. RL's validation history and the step it kept, ``wall_s`` when
+``dcbf train-nominal`` trained it, ``package_version``; may be empty). An RL file's
+``weights`` hold the SAC actor and its features extractor (``rl.actor_weights``);
+older RL files with the whole SB3 policy (critics too) load as well.
+
+Shipped policies: ``PRETRAINED_DIR`` (``teacher_drake/nominal/pretrained/``) holds one
+file per (kind, built-in scene), ``{kind}-{scene}.pt``, and ``manifest.json``:
+
+    {"format": MANIFEST_FORMAT,
+     "files": {"il-lobby.pt": {"kind", "scene", "format", "sha256", "bytes",
+                               "training": {"budget", "budget_unit", "seed", "validation",
+                                            "kept_step", "wall_s", "package_version", "command"}}}}
+
+``shipped_file`` hands out a shipped file only when its bytes hash to the manifest's
+sha256 and the manifest's format is the one this package reads; ``ship_policy_file``
+(``dcbf train-nominal ... --ship``) writes a file and its manifest entry.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +38,11 @@ _FORMAT_1 = "dcbf-nominal-1"
 KINDS = ("il", "rl")
 DEFAULT_DIR = Path("runs/nominal")
 """Where ``dcbf train-nominal`` writes by default and where a bare kind name is looked up (relative to the working directory)."""
+PRETRAINED_DIR = Path(__file__).parent / "pretrained"
+"""The policies shipped with the package, with their ``MANIFEST``."""
+MANIFEST = "manifest.json"
+MANIFEST_FORMAT = "dcbf-pretrained-1"
+BUDGET_UNITS = {"il": "expert episodes (each DAgger round half as many)", "rl": "agent steps at 5 Hz"}
 
 
 def default_path(kind: str, scene: str) -> Path:
@@ -40,9 +63,29 @@ def save_policy_file(
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     record = {"format": FORMAT, "kind": kind, "scene": scene, "config": config, "image_shape": list(image_shape), "weights": weights}
-    record["training"] = dict(training or {})
+    record["training"] = {"package_version": package_version(), **(training or {})}
     torch.save(record, path)
     return path
+
+
+def package_version() -> str:
+    """The installed ``dcbf`` distribution's version ('unknown' when it is not installed, e.g. run from a source tree)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("dcbf")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def update_training(path: str | Path, **values: Any) -> Path:
+    """Add plain ``values`` to the ``training`` entry of the policy file at ``path`` (rewritten in place)."""
+    import torch
+
+    record = read_policy_file(path)
+    record["training"] = {**record["training"], **values}
+    torch.save(record, path)
+    return Path(path)
 
 
 def read_policy_file(path: str | Path) -> dict[str, Any]:
@@ -63,3 +106,124 @@ def read_policy_file(path: str | Path) -> dict[str, Any]:
             raise ValueError(f"{path}: an RL policy of format {_FORMAT_1}, whose actions were accelerations; retrain it: dcbf train-nominal rl --scene S")
         record = {**record, "format": FORMAT, "training": {}}
     return record
+
+
+def file_sha256(path: str | Path) -> str:
+    """Hex SHA-256 of the file's bytes."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def _directory(directory: str | Path | None) -> Path:
+    return Path(directory) if directory is not None else PRETRAINED_DIR
+
+
+def read_manifest(directory: str | Path | None = None) -> dict[str, Any]:
+    """The manifest of the shipped policies in ``directory`` (default ``PRETRAINED_DIR``).
+
+    No manifest there: no shipped policies (an empty ``files``). ValueError for a manifest that is
+    not JSON or not of ``MANIFEST_FORMAT``.
+    """
+    path = _directory(directory) / MANIFEST
+    if not path.is_file():
+        return {"format": MANIFEST_FORMAT, "files": {}}
+    try:
+        manifest = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ValueError(f"{path}: not a JSON manifest ({err}); reinstall the package") from None
+    if not isinstance(manifest, dict) or manifest.get("format") != MANIFEST_FORMAT or not isinstance(manifest.get("files"), dict):
+        raise ValueError(f"{path}: not a {MANIFEST_FORMAT} manifest; reinstall the package")
+    return manifest
+
+
+def shipped_name(kind: str, scene: str) -> str:
+    """``{kind}-{scene}.pt``: a shipped file's name in ``PRETRAINED_DIR`` and in the manifest."""
+    return default_path(kind, scene).name
+
+
+def shipped_file(kind: str, scene: str, directory: str | Path | None = None) -> Path | None:
+    """The shipped policy of ``kind`` for the built-in ``scene``, checked against the manifest; None when none is shipped.
+
+    ValueError (naming the file and the remedy) when the manifest lists the file but it is missing,
+    its SHA-256 differs from the manifest's, or the manifest's format is not the one this package reads.
+    """
+    folder = _directory(directory)
+    name = shipped_name(kind, scene)
+    entry = read_manifest(folder)["files"].get(name)
+    if entry is None:
+        return None
+    path = folder / name
+    remedy = f"reinstall the package, or reship it: dcbf train-nominal {kind} --scene {scene} --ship-only"
+    if not path.is_file():
+        raise ValueError(f"{path}: listed in {folder / MANIFEST} but missing; {remedy}")
+    if entry.get("format") != FORMAT:
+        raise ValueError(f"{path}: the manifest records format {entry.get('format')!r}, this package reads {FORMAT!r}; {remedy}")
+    digest = file_sha256(path)
+    if digest != entry.get("sha256"):
+        raise ValueError(f"{path}: SHA-256 {digest[:12]}... does not match the manifest's {str(entry.get('sha256'))[:12]}... (modified or corrupted); {remedy}")
+    return path
+
+
+def training_record(record: dict[str, Any], *, wall_s: float | None = None) -> dict[str, Any]:
+    """The manifest's ``training`` entry of a policy record: budget, seed, validation history, kept step, wall time, version.
+
+    ``wall_s`` (s) is used when the file has none (it was not trained by ``dcbf train-nominal``);
+    ValueError when neither has it. IL keeps its last network, so its validation history is empty.
+    """
+    training, config = record["training"], record["config"]
+    wall = training.get("wall_s", wall_s)
+    if wall is None:
+        raise ValueError("the policy file records no training wall time (it was not trained by `dcbf train-nominal`); give it with --wall-s")
+    return {
+        "budget": config["expert_episodes"] if record["kind"] == "il" else config["timesteps"],
+        "budget_unit": BUDGET_UNITS[record["kind"]],
+        "seed": config["seed"],
+        "validation": list(training.get("validation", [])),
+        "kept_step": training.get("step"),
+        "wall_s": float(wall),
+        "package_version": training.get("package_version", package_version()),
+    }
+
+
+def ship_policy_file(source: str | Path, directory: str | Path | None = None, *, wall_s: float | None = None, command: str | None = None) -> Path:
+    """Copy the policy file ``source`` into ``directory`` (default ``PRETRAINED_DIR``) and record it in the manifest.
+
+    An RL file is written with its actor and features extractor only (``rl.actor_weights``). The
+    entry holds the written file's SHA-256, size, format and ``training_record`` (``wall_s`` as
+    there; ``command``: the command line that reproduces the run, when known). Returns the written path.
+    ValueError for an unreadable source or one whose scene is not a built-in scene.
+    """
+    import torch
+
+    from teacher_drake.scene import builtin_scenes
+
+    record = read_policy_file(source)
+    scene = record["scene"]
+    if scene not in builtin_scenes():
+        raise ValueError(f"{source}: trained for scene {scene!r}; only policies of the built-in scenes ({', '.join(builtin_scenes())}) are shipped")
+    entry_training = {**training_record(record, wall_s=wall_s), "command": command}
+    weights = record["weights"]
+    if record["kind"] == "rl":
+        from teacher_drake.nominal.rl import actor_weights
+
+        weights = actor_weights(weights)
+    folder = _directory(directory)
+    folder.mkdir(parents=True, exist_ok=True)
+    manifest = read_manifest(folder)
+    name = shipped_name(record["kind"], scene)
+    path = folder / name
+    as_written = len(weights) == len(record["weights"]) and torch.load(source, map_location="cpu", weights_only=True)["format"] == FORMAT
+    if not as_written:  # critics to drop, or a format-1 file to upgrade
+        torch.save({**record, "weights": weights}, path)
+    elif Path(source).resolve() != path.resolve():
+        shutil.copyfile(source, path)  # the very bytes trained, so the hash also names that run's file
+    manifest["files"][name] = {
+        "kind": record["kind"],
+        "scene": scene,
+        "format": record["format"],
+        "sha256": file_sha256(path),
+        "bytes": path.stat().st_size,
+        "training": entry_training,
+    }
+    manifest["files"] = dict(sorted(manifest["files"].items()))
+    (folder / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
+    return path

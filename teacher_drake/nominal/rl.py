@@ -39,7 +39,8 @@
   training, demonstration and evaluation trials); the policy with the best
   (success rate, mean return) is what ``train_rl`` writes, as SB3's
   ``EvalCallback`` keeps its best model. The file's ``training`` entry holds the
-  validation history and the step kept.
+  validation history and the step kept. Files hold the actor and its features
+  extractor only (``actor_weights``), not the critics: all a deterministic policy needs.
 - episodes: the k-th episode after ``reset(seed=s)`` is
   ``scenarios.sample_trial(scene, trial_seed + s, k)``, so a seed fixes every
   episode, and ``trial_seed`` keeps training trials apart from evaluation seeds.
@@ -275,6 +276,19 @@ def _policy_kwargs(config: RLConfig) -> dict[str, Any]:
     }
 
 
+ACTOR_PREFIX = "actor."
+"""Keys of the SAC actor (its features extractor included) in the SB3 policy's ``state_dict``."""
+
+
+def actor_weights(state_dict: dict) -> dict:
+    """The part of an SB3 SAC policy's ``state_dict`` the deterministic policy needs: the actor and its features extractor.
+
+    The critics and target critics (about three quarters of the tensors) only serve training;
+    a policy file holds this part alone. Older files with the whole policy load too.
+    """
+    return {key: value for key, value in state_dict.items() if key.startswith(ACTOR_PREFIX)}
+
+
 class RLPolicy:
     """A trained SAC actor behind the nominal-policy interface (deterministic mean action).
 
@@ -318,7 +332,11 @@ class RLPolicy:
         image_shape = tuple(record["image_shape"])
         obs_space, action_space = _spaces(image_shape)
         policy = MultiInputPolicy(obs_space, action_space, lambda _: config.learning_rate, **_policy_kwargs(config))
-        policy.load_state_dict(record["weights"])
+        actor = {key.removeprefix(ACTOR_PREFIX): value for key, value in actor_weights(record["weights"]).items()}
+        try:
+            policy.actor.load_state_dict(actor)
+        except RuntimeError as err:  # missing, extra or misshapen tensors
+            raise ValueError(f"{source}: its weights do not fit the SAC actor of its config ({str(err).splitlines()[0]})") from None
         return cls(policy, image_shape, hold_steps, hold_s, world_config.limits)
 
     def reset(self, trial) -> None:
@@ -457,7 +475,9 @@ def train_rl(
     best: dict[str, Any] = {}
 
     def save(path: Path, weights: dict, training: dict[str, Any]) -> Path:
-        return save_policy_file(path, kind="rl", scene=str(scene), config=to_dict(config), image_shape=env.image_shape, weights=weights, training=training)
+        return save_policy_file(
+            path, kind="rl", scene=str(scene), config=to_dict(config), image_shape=env.image_shape, weights=actor_weights(weights), training=training
+        )
 
     def periodic(steps: int) -> None:
         if checkpoint_every and steps % checkpoint_every == 0:
@@ -467,7 +487,7 @@ def train_rl(
             score = {"step": steps, **validate(model, validation_env, config.validation_episodes)}
             history.append(score)
             if not best or (score["SR"], score["return"]) > (best["SR"], best["return"]):
-                best.update(score, weights=copy.deepcopy(model.policy.state_dict()))
+                best.update(score, weights=copy.deepcopy(actor_weights(model.policy.state_dict())))
             _log.info("SAC: validation after %d steps: SR %.2f, return %.2f (best: step %d)", steps, score["SR"], score["return"], best["step"])
 
     every = math.gcd(checkpoint_every, config.validate_every)

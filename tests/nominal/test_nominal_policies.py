@@ -41,11 +41,9 @@ def test_nominal_expert_reaches_goals_in_the_builtin_scene_without_static_collis
 
 
 def test_nominal_registry_rejects_unknown_names_and_foreign_files(tmp_path, monkeypatch, lobby_world):
-    monkeypatch.chdir(tmp_path)  # no runs/nominal/il-lobby.pt here
+    monkeypatch.chdir(tmp_path)  # no runs/nominal/il-lobby.pt here (the shipped one serves 'il': tests/nominal/test_pretrained.py)
     with pytest.raises(ValueError, match="unknown nominal policy 'walk'"):
         load_nominal("walk", lobby_world)
-    with pytest.raises(ValueError, match="dcbf train-nominal il --scene lobby"):
-        load_nominal("il", lobby_world)
     junk = tmp_path / "junk.pt"
     junk.write_bytes(b"junk")
     with pytest.raises(ValueError, match="not a trained nominal policy file"):
