@@ -1,0 +1,113 @@
+"""Student training throughput on CPU, and the held-out metrics of every shipped student beside its baselines.
+
+Throughput: training steps (forward, backward, Adam) of the default student at the default camera
+size (40x80), batches of 64 states with K = 8 candidates each, on T torch threads:
+
+- ``shared``: each state's three frames encoded once, the MLP applied to its K candidates (what
+  ``dcbf train`` does);
+- baseline ``per-sample``: the frames encoded once per sample (K times per state), what a plain
+  (frames, u, label) sample loader would do.
+
+Held-out table: for each ``student_edge/pretrained/{scene}.pt`` whose dataset folder exists
+(``--data DIR/{scene}``), the student, the pass-through filter (the baseline any filter must beat)
+and the teacher relabelling the same held-out states (its own labels: the reference).
+
+    python benchmarks/train.py                       # 2 threads, 20 steps; table from runs/data
+    python benchmarks/train.py --threads 1 --steps 10 --no-table
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+
+def throughput(threads: int, steps: int, batch: int = 64, k: int = 8, seed: int = 0, device: str = "cpu") -> dict:
+    """states/s and samples/s of the shared-encoding step and of the per-sample baseline."""
+    import torch
+
+    from student_edge.model import StudentConfig, StudentNet
+    from student_edge.train import loss_of
+
+    torch.set_num_threads(threads)
+    torch.manual_seed(seed)
+    cfg = StudentConfig()
+    frames = torch.randint(0, 256, (batch, 3, cfg.image_height, cfg.image_width, 3), dtype=torch.uint8, device=device)
+    speed = torch.rand(batch, 1, device=device) * 0.8 + 0.1
+    u = torch.rand(batch * k, 2, device=device) * 2 - 1
+    target = torch.rand(batch * k, 2, device=device) * 2 - 1
+    visible = (torch.rand(batch, device=device) > 0.5).float()
+    state = torch.arange(batch, device=device).repeat_interleave(k)
+    out = {}
+    for mode in ("shared", "per-sample"):
+        net = StudentNet(cfg).to(device)
+        opt = torch.optim.Adam(net.parameters(), 1e-3)
+
+        def step():
+            if mode == "shared":
+                feats = net.encode(frames)
+                pred = net.act(feats[state], speed[state], u, clip=False)
+                logits = net.visibility_logit(feats)
+            else:
+                feats = net.encode(frames[state])
+                pred = net.act(feats, speed[state], u, clip=False)
+                logits = net.visibility_logit(feats[::k])
+            loss, _, _ = loss_of(pred, target, logits, visible, 0.05)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+
+        step()  # warm-up
+        start = time.perf_counter()
+        for _ in range(steps):
+            step()
+        if device != "cpu":
+            torch.cuda.synchronize()
+        dt = (time.perf_counter() - start) / steps
+        out[mode] = {"states_per_s": batch / dt, "samples_per_s": batch * k / dt}
+    return out
+
+
+def held_out_table(data_root: Path, boundary_states: int) -> dict:
+    """{scene: [student, passthrough, teacher] metric rows} for each shipped student with its dataset present."""
+    from student_edge.checkpoint import PRETRAINED_DIR
+    from student_edge.report import held_out_report
+
+    table = {}
+    for ckpt in sorted(PRETRAINED_DIR.glob("*.pt")):
+        folder = data_root / ckpt.stem
+        if (folder / "dataset.json").is_file():
+            table[ckpt.stem] = held_out_report(str(ckpt), str(folder), boundary_states=boundary_states)
+    return table
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
+    parser.add_argument("--steps", type=int, default=20, help="timed training steps per mode (default 20)")
+    parser.add_argument("--device", default="cpu", help="cpu or cuda")
+    parser.add_argument("--data", default="runs/data", help="folder holding {scene}/ datasets for the held-out table")
+    parser.add_argument("--boundary-states", type=int, default=128, help="held-out states on the boundary grid")
+    parser.add_argument("--no-table", action="store_true", help="throughput only")
+    args = parser.parse_args(argv)
+
+    result = {"threads": args.threads, "device": args.device, "throughput": throughput(args.threads, args.steps, device=args.device)}
+    if not args.no_table:
+        result["held_out"] = held_out_table(Path(args.data), args.boundary_states)
+    print(json.dumps(result, indent=2))
+    t = result["throughput"]
+    summary = (
+        f"student training on {args.device} x{args.threads} threads: {t['shared']['states_per_s']:.0f} states/s "
+        f"({t['shared']['samples_per_s']:.0f} samples/s, K=8) vs per-sample encoding {t['per-sample']['states_per_s']:.0f} states/s"
+    )
+    for scene, rows in result.get("held_out", {}).items():
+        by = {r["filter"]: r for r in rows}
+        summary += f"; {scene}: IoU {by['student'].get('boundary_iou', 0):.2f} (pass-through {by['passthrough'].get('boundary_iou', 0):.2f})"
+    print(summary)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,216 @@
+"""Training data for the student, streamed from dataset stores (``teacher_drake.dataset.store``).
+
+A *state* is a transition row: its three frames, speed and visibility label. Its
+*samples* are the labelled commands at that state: the logged u_nom and, with
+augmentation, the extra candidates (``ds.samples``). Batches hold whole states
+with all of their samples, so each state's frames are encoded once per batch.
+
+Validation holds out whole episodes (``split_episodes``), never rows of an
+episode that is trained on. Reading is by blocks of consecutive rows (what a
+chunked store reads fast); an epoch visits the blocks in a seeded order and
+shuffles states inside a buffer of several blocks.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class SourceFilter:
+    """Which episodes to use: (nominal, rollout) pairs; rollout None matches every rollout type."""
+
+    entries: tuple[tuple[str, str | None], ...] = ()
+
+    @classmethod
+    def parse(cls, text: str | None) -> SourceFilter:
+        """'il:nominal,expert' -> IL's nominal rollouts and every expert rollout; None or '' -> everything."""
+        if not text:
+            return cls()
+        entries = []
+        for part in text.split(","):
+            part = part.strip()
+            if not part:
+                continue
+            nominal, _, rollout = part.partition(":")
+            if not nominal:
+                raise ValueError(f"--sources entry {part!r} has no nominal name (expected NOMINAL[:ROLLOUT])")
+            entries.append((nominal, rollout or None))
+        return cls(tuple(entries))
+
+    def keeps(self, episode: dict) -> bool:
+        """True when ``episode`` (a ``ds.episodes`` dict) is selected."""
+        if not self.entries:
+            return True
+        return any(str(episode["nominal"]) == n and (r is None or str(episode["rollout"]) == r) for n, r in self.entries)
+
+
+def _episode_draw(seed: int, episode: dict) -> float:
+    """A uniform number in [0, 1) fixed by (seed, the episode's trial): the same episode draws the same
+    number however many episodes the dataset holds, so a dataset that grows keeps its split."""
+    key = f"{int(seed)}:{episode.get('trial_seed', '')}:{episode.get('trial_index', episode['index'])}"
+    return int.from_bytes(hashlib.sha256(key.encode()).digest()[:8], "big") / 2.0**64
+
+
+def split_episodes(episodes: Sequence[dict], val_fraction: float, seed: int) -> tuple[list[int], list[int]]:
+    """(train, validation) episode indices: an episode is held out when its seeded draw is below
+    ``val_fraction`` (``_episode_draw``), so the split of an episode never changes as collection adds more.
+
+    Per (nominal, rollout) group of at least two episodes at least one is held out and one trained on
+    (the lowest / highest draw), so every source is validated; if no group has two, the lowest draw
+    overall is held out.
+    """
+    if not 0.0 < val_fraction < 1.0:
+        raise ValueError(f"val_fraction must lie in (0, 1), got {val_fraction}")
+    if len(episodes) < 2:
+        raise ValueError(f"need at least 2 episodes to hold one out for validation, got {len(episodes)}: collect more episodes")
+    draw = {int(e["index"]): _episode_draw(seed, e) for e in episodes}
+    groups: dict[tuple[str, str], list[int]] = {}
+    for e in episodes:
+        groups.setdefault((str(e["nominal"]), str(e["rollout"])), []).append(int(e["index"]))
+    val: set[int] = set()
+    for members in groups.values():
+        if len(members) < 2:
+            continue
+        ranked = sorted(members, key=lambda i: draw[i])
+        held = {i for i in members if draw[i] < val_fraction} | {ranked[0]}
+        held.discard(ranked[-1])
+        val |= held
+    if not val:
+        val = {min(draw, key=draw.get)}
+    train = sorted(i for i in draw if i not in val)
+    return train, sorted(val)
+
+
+def subsample_episodes(train: Sequence[int], fraction: float, seed: int) -> list[int]:
+    """A seeded subset of ``fraction`` of the training episodes (at least one); nested for growing fractions."""
+    if not 0.0 < fraction <= 1.0:
+        raise ValueError(f"data fraction must lie in (0, 1], got {fraction}")
+    order = np.random.default_rng([int(seed), 15485863]).permutation(np.asarray(sorted(train)))
+    keep = max(1, int(round(fraction * len(order))))
+    return sorted(order[:keep].tolist())
+
+
+@dataclass
+class StateBlock:
+    """States and their samples in memory (one buffer or one batch)."""
+
+    frames: np.ndarray
+    """uint8 (B, 3, H, W, 3)."""
+    speed: np.ndarray
+    """float32 (B,), m/s."""
+    visible: np.ndarray
+    """bool (B,)."""
+    rows: np.ndarray
+    """int64 (B,) transition rows in their dataset."""
+    dataset: np.ndarray
+    """int64 (B,) index of the dataset each state comes from."""
+    sample_state: np.ndarray
+    """int64 (P,) position in this block of each sample's state (non-decreasing)."""
+    u: np.ndarray
+    """float32 (P, 2) candidate commands."""
+    u_safe: np.ndarray
+    """float32 (P, 2) teacher labels."""
+
+    def __len__(self) -> int:
+        return int(self.rows.shape[0])
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.u.shape[0])
+
+    def take(self, order: np.ndarray) -> StateBlock:
+        """The states at positions ``order`` with their samples, re-indexed (samples grouped by new position)."""
+        order = np.asarray(order, dtype=np.int64)
+        new_pos = np.full(len(self), -1, dtype=np.int64)
+        new_pos[order] = np.arange(order.size)
+        pos = new_pos[self.sample_state]
+        keep = np.flatnonzero(pos >= 0)
+        keep = keep[np.argsort(pos[keep], kind="stable")]
+        return StateBlock(
+            self.frames[order], self.speed[order], self.visible[order], self.rows[order], self.dataset[order],
+            pos[keep], self.u[keep], self.u_safe[keep],
+        )
+
+    def batches(self, batch_states: int) -> Iterator[StateBlock]:
+        """Consecutive batches of ``batch_states`` states (the last may be smaller)."""
+        bounds = np.searchsorted(self.sample_state, np.arange(0, len(self) + batch_states, batch_states))
+        for k, start in enumerate(range(0, len(self), batch_states)):
+            stop = min(start + batch_states, len(self))
+            lo, hi = bounds[k], bounds[k + 1]
+            yield StateBlock(
+                self.frames[start:stop], self.speed[start:stop], self.visible[start:stop], self.rows[start:stop],
+                self.dataset[start:stop], self.sample_state[lo:hi] - start, self.u[lo:hi], self.u_safe[lo:hi],
+            )
+
+
+def load_states(ds, rows: np.ndarray, *, augment: bool, dataset_index: int = 0) -> StateBlock:
+    """The states at sorted transition ``rows`` of ``ds`` and their feasible samples.
+
+    ``augment=False`` keeps only the logged command of each feasible transition
+    (u_nom with its label); ``augment=True`` takes every sample ``ds.samples`` gives.
+    States without a feasible sample stay (their frames still train the visibility head).
+    """
+    rows = np.sort(np.asarray(rows, dtype=np.int64))
+    frames = ds.history_frames(rows)
+    speed = ds.read("speed", rows).astype(np.float32)
+    visible = ds.read("visible", rows).astype(bool)
+    if augment:
+        s = ds.samples(rows)
+        state, u, u_safe = np.asarray(s["state"], dtype=np.int64), s["u"], s["u_safe"]
+    else:
+        feasible = ds.read("feasible", rows).astype(bool)
+        state = rows[feasible]
+        u = ds.read("u_nom", rows)[feasible]
+        u_safe = ds.read("u_safe", rows)[feasible]
+    pos = np.searchsorted(rows, state)
+    if np.any(pos >= rows.size) or np.any(rows[np.minimum(pos, rows.size - 1)] != state):
+        raise ValueError("dataset returned samples of states outside the requested rows")
+    order = np.argsort(pos, kind="stable")
+    u = np.asarray(u, dtype=np.float32)[order]
+    u_safe = np.asarray(u_safe, dtype=np.float32)[order]
+    if not (np.all(np.isfinite(u)) and np.all(np.isfinite(u_safe))):
+        raise ValueError("dataset has non-finite feasible samples (u or u_safe): the store is corrupt; re-run dcbf augment")
+    return StateBlock(frames, speed, visible, rows, np.full(rows.size, dataset_index, dtype=np.int64), pos[order], u, u_safe)
+
+
+def concat(blocks: Sequence[StateBlock]) -> StateBlock:
+    """Blocks side by side (sample indices shifted)."""
+    offsets = np.cumsum([0] + [len(b) for b in blocks[:-1]])
+    return StateBlock(
+        np.concatenate([b.frames for b in blocks]),
+        np.concatenate([b.speed for b in blocks]),
+        np.concatenate([b.visible for b in blocks]),
+        np.concatenate([b.rows for b in blocks]),
+        np.concatenate([b.dataset for b in blocks]),
+        np.concatenate([b.sample_state + o for b, o in zip(blocks, offsets)]),
+        np.concatenate([b.u for b in blocks]),
+        np.concatenate([b.u_safe for b in blocks]),
+    )
+
+
+def episode_blocks(ds, episodes: Sequence[int], block_rows: int, dataset_index: int = 0) -> list[tuple[int, int, int]]:
+    """(dataset index, start, stop) blocks of at most ``block_rows`` consecutive rows covering ``episodes``."""
+    out = []
+    for e in episodes:
+        s = ds.episode_slice(int(e))
+        for start in range(s.start, s.stop, block_rows):
+            out.append((dataset_index, start, min(start + block_rows, s.stop)))
+    return out
+
+
+def stream(datasets: Sequence, blocks: Sequence[tuple[int, int, int]], *, buffer_blocks: int, rng: np.random.Generator | None, augment: bool) -> Iterator[StateBlock]:
+    """Buffers of ``buffer_blocks`` blocks, in ``rng`` order with states shuffled inside (no shuffling when rng is None)."""
+    order = rng.permutation(len(blocks)) if rng is not None else np.arange(len(blocks))
+    for k in range(0, len(order), buffer_blocks):
+        parts = []
+        chosen = [blocks[i] for i in order[k : k + buffer_blocks]]
+        for d in sorted({c[0] for c in chosen}):
+            rows = np.concatenate([np.arange(start, stop) for dd, start, stop in chosen if dd == d])
+            parts.append(load_states(datasets[d], rows, augment=augment, dataset_index=d))
+        buf = concat(parts)
+        yield buf.take(rng.permutation(len(buf))) if rng is not None else buf

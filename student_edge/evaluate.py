@@ -1,0 +1,171 @@
+"""Held-out evaluation of a filter against its teacher on dataset episodes (data + teacher + ``metrics``).
+
+Three filters can be scored on the same held-out states, so a table compares them:
+
+- ``student``: a ``StudentNet``;
+- ``passthrough``: u_safe^ = u (no filter; the baseline any student must beat);
+- ``teacher``: the teacher itself, relabelling each candidate from the dataset's privileged
+  part through ``teacher_drake.teacher.Teacher``. Its errors against the stored labels are
+  ~0 only when the teacher config matches the one that labelled the dataset, so this row is
+  also a consistency check of the dataset.
+
+Sample-level metrics use the dataset's teacher labels; the boundary agreement evaluates
+the teacher's CBF rows (``Teacher.constraints``) on a grid over the action box.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from student_edge import metrics
+from student_edge.data import StateBlock, load_states
+
+FILTERS = ("student", "passthrough", "teacher")
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """What the held-out evaluation computes."""
+
+    eps: float = metrics.EPS
+    """Intervention threshold on ||u_filtered - u||."""
+    grid: int = 21
+    """Boundary grid points per action axis."""
+    boundary_states: int = 128
+    """Held-out states (evenly spaced over the rows) scored on the grid."""
+    chunk_states: int = 256
+    """States read and scored at once."""
+    vis_weight: float = 0.05
+    """Weight of the visibility BCE in the reported loss."""
+
+
+def teacher_of(ds):
+    """The ``Teacher`` with the config recorded in the dataset (``dataset.json`` config.teacher)."""
+    from teacher_drake.config import from_dict
+    from teacher_drake.teacher import Teacher, TeacherConfig
+
+    recorded = ds.meta.get("config", {}).get("teacher")
+    if recorded is None:
+        raise ValueError(f"{getattr(ds, 'root', 'dataset')}: dataset.json records no teacher config (config.teacher); re-collect it")
+    return Teacher(from_dict(TeacherConfig, recorded, source="dataset.json config.teacher"))
+
+
+def _student_outputs(net, block: StateBlock, device: str) -> tuple[np.ndarray, np.ndarray]:
+    with torch.no_grad():
+        feats = net.encode(torch.from_numpy(block.frames).to(device))
+        pos = torch.from_numpy(block.sample_state).to(device)
+        speed = torch.from_numpy(block.speed).to(device)[:, None]
+        u = net.act(feats[pos], speed[pos], torch.from_numpy(block.u).to(device))
+        logits = net.visibility_logit(feats)
+    return u.cpu().numpy(), logits.cpu().numpy()
+
+
+def _student_grid_untouched(net, block: StateBlock, grid: np.ndarray, eps: float, device: str) -> np.ndarray:
+    with torch.no_grad():
+        feats = net.encode(torch.from_numpy(block.frames).to(device))
+        g = torch.from_numpy(grid.astype(np.float32)).to(device)[None]
+        speed = torch.from_numpy(block.speed).to(device)[:, None, None]
+        u = net.act(feats[:, None], speed, g)
+    return metrics.moved(u.cpu().numpy(), grid[None], eps) == False  # noqa: E712 (elementwise)
+
+
+def _teacher_grid_untouched(teacher, constraints, grid: np.ndarray, eps: float) -> np.ndarray:
+    n = constraints.G.shape[0]
+    res = teacher.relabel(constraints, np.broadcast_to(grid, (n,) + grid.shape).copy())
+    return res.feasible & ~metrics.moved(np.where(res.feasible[..., None], res.u_safe, np.inf), grid[None], eps)
+
+
+def teacher_admissible(constraints, grid: np.ndarray) -> np.ndarray:
+    """(B, Q) bool: every CBF row holds at the grid command and it lies in the state's realisable box."""
+    ok = metrics.admissible(constraints.G, constraints.b, constraints.valid, grid)
+    lo = getattr(constraints, "u_min", None)
+    if lo is not None:
+        hi = constraints.u_max
+        tol = 1e-9
+        ok &= np.all((grid[None] >= lo[:, None, :] - tol) & (grid[None] <= hi[:, None, :] + tol), axis=2)
+    return ok
+
+
+def evaluate(
+    datasets: Sequence,
+    rows: Sequence[np.ndarray],
+    *,
+    filter_name: str = "student",
+    net=None,
+    config: EvalConfig = EvalConfig(),
+    device: str = "cpu",
+) -> dict:
+    """Metrics of one filter on the given transition ``rows`` of each dataset (held-out episodes).
+
+    Returns a flat dict: sample counts, ``loss`` (student only), intervention precision/recall, action
+    errors, visibility accuracy (student only), boundary IoU.
+    """
+    if filter_name not in FILTERS:
+        raise ValueError(f"unknown filter {filter_name!r} (choose from {', '.join(FILTERS)})")
+    if filter_name == "student" and net is None:
+        raise ValueError("evaluate(filter_name='student') needs net")
+    if net is not None:
+        net.eval()
+    u_all, label_all, pred_all, logit_all, vis_all = [], [], [], [], []
+    t_adm, s_unt = [], []
+    for d, (ds, ds_rows) in enumerate(zip(datasets, rows)):
+        ds_rows = np.sort(np.asarray(ds_rows, dtype=np.int64))
+        if ds_rows.size == 0:
+            continue
+        teacher = teacher_of(ds) if filter_name == "teacher" or config.boundary_states > 0 else None
+        n_grid = min(config.boundary_states, ds_rows.size)
+        grid_rows = set(ds_rows[np.linspace(0, ds_rows.size - 1, n_grid).round().astype(np.int64)].tolist()) if n_grid else set()
+        for k in range(0, ds_rows.size, config.chunk_states):
+            chunk = ds_rows[k : k + config.chunk_states]
+            block = load_states(ds, chunk, augment=True, dataset_index=d)
+            u_all.append(block.u)
+            label_all.append(block.u_safe)
+            vis_all.append(block.visible)
+            constraints = teacher.constraints(ds.privileged(chunk)) if filter_name == "teacher" else None
+            if filter_name == "student":
+                pred, logits = _student_outputs(net, block, device)
+                logit_all.append(logits)
+            elif filter_name == "passthrough":
+                pred = block.u.copy()
+            else:
+                res = teacher.relabel(constraints, block.u.astype(np.float64), state_index=block.sample_state)
+                pred = np.where(res.feasible[:, None], res.u_safe, np.asarray(teacher.config.u_min)[None]).astype(np.float32)
+            pred_all.append(pred)
+            sel = np.flatnonzero(np.isin(chunk, list(grid_rows)))
+            if sel.size:
+                grid = metrics.action_grid(np.asarray(teacher.config.u_min), np.asarray(teacher.config.u_max), config.grid)
+                sub = _subset_constraints(constraints, sel) if constraints is not None else teacher.constraints(ds.privileged(chunk[sel]))
+                t_adm.append(teacher_admissible(sub, grid))
+                if filter_name == "student":
+                    s_unt.append(_student_grid_untouched(net, block.take(sel), grid, config.eps, device))
+                elif filter_name == "passthrough":
+                    s_unt.append(np.ones((sel.size, grid.shape[0]), dtype=bool))
+                else:
+                    s_unt.append(_teacher_grid_untouched(teacher, sub, grid, config.eps))
+    if not u_all:
+        raise ValueError("no held-out states to evaluate")
+    u = np.concatenate(u_all)
+    label = np.concatenate(label_all)
+    pred = np.concatenate(pred_all)
+    out = {"filter": filter_name, "states": int(sum(len(v) for v in vis_all))}
+    out.update(metrics.intervention_metrics(u, label, pred, config.eps))
+    if logit_all:
+        logits = np.concatenate(logit_all)
+        visible = np.concatenate(vis_all)
+        out.update(metrics.visibility_accuracy(logits, visible))
+        bce = float(torch.nn.functional.binary_cross_entropy_with_logits(torch.from_numpy(logits).double(), torch.from_numpy(visible).double()))
+        out["loss"] = float(np.mean(np.sum((pred - label) ** 2, axis=1))) + config.vis_weight * bce
+    if t_adm:
+        out.update(metrics.boundary_agreement(np.concatenate(t_adm), np.concatenate(s_unt)))
+    return out
+
+
+def _subset_constraints(constraints, sel: np.ndarray):
+    """The rows of states ``sel`` of a ``Constraints`` (a dataclass of (B, ...) arrays)."""
+    from dataclasses import fields, replace
+
+    return replace(constraints, **{f.name: getattr(constraints, f.name)[sel] for f in fields(constraints)})

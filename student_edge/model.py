@@ -1,0 +1,244 @@
+"""The RGB-only student safety filter: a shared residual CNN per frame, an action MLP and a visibility head.
+
+Inputs (what the robot has; ``teacher_drake.observation`` names them):
+
+- ``frames``: uint8 (B, 3, H, W, 3), the camera frames t-2D, t-D, t (oldest first), RGB, HWC;
+- ``speed``: float32 (B, 1), wheel speed v, m/s;
+- ``u_nom``: float32 (B, 2), the nominal command (a m/s^2, omega rad/s).
+
+Output: ``u_safe`` float32 (B, 2), the filtered command, inside the action box
+a in [a_min, a_max], omega in [-omega_max, omega_max], intersected with what one control
+period T can realise at the current speed, -v/T <= a <= (v_max - v)/T: the box the teacher
+filters into (``TeacherConfig.action_box``), so a label never lies outside it.
+
+Architecture (as published): each frame goes through one shared ten-conv-layer
+residual CNN (a stride-2 stem, four two-conv residual blocks, a 1x1 projection,
+then a linear map of the flattened grid) to a ``feature_dim`` (20) vector; a
+three-layer MLP maps the 3 x 20 features, v and u_nom to the command; an auxiliary
+visibility head maps the 60 image features alone (never v or u_nom) to a logit
+for "human inside the field of view", used only in training.
+
+Design choices:
+
+- Preprocessing (uint8 -> float, normalisation, HWC -> CHW) is inside the model, so
+  ``torch.onnx.export(net, (frames, speed, u_nom))`` carries it and no robot code
+  re-implements it.
+- Residual output: u_safe^ = clip(u_nom + s * MLP(.), box(v)), with s the box half-range per
+  axis and the last layer zero-initialised, so the untrained net is the pass-through filter
+  and learning only has to model the (usually small, often zero) correction of a
+  minimal-change filter.
+- Training fits the unclipped output (``act(..., clip=False)``): every label lies in the box
+  and clipping onto a box never moves a point further from a point inside it, so the
+  unclipped error bounds the deployed one, and it keeps a gradient where an overshoot
+  would be clipped flat.
+- Residual blocks carry no normalisation layer (the net is shallow, and BatchNorm would make
+  the training-mode and deployed functions differ); the second conv of each block starts at
+  zero, so each block starts as the identity.
+- The conv grid has a fixed size for a camera size, so the features keep where things are in
+  the image (left/right matters for steering) through a linear map of the flattened grid.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+import torch
+from torch import nn
+
+N_FRAMES = 3
+"""Frames per state: t-2D, t-D, t."""
+
+
+@dataclass(frozen=True)
+class StudentConfig:
+    """Architecture and action box of the student (SI units)."""
+
+    image_height: int = 40
+    """Camera image height H, px (training reads it from the dataset)."""
+    image_width: int = 80
+    """Camera image width W, px (training reads it from the dataset)."""
+    feature_dim: int = 20
+    """Per-frame CNN feature size."""
+    width: int = 16
+    """CNN channels in every conv layer but the projection."""
+    projection_channels: int = 8
+    """Channels of the final 1x1 conv whose flattened grid maps linearly to the feature."""
+    hidden: int = 128
+    """Width of the action MLP's two hidden layers."""
+    vis_hidden: int = 64
+    """Width of the visibility head's hidden layer."""
+    a_min: float = -2.0
+    """Strongest braking, m/s^2."""
+    a_max: float = 1.0
+    """Strongest acceleration, m/s^2."""
+    omega_max: float = 1.5
+    """Yaw-rate bound |omega| <= omega_max, rad/s."""
+    v_max: float = 1.0
+    """Top speed, m/s: the MLP sees v / v_max, and the plant clips the speed to [0, v_max]."""
+    control_period_s: float = 0.1
+    """T, s: a command is held one control period, so only a in [-v/T, (v_max - v)/T] is realised
+    (the teacher's ``TeacherConfig.action_box``); the output is clipped to that box too."""
+    deadzone: float = 0.0
+    """Correction dead zone per axis (command units): in the deployed output a correction smaller than
+    this is set to exactly zero (hard threshold), so a command the net barely moves passes unchanged;
+    training fits the raw correction. 0 = off."""
+    pixel_mean: float = 0.5
+    """Pixel value (in [0, 1]) subtracted before the CNN."""
+    pixel_std: float = 0.25
+    """Pixel scale (in [0, 1] units) divided after subtracting the mean."""
+
+    def __post_init__(self) -> None:
+        for name in ("image_height", "image_width", "feature_dim", "width", "projection_channels", "hidden", "vis_hidden"):
+            if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
+                raise ValueError(f"StudentConfig.{name} must be a positive integer, got {getattr(self, name)!r}")
+        if self.image_height < 8 or self.image_width < 8:
+            raise ValueError(f"StudentConfig needs images of at least 8x8 px (four stride-2 halvings), got {self.image_height}x{self.image_width}")
+        if not (self.a_min < 0.0 < self.a_max and self.omega_max > 0.0 and self.v_max > 0.0 and self.control_period_s > 0.0 and self.pixel_std > 0.0 and self.deadzone >= 0.0):
+            raise ValueError(f"StudentConfig needs a_min < 0 < a_max, omega_max > 0, v_max > 0, pixel_std > 0: {self}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict (JSON-ready)."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> StudentConfig:
+        """Inverse of ``to_dict``; unknown keys raise ValueError."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"unknown StudentConfig key(s) {unknown} (valid: {', '.join(sorted(known))})")
+        return cls(**dict(data))
+
+    @property
+    def u_min(self) -> tuple[float, float]:
+        """Lower box corner (a_min m/s^2, -omega_max rad/s)."""
+        return (self.a_min, -self.omega_max)
+
+    @property
+    def u_max(self) -> tuple[float, float]:
+        """Upper box corner (a_max m/s^2, omega_max rad/s)."""
+        return (self.a_max, self.omega_max)
+
+
+def _halved(n: int) -> int:
+    """Output size of a 3x3 stride-2 conv with padding 1 (and of a ceil-mode 2x2 average pool)."""
+    return (n + 1) // 2
+
+
+class ResidualBlock(nn.Module):
+    """Two 3x3 convs with a skip: y = relu(x' + conv2(relu(conv1(x)))); x' = x, or a 2x2 average pool when strided."""
+
+    def __init__(self, channels: int, stride: int):
+        super().__init__()
+        self.conv1 = nn.Conv2d(channels, channels, 3, stride=stride, padding=1)
+        self.conv2 = nn.Conv2d(channels, channels, 3, padding=1)
+        nn.init.zeros_(self.conv2.weight)
+        nn.init.zeros_(self.conv2.bias)
+        self.skip = nn.AvgPool2d(2, ceil_mode=True) if stride == 2 else nn.Identity()
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.relu(self.skip(x) + self.conv2(torch.relu(self.conv1(x))))
+
+
+class FrameEncoder(nn.Module):
+    """float (N, 3, H, W) normalised image -> (N, feature_dim): ten conv layers, four residual blocks."""
+
+    def __init__(self, config: StudentConfig):
+        super().__init__()
+        c = config.width
+        self.stem = nn.Conv2d(3, c, 3, stride=2, padding=1)
+        self.blocks = nn.Sequential(ResidualBlock(c, 1), ResidualBlock(c, 2), ResidualBlock(c, 2), ResidualBlock(c, 1))
+        self.project = nn.Conv2d(c, config.projection_channels, 1)
+        h, w = config.image_height, config.image_width
+        for _ in range(3):  # stem, block 2, block 3
+            h, w = _halved(h), _halved(w)
+        self.grid = (h, w)
+        self.linear = nn.Linear(config.projection_channels * h * w, config.feature_dim)
+
+    def forward(self, image: torch.Tensor) -> torch.Tensor:
+        x = torch.relu(self.stem(image))
+        x = torch.relu(self.project(self.blocks(x)))
+        return self.linear(torch.flatten(x, 1))
+
+
+class StudentNet(nn.Module):
+    """The student filter. ``forward`` is the deployed graph (no visibility head)."""
+
+    def __init__(self, config: StudentConfig = StudentConfig()):
+        super().__init__()
+        self.config = config
+        self.encoder = FrameEncoder(config)
+        n_feat = N_FRAMES * config.feature_dim
+        self.mlp = nn.Sequential(
+            nn.Linear(n_feat + 3, config.hidden),
+            nn.ReLU(),
+            nn.Linear(config.hidden, config.hidden),
+            nn.ReLU(),
+            nn.Linear(config.hidden, 2),
+        )
+        nn.init.zeros_(self.mlp[-1].weight)
+        nn.init.zeros_(self.mlp[-1].bias)
+        self.vis_head = nn.Sequential(nn.Linear(n_feat, config.vis_hidden), nn.ReLU(), nn.Linear(config.vis_hidden, 1))
+        lo = torch.tensor(config.u_min, dtype=torch.float32)
+        hi = torch.tensor(config.u_max, dtype=torch.float32)
+        self.register_buffer("u_mid", 0.5 * (lo + hi), persistent=False)
+        self.register_buffer("u_half", 0.5 * (hi - lo), persistent=False)
+
+    def preprocess(self, frames: torch.Tensor) -> torch.Tensor:
+        """uint8 (B, 3, H, W, 3) RGB HWC -> float (3B, 3, H, W) normalised, frames of a state consecutive."""
+        cfg = self.config
+        x = frames.reshape(-1, cfg.image_height, cfg.image_width, 3).permute(0, 3, 1, 2).float()
+        return (x * (1.0 / 255.0) - cfg.pixel_mean) * (1.0 / cfg.pixel_std)
+
+    def encode(self, frames: torch.Tensor) -> torch.Tensor:
+        """uint8 (B, 3, H, W, 3) -> features float (B, 3 * feature_dim), frame t-2D's first."""
+        return self.encoder(self.preprocess(frames)).reshape(-1, N_FRAMES * self.config.feature_dim)
+
+    def act(self, features: torch.Tensor, speed: torch.Tensor, u_nom: torch.Tensor, *, clip: bool = True) -> torch.Tensor:
+        """The action MLP: (..., 60) features, (..., 1) speed m/s, (..., 2) u_nom -> (..., 2) u_safe^.
+
+        Leading dims broadcast, so features of B states (B, 1, 60) serve K candidates each (B, K, 2).
+        ``clip=False`` returns the raw residual output u_nom + d (no dead zone, no box): what training fits.
+        """
+        lead = torch.broadcast_shapes(features.shape[:-1], speed.shape[:-1], u_nom.shape[:-1])
+        unit = (u_nom - self.u_mid) / self.u_half
+        x = torch.cat(
+            [features.expand(*lead, features.shape[-1]), (speed / self.config.v_max).expand(*lead, 1), unit.expand(*lead, 2)],
+            dim=-1,
+        )
+        d = self.u_half * self.mlp(x)
+        if not clip:
+            return u_nom + d
+        if self.config.deadzone > 0.0:
+            d = torch.where(d.abs() > self.config.deadzone, d, torch.zeros_like(d))
+        return self.clip_to_box(u_nom + d, speed)
+
+    def clip_to_box(self, u: torch.Tensor, speed: torch.Tensor) -> torch.Tensor:
+        """(..., 2) commands clipped to the realisable box at speed (..., 1) m/s (``StudentConfig.control_period_s``)."""
+        cfg = self.config
+        v = torch.clamp(speed, 0.0, cfg.v_max)
+        a_lo = torch.clamp(-v / cfg.control_period_s, min=cfg.a_min)
+        a_hi = torch.clamp((cfg.v_max - v) / cfg.control_period_s, max=cfg.a_max)
+        a = torch.minimum(torch.maximum(u[..., :1], a_lo), a_hi)
+        omega = torch.clamp(u[..., 1:], -cfg.omega_max, cfg.omega_max)
+        return torch.cat([a, omega], dim=-1)
+
+    def visibility_logit(self, features: torch.Tensor) -> torch.Tensor:
+        """(B, 60) image features -> (B,) logit of "the human is inside the field of view at t"."""
+        return self.vis_head(features).squeeze(-1)
+
+    def forward(self, frames: torch.Tensor, speed: torch.Tensor, u_nom: torch.Tensor) -> torch.Tensor:
+        """uint8 (B, 3, H, W, 3), float32 (B, 1) m/s, float32 (B, 2) -> float32 (B, 2) u_safe (a m/s^2, omega rad/s)."""
+        return self.act(self.encode(frames), speed, u_nom)
+
+
+def default_student(seed: int = 0, config: StudentConfig = StudentConfig()) -> StudentNet:
+    """An untrained student (the pass-through filter, as its last layer starts at zero) with seeded weights."""
+    generator_state = torch.random.get_rng_state()
+    try:
+        torch.manual_seed(seed)
+        net = StudentNet(config)
+    finally:
+        torch.random.set_rng_state(generator_state)
+    return net.eval()

@@ -1,0 +1,525 @@
+"""Train the RGB-only student on teacher-labelled datasets (``dcbf train``), top to bottom.
+
+1. Config: ``TrainConfig`` (one field per knob, with its unit).
+2. Data: every dataset's episodes split into training and held-out episodes
+   (``data.split_episodes``: whole episodes, per nominal/rollout group, seeded), the
+   training episodes optionally filtered by source and subsampled (``data_fraction``,
+   for the data-size ablation; the held-out episodes stay the same). Batches hold
+   whole states with all their samples (logged command + augmented candidates).
+3. Model: ``StudentNet`` sized from the datasets (camera size, action box, period).
+4. Loop: L = mean_samples ||u^ - u_safe||^2 + vis_weight * BCE(c^, c) (0.05 as published).
+   Both action axes span 3 units over the default box (a in [-2, 1] m/s^2, omega in
+   [-1.5, 1.5] rad/s), so the unscaled squared error already weighs them equally per
+   range; no per-axis scale is applied. Adam, cosine learning-rate decay to 10 %.
+5. Each epoch: held-out metrics (``evaluate.evaluate``), CSV (``metrics.csv``) and
+   TensorBoard (``tb/``) logs, ``last.pt`` (with the optimiser state, for ``--resume``) and
+   ``best.pt`` (lowest held-out loss). At the end ``student.pt``: the best weights with the
+   training report (``report.json`` too).
+
+Determinism: the split, the initial weights and the order of every epoch derive from the
+seed (epoch order from (seed, epoch)), so a run resumed after epoch k repeats the run that
+was never stopped. Multi-process: under ``torchrun`` (``WORLD_SIZE`` > 1) each process takes
+every WORLD_SIZE-th block of an epoch, gradients are averaged by DDP (gloo on CPU, NCCL on
+CUDA), and rank 0 evaluates and writes.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from student_edge import data as sdata
+from student_edge.checkpoint import dataset_meta_of, read_checkpoint, save_checkpoint
+from student_edge.evaluate import EvalConfig, evaluate
+from student_edge.model import StudentConfig, StudentNet
+
+_log = logging.getLogger("dcbf.train")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """``dcbf train`` settings."""
+
+    epochs: int = 10
+    """Passes over the training episodes."""
+    batch_states: int = 64
+    """States per batch (each with all of its samples)."""
+    lr: float = 1e-3
+    """Adam learning rate at the start; cosine decay to 10 % of it by the last epoch."""
+    weight_decay: float = 0.0
+    """Adam (decoupled, AdamW) weight decay."""
+    vis_weight: float = 0.05
+    """Weight of the visibility BCE in the loss (0.05 as published)."""
+    val_fraction: float = 0.15
+    """Share of each (nominal, rollout) group's episodes held out for validation."""
+    split_seed: int = 0
+    """Seed of the train/held-out split and of ``data_fraction`` (separate from ``seed`` so runs with
+    different seeds are scored on the same held-out episodes)."""
+    data_fraction: float = 1.0
+    """Share of the training episodes used (nested subsets: the data-size ablation)."""
+    sources: str = ""
+    """Training episodes to keep, 'NOMINAL[:ROLLOUT],...' (per-nominal vs mixed ablation); '' = all."""
+    augment: bool = True
+    """Train on the augmented candidates too (False: the logged u_nom of each state only)."""
+    seed: int = 0
+    """Seed of the initial weights and the batch order."""
+    block_rows: int = 128
+    """Consecutive rows read at once from a store."""
+    buffer_blocks: int = 8
+    """Blocks whose states are shuffled together."""
+    threads: int = 0
+    """torch CPU threads (0: torch's default)."""
+    device: str = "cpu"
+    """'cpu' or 'cuda'."""
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    """Held-out metrics."""
+    model: dict = field(default_factory=dict)
+    """StudentConfig overrides (width, hidden, ...); the camera size and action box come from the data."""
+
+    def __post_init__(self) -> None:
+        for name in ("epochs", "batch_states", "block_rows", "buffer_blocks"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if not self.lr > 0.0 or self.weight_decay < 0.0 or self.vis_weight < 0.0:
+            raise ValueError(f"TrainConfig needs lr > 0, weight_decay >= 0, vis_weight >= 0: {self}")
+        if self.device not in ("cpu", "cuda"):
+            raise ValueError(f"--device must be cpu or cuda, got {self.device!r}")
+        fixed = {"image_height", "image_width", "a_min", "a_max", "omega_max", "v_max", "control_period_s"}
+        known = {f.name for f in fields(StudentConfig)} - fixed
+        bad = sorted(set(self.model) - known)
+        if bad:
+            raise ValueError(f"model override(s) {bad} not allowed (choose from {', '.join(sorted(known))}; the camera size and box come from the dataset)")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+# ---------------------------------------------------------------- data
+
+
+@dataclass
+class Split:
+    """Training and held-out episodes and rows of every dataset."""
+
+    train_episodes: list[list[int]]
+    val_episodes: list[list[int]]
+
+    def rows(self, datasets, which: str) -> list[np.ndarray]:
+        """Sorted transition rows of the 'train' or 'val' episodes of each dataset."""
+        eps = self.train_episodes if which == "train" else self.val_episodes
+        out = []
+        for ds, episodes in zip(datasets, eps):
+            parts = [np.arange(ds.episode_slice(e).start, ds.episode_slice(e).stop) for e in episodes]
+            out.append(np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64))
+        return out
+
+
+def open_datasets(paths) -> list:
+    """Open every dataset; they must agree on the camera size, history stride, period and action box."""
+    from teacher_drake.dataset.store import open_dataset
+
+    datasets = [open_dataset(p) for p in paths]
+    if not datasets:
+        raise ValueError("dcbf train needs at least one DATASET folder")
+    keys = ("image_height", "image_width", "history_stride", "control_period_s", "a_min", "a_max", "omega_max", "v_max", "fov_deg")
+    first = {k: datasets[0].meta.get(k) for k in keys}
+    for path, ds in zip(paths[1:], datasets[1:]):
+        other = {k: ds.meta.get(k) for k in keys}
+        if other != first:
+            diff = {k: (first[k], other[k]) for k in keys if first[k] != other[k]}
+            raise ValueError(f"{path} differs from {paths[0]} in {diff}: train on datasets of one camera and robot")
+    return datasets
+
+
+def make_split(datasets, config: TrainConfig) -> Split:
+    """Held-out episodes per dataset, then the source filter and ``data_fraction`` on the training ones."""
+    select = sdata.SourceFilter.parse(config.sources)
+    train_all, val_all = [], []
+    for d, ds in enumerate(datasets):
+        train, val = sdata.split_episodes(ds.episodes, config.val_fraction, config.split_seed + 1000 * d)
+        by_index = {int(e["index"]): e for e in ds.episodes}
+        train = [e for e in train if select.keeps(by_index[e])]
+        if train and config.data_fraction < 1.0:
+            train = sdata.subsample_episodes(train, config.data_fraction, config.split_seed + 1000 * d)
+        train_all.append(train)
+        val_all.append(val)
+    if not any(train_all):
+        raise ValueError(f"--sources {config.sources!r} keeps no training episode (episodes have nominals {_nominals(datasets)})")
+    return Split(train_all, val_all)
+
+
+def _nominals(datasets) -> list[str]:
+    return sorted({f"{e['nominal']}:{e['rollout']}" for ds in datasets for e in ds.episodes})
+
+
+def student_config_for(datasets, overrides: dict) -> StudentConfig:
+    """The student's config: the camera size, box, speed and period of the data, plus ``overrides``."""
+    m = datasets[0].meta
+    h, w = datasets[0].image_shape
+    return StudentConfig(
+        image_height=int(h),
+        image_width=int(w),
+        a_min=float(m["a_min"]),
+        a_max=float(m["a_max"]),
+        omega_max=float(m["omega_max"]),
+        v_max=float(m["v_max"]),
+        control_period_s=float(m["control_period_s"]),
+        **overrides,
+    )
+
+
+# ---------------------------------------------------------------- model step
+
+
+class TrainStep(torch.nn.Module):
+    """One forward of a batch: frames encoded once per state, the MLP on every sample (what DDP wraps)."""
+
+    def __init__(self, net: StudentNet):
+        super().__init__()
+        self.net = net
+
+    def forward(self, frames, speed, u, sample_state):
+        feats = self.net.encode(frames)
+        u_raw = self.net.act(feats[sample_state], speed[sample_state], u, clip=False)
+        return u_raw, self.net.visibility_logit(feats)
+
+
+def loss_of(u_raw, u_safe, logits, visible, vis_weight: float):
+    """(total, action MSE, BCE): mean over samples of ||u^ - u_safe||^2 + vis_weight * mean BCE over states."""
+    action = ((u_raw - u_safe) ** 2).sum(dim=1).mean() if u_raw.shape[0] else u_raw.sum() * 0.0
+    bce = F.binary_cross_entropy_with_logits(logits, visible)
+    return action + vis_weight * bce, action, bce
+
+
+def _to(block: sdata.StateBlock, device: str):
+    t = torch.from_numpy
+    return (
+        t(block.frames).to(device),
+        t(block.speed).to(device)[:, None],
+        t(block.u).to(device),
+        t(block.sample_state).to(device),
+        t(block.u_safe).to(device),
+        t(block.visible.astype(np.float32)).to(device),
+    )
+
+
+def _lr_at(config: TrainConfig, progress_frac: float) -> float:
+    return config.lr * (0.1 + 0.9 * 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress_frac))))
+
+
+# ---------------------------------------------------------------- distributed
+
+
+@dataclass(frozen=True)
+class Dist:
+    rank: int = 0
+    world: int = 1
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+
+def _dist_from_env(device: str) -> Dist:
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world <= 1:
+        return Dist()
+    import torch.distributed as tdist
+
+    if not tdist.is_initialized():
+        tdist.init_process_group(backend="nccl" if device == "cuda" else "gloo")
+    return Dist(tdist.get_rank(), tdist.get_world_size())
+
+
+# ---------------------------------------------------------------- the run
+
+
+def train(
+    dataset_paths,
+    out: str | Path,
+    config: TrainConfig = TrainConfig(),
+    *,
+    resume: bool = False,
+    quiet: bool = False,
+    stop_after_epoch: int | None = None,
+    max_minutes: float | None = None,
+) -> Path:
+    """Train a student; returns ``out/student.pt``. See the module docstring for what ``out`` holds.
+
+    ``stop_after_epoch`` ends the run after that epoch as a crash would (``last.pt`` written, no
+    ``student.pt``), for a time-boxed run continued later with ``resume=True``; it returns ``last.pt``.
+    ``max_minutes`` finishes the run early (``student.pt`` from the best epoch so far) when another epoch
+    at the mean pace so far would end past this wall time of this invocation; the report records
+    ``epochs_done``.
+    """
+    from teacher_drake.progress import progress
+
+    out = Path(out)
+    if config.device == "cuda" and not torch.cuda.is_available():
+        raise ValueError("--device cuda: no CUDA device visible to torch (install a CUDA build of torch, or use --device cpu)")
+    if config.threads:
+        torch.set_num_threads(config.threads)
+    dist = _dist_from_env(config.device)
+    device = f"cuda:{int(os.environ.get('LOCAL_RANK', '0'))}" if config.device == "cuda" else "cpu"
+
+    dataset_paths = [str(p) for p in dataset_paths]
+    datasets = open_datasets(dataset_paths)
+    split = make_split(datasets, config)
+    hashes = [ds.config_hash for ds in datasets]
+    student_config = student_config_for(datasets, config.model)
+    train_rows = split.rows(datasets, "train")
+    val_rows = split.rows(datasets, "val")
+    blocks = [b for d, ds in enumerate(datasets) for b in sdata.episode_blocks(ds, split.train_episodes[d], config.block_rows, d)]
+    if len(blocks) < dist.world:
+        raise ValueError(f"{len(blocks)} training blocks for {dist.world} processes: lower --block-rows or use fewer processes")
+
+    torch.manual_seed(config.seed)
+    net = StudentNet(student_config).to(device)
+    optimiser = torch.optim.AdamW(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    start_epoch, history, best_loss, wall_before = 0, [], math.inf, 0.0
+    last_path = out / "last.pt"
+    if last_path.exists() and not resume:
+        raise ValueError(f"{out} already holds a run (last.pt): pass --resume to continue it or choose another --out")
+    if resume:
+        if not last_path.exists():
+            raise ValueError(f"--resume: {last_path} does not exist (nothing to resume)")
+        record = read_checkpoint(last_path)
+        state = record["train_state"]
+        saved = json.loads(state["config_json"])
+        mismatch = {k: (saved[k], v) for k, v in config.to_dict().items() if k not in ("epochs", "threads") and saved.get(k) != v}
+        if mismatch or state["dataset_hashes"] != hashes:
+            raise ValueError(f"--resume: {out} was trained with other settings or data: {mismatch or 'dataset hashes differ'}")
+        net.load_state_dict(record["state_dict"])
+        optimiser.load_state_dict(state["optimiser"])
+        start_epoch, best_loss, wall_before = int(state["epoch"]), float(state["best_loss"]), float(state["wall_s"])
+        history = json.loads(state["history_json"])
+
+    step_fn = TrainStep(net)
+    if dist.world > 1:
+        step_fn = torch.nn.parallel.DistributedDataParallel(step_fn, device_ids=None if config.device == "cpu" else [torch.device(device).index])
+
+    dataset_meta = dataset_meta_of(datasets[0].meta, config_hash=hashes[0] if len(hashes) == 1 else _combined_hash(hashes))
+    dataset_meta.update(dataset_config_hashes=hashes, datasets=dataset_paths, val_episodes=split.val_episodes)
+    sizes = _sizes(datasets, split, train_rows, val_rows, config)
+    if dist.main:
+        out.mkdir(parents=True, exist_ok=True)
+    writer = _Logs(out) if dist.main else None
+    if dist.main:
+        (out / "config.json").write_text(json.dumps({"train": config.to_dict(), "model": student_config.to_dict(), "datasets": dataset_paths, "dataset_hashes": hashes, "split": {"train_episodes": split.train_episodes, "val_episodes": split.val_episodes}}, indent=1))
+        _log.info("training on %d states (%d samples), validating on %d states of %d held-out episodes", sizes["train_states"], sizes["train_samples"], sizes["val_states"], sizes["val_episodes"])
+
+    t_start = time.perf_counter()
+    for epoch in range(start_epoch, config.epochs):
+        net.train()
+        rng = np.random.default_rng([config.seed, epoch])
+        mine = _my_blocks(blocks, rng, dist)
+        limit = _common_steps(mine, config, dist)
+        total = limit if limit is not None else _estimated_steps(mine, config)
+        batches = (b for buf in sdata.stream(datasets, mine, buffer_blocks=config.buffer_blocks, rng=rng, augment=config.augment) for b in buf.batches(config.batch_states))
+        sums = np.zeros(3)
+        n_states = n_samples = 0
+        t0 = time.perf_counter()
+        prev = f" (last loss {history[-1]['train_loss']:.4f}, {history[-1]['states_per_s']:.0f} states/s)" if history else ""
+        for k, batch in enumerate(progress(batches, total=total, desc=f"epoch {epoch + 1}/{config.epochs}{prev}", quiet=quiet or not dist.main)):
+            if limit is not None and k >= limit:  # every rank runs the same number of steps (DDP)
+                break
+            for group in optimiser.param_groups:
+                group["lr"] = _lr_at(config, (epoch + min(1.0, k / max(1, total))) / config.epochs)
+            frames, speed, u, pos, u_safe, visible = _to(batch, device)
+            u_raw, logits = step_fn(frames, speed, u, pos)
+            loss, action, bce = loss_of(u_raw, u_safe, logits, visible, config.vis_weight)
+            optimiser.zero_grad(set_to_none=True)
+            loss.backward()
+            optimiser.step()
+            sums += [float(loss.detach()) * len(batch), float(action.detach()) * len(batch), float(bce.detach()) * len(batch)]
+            n_states += len(batch)
+            n_samples += batch.n_samples
+        dt = time.perf_counter() - t0
+        if dist.world > 1:
+            import torch.distributed as tdist
+
+            agg = torch.tensor([*sums, n_states, n_samples], dtype=torch.float64)
+            tdist.all_reduce(agg)
+            sums, n_states, n_samples = agg[:3].numpy(), int(agg[3]), int(agg[4])
+        if dist.main:
+            val = evaluate(datasets, val_rows, net=net, config=config.eval, device=device)
+            row = {
+                "epoch": epoch + 1,
+                "train_loss": sums[0] / max(1, n_states),
+                "train_action_mse": sums[1] / max(1, n_states),
+                "train_vis_bce": sums[2] / max(1, n_states),
+                "states_per_s": n_states / dt,
+                "samples_per_s": n_samples / dt,
+                "wall_s": wall_before + time.perf_counter() - t_start,
+                "lr": optimiser.param_groups[0]["lr"],
+                **{f"val_{k}": v for k, v in val.items() if isinstance(v, (int, float)) and not isinstance(v, bool)},
+            }
+            history.append(row)
+            writer.write(row)
+            _log.info(
+                "epoch %d/%d: train loss %.4f, held-out loss %.4f, precision %s, recall %s, boundary IoU %s | %.0f states/s, %.0f samples/s",
+                epoch + 1, config.epochs, row["train_loss"], val["loss"], _fmt(val.get("precision")), _fmt(val.get("recall")),
+                _fmt(val.get("boundary_iou")), row["states_per_s"], row["samples_per_s"],
+            )
+            if val["loss"] < best_loss:
+                best_loss = val["loss"]
+                save_checkpoint(out / "best.pt", net, model_config=student_config, dataset_meta=dataset_meta, report={"epoch": epoch + 1, "held_out": val})
+            train_state = {
+                "epoch": epoch + 1,
+                "optimiser": optimiser.state_dict(),
+                "best_loss": best_loss,
+                "wall_s": row["wall_s"],
+                "config_json": json.dumps(config.to_dict()),
+                "dataset_hashes": hashes,
+                "history_json": json.dumps(history),
+            }
+            save_checkpoint(last_path, net, model_config=student_config, dataset_meta=dataset_meta, train_state=train_state)
+        if dist.world > 1:
+            import torch.distributed as tdist
+
+            tdist.barrier()
+        if stop_after_epoch is not None and epoch + 1 >= stop_after_epoch and epoch + 1 < config.epochs:
+            if writer is not None:
+                writer.close()
+            return last_path
+        if max_minutes is not None:
+            elapsed = time.perf_counter() - t_start
+            epoch_s = elapsed / (epoch + 1 - start_epoch)
+            stop = torch.tensor([float(elapsed + epoch_s > 60.0 * max_minutes)])  # the next epoch would overrun
+            if dist.world > 1:
+                import torch.distributed as tdist
+
+                tdist.all_reduce(stop, op=tdist.ReduceOp.MAX)  # every rank stops after the same epoch
+            if stop.item() and epoch + 1 < config.epochs:
+                _log.info("time limit of %.1f min reached after epoch %d of %d", max_minutes, epoch + 1, config.epochs)
+                break
+    final = out / "student.pt"
+    if dist.main:
+        best = read_checkpoint(out / "best.pt")
+        net.load_state_dict(best["state_dict"])
+        report = {
+            "datasets": dataset_paths,
+            "dataset_config_hashes": hashes,
+            **sizes,
+            "epochs": config.epochs,
+            "epochs_done": len(history),
+            "best_epoch": best["report"]["epoch"],
+            "wall_s": history[-1]["wall_s"] if history else wall_before,
+            "states_per_s": float(np.mean([h["states_per_s"] for h in history])) if history else None,
+            "samples_per_s": float(np.mean([h["samples_per_s"] for h in history])) if history else None,
+            "world_size": dist.world,
+            "train_config": config.to_dict(),
+            "held_out": best["report"]["held_out"],
+        }
+        save_checkpoint(final, net, model_config=student_config, dataset_meta=dataset_meta, report=report)
+        (out / "report.json").write_text(json.dumps(report, indent=1))
+        writer.close()
+    if dist.world > 1:
+        import torch.distributed as tdist
+
+        tdist.barrier()
+    return final
+
+
+def _combined_hash(hashes: list[str]) -> str:
+    import hashlib
+
+    return hashlib.sha256("+".join(hashes).encode()).hexdigest()
+
+
+def _fmt(x) -> str:
+    return "n/a" if x is None else f"{x:.3f}"
+
+
+def _sizes(datasets, split: Split, train_rows, val_rows, config: TrainConfig) -> dict:
+    """Episode, state and sample counts of the training and held-out parts."""
+    def n_samples(rows_list, augment):
+        total = 0
+        for ds, rows in zip(datasets, rows_list):
+            for k in range(0, rows.size, 4096):
+                chunk = rows[k : k + 4096]
+                total += len(ds.samples(chunk)["state"]) if augment else int(ds.read("feasible", chunk).sum())
+        return total
+
+    return {
+        "train_episodes": int(sum(len(e) for e in split.train_episodes)),
+        "val_episodes": int(sum(len(e) for e in split.val_episodes)),
+        "train_states": int(sum(r.size for r in train_rows)),
+        "val_states": int(sum(r.size for r in val_rows)),
+        "train_samples": n_samples(train_rows, config.augment),
+        "val_samples": n_samples(val_rows, True),
+    }
+
+
+def _my_blocks(blocks, rng: np.random.Generator, dist: Dist):
+    """This rank's blocks of an epoch in the epoch's order (the stream reshuffles them with the same rng)."""
+    if dist.world == 1:
+        return blocks
+    order = np.random.default_rng(rng.integers(2**63)).permutation(len(blocks))
+    return [blocks[i] for i in order[dist.rank :: dist.world]]
+
+
+def _estimated_steps(blocks, config: TrainConfig) -> int:
+    """About how many batches an epoch over ``blocks`` gives (for the progress bar and the schedule)."""
+    rows = sum(stop - start for _, start, stop in blocks)
+    n_buffers = math.ceil(len(blocks) / config.buffer_blocks)
+    return max(1, math.ceil(rows / config.batch_states) + n_buffers // 2)
+
+
+def _common_steps(blocks, config: TrainConfig, dist: Dist) -> int | None:
+    """Under DDP the batches every rank runs this epoch: the minimum over ranks of floor(rows / batch)
+    (a lower bound on what each rank's stream gives); None for a single process."""
+    if dist.world == 1:
+        return None
+    import torch.distributed as tdist
+
+    rows = sum(stop - start for _, start, stop in blocks)
+    t = torch.tensor([max(1, rows // config.batch_states)], dtype=torch.int64)
+    tdist.all_reduce(t, op=tdist.ReduceOp.MIN)
+    return int(t)
+
+
+class _Logs:
+    """metrics.csv (one row per epoch) and TensorBoard scalars under out/tb."""
+
+    def __init__(self, out: Path):
+        self.path = out / "metrics.csv"
+        self.tb = None
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.tb = SummaryWriter(str(out / "tb"))
+        except ImportError:  # tensorboard is optional; the CSV always exists
+            _log.warning("tensorboard is not installed: writing metrics.csv only")
+
+    def write(self, row: dict) -> None:
+        rows = []
+        if self.path.exists():
+            with self.path.open() as f:
+                rows = list(csv.DictReader(f))
+        rows = [r for r in rows if int(r["epoch"]) < row["epoch"]] + [row]
+        keys = list(dict.fromkeys(k for r in rows for k in r))
+        with self.path.open("w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=keys)
+            w.writeheader()
+            w.writerows(rows)
+        if self.tb is not None:
+            for k, v in row.items():
+                if k != "epoch" and v is not None:
+                    self.tb.add_scalar(k, float(v), row["epoch"])
+            self.tb.flush()
+
+    def close(self) -> None:
+        if self.tb is not None:
+            self.tb.close()

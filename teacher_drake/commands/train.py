@@ -1,0 +1,80 @@
+"""Train the RGB-only student safety filter on teacher-labelled datasets (``dcbf collect`` + ``dcbf augment``).
+
+Held-out validation episodes are taken from every dataset (whole episodes, per nominal and
+rollout type); the student with the lowest held-out loss is kept. OUT receives:
+
+  student.pt   the deployable student (weights, model config, dataset hash, training report)
+  best.pt, last.pt (with the optimiser state, for --resume), report.json, metrics.csv, tb/ (TensorBoard), config.json
+
+  dcbf train runs/data/lobby --out runs/student/lobby --epochs 10
+  dcbf train runs/data/lobby --out runs/student/lobby-il --sources il           # per-nominal ablation
+  dcbf train runs/data/lobby --out runs/student/lobby-noaug --no-augment        # without augmentation
+  torchrun --nproc_per_node 4 -m teacher_drake.cli train DATA --out OUT --device cuda   # multi-GPU (DDP)
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+HELP = "train the RGB-only student filter on datasets (held-out episodes, checkpoints, CSV/TensorBoard logs)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("datasets", nargs="+", metavar="DATASET", help="dataset folders (one camera and robot)")
+    parser.add_argument("--out", required=True, help="run folder (student.pt, checkpoints, logs)")
+    parser.add_argument("--epochs", type=int, default=10, help="passes over the training episodes (default 10)")
+    parser.add_argument("--batch-states", type=int, default=64, help="states per batch, each with all its samples (default 64)")
+    parser.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate, cosine-decayed to 10%% (default 1e-3)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the weights and batch order (default 0)")
+    parser.add_argument("--split-seed", type=int, default=0, help="seed of the held-out episode split (default 0)")
+    parser.add_argument("--val-fraction", type=float, default=0.15, help="share of each source's episodes held out (default 0.15)")
+    parser.add_argument("--data-fraction", type=float, default=1.0, help="share of the training episodes used; held-out set unchanged (default 1)")
+    parser.add_argument("--sources", default="", help="training episodes to keep: NOMINAL[:ROLLOUT],... e.g. il:nominal,expert (default all)")
+    parser.add_argument("--no-augment", action="store_true", help="train on the logged u_nom only, not the augmented candidates")
+    parser.add_argument("--vis-weight", type=float, default=0.05, help="weight of the visibility BCE in the loss (default 0.05)")
+    parser.add_argument("--width", type=int, default=None, help="CNN channels (default 16)")
+    parser.add_argument("--hidden", type=int, default=None, help="action-MLP width (default 128)")
+    parser.add_argument("--deadzone", type=float, default=None, help="deployed output drops corrections below this per axis (default 0 = off)")
+    parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="training device (default cpu)")
+    parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (default: torch's choice)")
+    parser.add_argument("--max-minutes", type=float, default=None, help="wall-time budget, min: stop early when another epoch would overrun it, keeping the best epoch so far")
+    parser.add_argument("--resume", action="store_true", help="continue the run in --out from its last.pt")
+    parser.add_argument("--quiet", action="store_true", help="no progress output")
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+
+    from student_edge.train import TrainConfig, train
+
+    model = {k: v for k, v in (("width", args.width), ("hidden", args.hidden), ("deadzone", args.deadzone)) if v is not None}
+    try:
+        config = TrainConfig(
+            epochs=args.epochs,
+            batch_states=args.batch_states,
+            lr=args.lr,
+            vis_weight=args.vis_weight,
+            val_fraction=args.val_fraction,
+            split_seed=args.split_seed,
+            data_fraction=args.data_fraction,
+            sources=args.sources,
+            augment=not args.no_augment,
+            seed=args.seed,
+            threads=args.threads,
+            device=args.device,
+            model=model,
+        )
+        path = train(args.datasets, args.out, config, resume=args.resume, quiet=args.quiet, max_minutes=args.max_minutes)
+    except ValueError as err:  # bad data, flags or run folder: DatasetError is a ValueError too
+        print(f"dcbf train: error: {err}", file=sys.stderr)
+        return 2
+    if path.exists() and path.name == "student.pt":
+        from student_edge.checkpoint import load_student
+
+        _, meta = load_student(path)
+        held = meta["report"]["held_out"]
+        keys = ("loss", "precision", "recall", "action_error_intervened", "action_error_untouched", "visibility_accuracy", "boundary_iou")
+        print(json.dumps({k: held.get(k) for k in keys}))
+        print(f"wrote {path}")
+    return 0

@@ -1,0 +1,67 @@
+"""Distillation metrics against hand-computed cases."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from student_edge import metrics
+
+
+def test_precision_recall_and_split_errors_by_hand():
+    u = np.zeros((5, 2))
+    teacher = np.array([[0.0, 0.0], [-1.0, 0.0], [-1.0, 0.0], [0.0, 0.0], [0.0, 0.5]])  # moved: 1, 2, 4
+    student = np.array([[0.0, 0.01], [-1.0, 0.0], [0.0, 0.0], [0.3, 0.4], [0.0, 0.5]])  # moved: 1, 3, 4
+    m = metrics.intervention_metrics(u, teacher, student)
+    assert m["teacher_interventions"] == 3 and m["student_interventions"] == 3
+    assert m["precision"] == pytest.approx(2 / 3) and m["recall"] == pytest.approx(2 / 3)
+    # errors ||student - teacher||: 0.01, 0, 1, 0.5, 0
+    assert m["action_error_intervened"] == pytest.approx((0 + 1 + 0) / 3)
+    assert m["action_error_untouched"] == pytest.approx((0.01 + 0.5) / 2)
+    assert m["mse"] == pytest.approx((0.01**2 + 1 + 0.25) / 5)
+
+
+def test_empty_denominators_are_none_not_nan():
+    u = np.zeros((3, 2))
+    m = metrics.intervention_metrics(u, u, u)
+    assert m["precision"] is None and m["recall"] is None and m["action_error_intervened"] is None
+    assert m["action_error_untouched"] == 0.0
+    with pytest.raises(ValueError, match="non-finite"):
+        metrics.intervention_metrics(u, np.full((3, 2), np.nan), u)
+    with pytest.raises(ValueError, match=r"\(P, 2\)"):
+        metrics.intervention_metrics(u, u[:2], u)
+
+
+def test_visibility_accuracy_and_majority():
+    m = metrics.visibility_accuracy(np.array([2.0, -1.0, 0.5, -3.0]), np.array([True, False, False, False]))
+    assert m["visibility_accuracy"] == 0.75 and m["visibility_majority"] == 0.75
+
+
+def test_admissible_half_box_and_margin():
+    """One row a >= 0 (G = (1, 0), b = 0): the admissible half of the grid, margin = a."""
+    grid = metrics.action_grid(np.array([-2.0, -1.5]), np.array([1.0, 1.5]), 7)  # a in {-2, -1.5, ..., 1}
+    G = np.array([[[1.0, 0.0], [0.0, 0.0]]])
+    b = np.array([[0.0, -np.inf]])
+    valid = np.array([[True, False]])
+    ok = metrics.admissible(G, b, valid, grid)[0]
+    assert np.array_equal(ok, grid[:, 0] >= 0.0)
+    assert np.allclose(metrics.constraint_margin(G, b, valid, grid)[0], grid[:, 0])
+    # no valid row: everything admissible, margin +inf
+    assert metrics.admissible(G, b, ~valid & False, grid).all()
+    assert np.isinf(metrics.constraint_margin(G, b, valid & False, grid)).all()
+
+
+def test_iou_by_hand():
+    a = np.array([[1, 1, 0, 0], [0, 0, 0, 0], [1, 0, 0, 0]], dtype=bool)
+    b = np.array([[1, 0, 1, 0], [0, 0, 0, 0], [0, 1, 0, 0]], dtype=bool)
+    assert np.allclose(metrics.iou(a, b), [1 / 3, 1.0, 0.0])
+    summary = metrics.boundary_agreement(a, b)
+    assert summary["boundary_iou"] == pytest.approx((1 / 3 + 1 + 0) / 3) and summary["boundary_states"] == 3
+
+
+def test_grid_covers_the_box_corners():
+    g = metrics.action_grid(np.array([-2.0, -1.5]), np.array([1.0, 1.5]), 3)
+    assert g.shape == (9, 2)
+    assert {tuple(p) for p in g} >= {(-2.0, -1.5), (1.0, 1.5), (-2.0, 1.5), (1.0, -1.5)}
+    with pytest.raises(ValueError):
+        metrics.action_grid(np.zeros(2), np.ones(2), 1)

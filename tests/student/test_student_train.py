@@ -1,0 +1,137 @@
+"""Training: the student learns an image-dependent rule, runs are deterministic and resumable, held-out episodes stay out."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from student_synthetic import FAST_EVAL, TINY_MODEL, write_blob_dataset
+
+from student_edge.checkpoint import load_student, read_checkpoint
+from student_edge.evaluate import evaluate
+from student_edge.train import TrainConfig, make_split, open_datasets, train
+
+
+def test_student_learns_the_image_rule_and_beats_pass_through(blob):
+    """Brake-when-red-blob: the label depends on the image only, so only a student that reads it can score."""
+    ds_path, run, student, config = blob
+    net, meta = load_student(student)
+    datasets = open_datasets([ds_path])
+    val_rows = make_split(datasets, config).rows(datasets, "val")
+    learned = evaluate(datasets, val_rows, net=net, config=FAST_EVAL)
+    passthrough = evaluate(datasets, val_rows, filter_name="passthrough", config=FAST_EVAL)
+    assert learned["teacher_interventions"] > 20  # the held-out part has braking states to learn
+    assert learned["recall"] > 0.9 and learned["precision"] > 0.7
+    assert learned["mse"] < 0.05 * passthrough["mse"]
+    assert learned["action_error_intervened"] < 0.2 < passthrough["action_error_intervened"]
+    assert learned["visibility_accuracy"] > 0.9 and learned["visibility_accuracy"] > learned["visibility_majority"] + 0.2
+    assert passthrough["recall"] == 0.0
+    # the report in the checkpoint is these held-out numbers
+    assert meta["trained"] and meta["report"]["held_out"]["mse"] == pytest.approx(learned["mse"], rel=1e-5)
+
+
+def test_run_folder_holds_logs_and_a_self_describing_checkpoint(blob):
+    ds_path, run, student, config = blob
+    rows = (run / "metrics.csv").read_text().splitlines()
+    assert len(rows) == 1 + config.epochs and "val_boundary_iou" in rows[0] and "states_per_s" in rows[0]
+    assert any(p.name.startswith("events.out.tfevents") for p in (run / "tb").iterdir())
+    net, meta = load_student(student)
+    from teacher_drake.dataset.store import open_dataset
+
+    ds = open_dataset(ds_path)
+    assert meta["dataset_config_hash"] == ds.config_hash
+    assert (meta["image_height"], meta["image_width"]) == ds.image_shape and meta["history_stride"] == ds.history_stride
+    assert meta["model_config"]["image_height"] == 16 and meta["model_config"]["width"] == 8
+    for key in ("control_period_s", "a_min", "a_max", "omega_max", "fov_deg", "package_version"):
+        assert key in meta
+    assert "train_state" not in read_checkpoint(student)
+    assert os.path.getsize(student) < 4 * 2**20
+    # a checkpoint reloads to the same function
+    net2, _ = load_student(student)
+    frames = torch.from_numpy(ds.history_frames(np.arange(5)))
+    speed = torch.from_numpy(ds.read("speed", np.arange(5)))[:, None]
+    u = torch.from_numpy(ds.read("u_nom", np.arange(5)))
+    assert torch.equal(net(frames, speed, u), net2(frames, speed, u))
+
+
+def test_held_out_episodes_never_reach_training(tmp_path, blob):
+    ds_path, run, _, config = blob
+    saved = json.loads((run / "config.json").read_text())["split"]
+    assert set(saved["train_episodes"][0]).isdisjoint(saved["val_episodes"][0]) and saved["val_episodes"][0]
+    from student_edge import data as sdata
+
+    datasets = open_datasets([ds_path])
+    for variant in (config, TrainConfig(data_fraction=0.5), TrainConfig(sources="il")):
+        split = make_split(datasets, variant)
+        assert split.val_episodes == [saved["val_episodes"][0]]  # the ablations score on the same episodes
+        val_rows = set(split.rows(datasets, "val")[0].tolist())
+        blocks = sdata.episode_blocks(datasets[0], split.train_episodes[0], 7)
+        streamed = [r for buf in sdata.stream(datasets, blocks, buffer_blocks=3, rng=np.random.default_rng(1), augment=True) for r in buf.rows.tolist()]
+        assert streamed and val_rows.isdisjoint(streamed)
+
+
+def _tiny(tmp_path: Path):
+    return write_blob_dataset(tmp_path / "tiny", n_episodes=4, steps=10, height=16, width=32, n_aug=1, seed=3)
+
+
+def _weights(path: Path) -> dict:
+    return read_checkpoint(path)["state_dict"]
+
+
+def test_training_is_deterministic_for_a_seed_and_resume_continues_exactly(tmp_path):
+    ds = _tiny(tmp_path)
+    config = TrainConfig(epochs=2, batch_states=8, model=TINY_MODEL, eval=FAST_EVAL, threads=1)
+    a = train([ds], tmp_path / "a", config, quiet=True)
+    b = train([ds], tmp_path / "b", config, quiet=True)
+    wa, wb = _weights(a), _weights(b)
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
+    # stopped after epoch 1 (as a crash would), then resumed
+    partial = train([ds], tmp_path / "c", config, quiet=True, stop_after_epoch=1)
+    assert partial.name == "last.pt" and not (tmp_path / "c" / "student.pt").exists()
+    resumed = train([ds], tmp_path / "c", config, resume=True, quiet=True)
+    wc = _weights(tmp_path / "c" / "last.pt")
+    wa_last = _weights(tmp_path / "a" / "last.pt")
+    assert all(torch.equal(wa_last[k], wc[k]) for k in wa_last)
+    assert len((tmp_path / "c" / "metrics.csv").read_text().splitlines()) == 3
+    assert resumed.exists()
+    other = train([ds], tmp_path / "d", TrainConfig(epochs=1, batch_states=8, model=TINY_MODEL, eval=FAST_EVAL, seed=1), quiet=True)
+    assert not torch.equal(_weights(other)["encoder.stem.weight"], wa["encoder.stem.weight"])
+
+
+def test_run_folder_misuse_is_refused(tmp_path):
+    ds = _tiny(tmp_path)
+    config = TrainConfig(epochs=1, batch_states=8, model=TINY_MODEL, eval=FAST_EVAL)
+    with pytest.raises(ValueError, match="nothing to resume"):
+        train([ds], tmp_path / "r", config, resume=True, quiet=True)
+    train([ds], tmp_path / "r", config, quiet=True)
+    with pytest.raises(ValueError, match="--resume"):
+        train([ds], tmp_path / "r", config, quiet=True)
+    with pytest.raises(ValueError, match="other settings"):
+        train([ds], tmp_path / "r", TrainConfig(epochs=1, batch_states=8, lr=0.1, model=TINY_MODEL, eval=FAST_EVAL), resume=True, quiet=True)
+    with pytest.raises(ValueError, match="keeps no training episode"):
+        train([ds], tmp_path / "s", TrainConfig(sources="vint"), quiet=True)
+    with pytest.raises(ValueError, match="not allowed"):
+        TrainConfig(model={"image_height": 40})
+
+
+def test_ddp_with_two_gloo_processes(tmp_path):
+    """torchrun with two CPU processes: gradients averaged over gloo, rank 0 writes the student."""
+    ds = _tiny(tmp_path)
+    out = tmp_path / "ddp"
+    cmd = [
+        sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
+        "-m", "teacher_drake.cli", "train", str(ds), "--out", str(out), "--epochs", "1", "--batch-states", "4",
+        "--width", "8", "--hidden", "32", "--threads", "1", "--quiet",
+    ]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env)
+    assert done.returncode == 0, done.stderr[-3000:]
+    _, meta = load_student(out / "student.pt")
+    assert meta["report"]["world_size"] == 2
+    assert meta["report"]["held_out"]["samples"] > 0
