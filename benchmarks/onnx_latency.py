@@ -1,0 +1,200 @@
+"""Latency of the exported student filter on one CPU thread: SafetyFilter.step and the bare InferenceSession,
+fp32 / fp16 / int8, against PyTorch eager (fp32) on the same inputs in the same run.
+
+Exports the student (``--checkpoint``; default the shipped ``student:lobby``, or while none is shipped
+the untrained default architecture at the default 80x40 camera size: weights do not change the latency,
+but the untrained student is the pass-through filter, so its variants' errors say nothing) with ``export.writer.export_student``, writes
+the fp16 and int8 variants (int8 calibrated on ``--dataset`` states, or on seeded random states when no
+dataset is given: the latency is the same, the accuracy figure is then for random inputs), and times,
+pinned to one core with one onnxruntime / torch thread:
+
+- ``step``: ``student_edge.runtime.SafetyFilter.step`` fed camera frames at the model size
+  (history, input copies, clipping included);
+- ``step_resize``: the same with 4x larger camera frames (320x160), so the resize is included;
+- ``session``: ``InferenceSession.run`` on a ready (1, 3, 40, 80, 3) batch;
+- baseline ``torch_eager``: ``StudentNet.forward`` under ``torch.inference_mode`` on the same batch.
+
+Budget: the published filter takes 9.2 ms on a Jetson Orin NX; target here p50 of ``step`` <= 1 ms at
+80x40 and a file under 4 MB. ``--providers CUDAExecutionProvider`` times the same on a GPU (needs an
+onnxruntime build with CUDA).
+
+    python benchmarks/onnx_latency.py [--checkpoint CKPT] [--dataset DIR] [--calls 2000] [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+PUBLISHED_JETSON_MS = 9.2
+TARGET_STEP_P50_MS = 1.0
+TARGET_FILE_BYTES = 4_000_000
+DEFAULT_SCENE = "lobby"
+"""The shipped student timed by default (the untrained default architecture while none is shipped)."""
+
+
+def percentiles(samples_s: list[float]) -> dict[str, float]:
+    ms = 1e3 * np.asarray(samples_s)
+    return {"p50_ms": float(np.percentile(ms, 50)), "p99_ms": float(np.percentile(ms, 99)), "mean_ms": float(ms.mean()), "calls": len(ms)}
+
+
+def time_calls(fn, calls: int, warmup: int) -> dict[str, float]:
+    for i in range(warmup):
+        fn(i)
+    samples = []
+    for i in range(calls):
+        t0 = time.perf_counter()
+        fn(i)
+        samples.append(time.perf_counter() - t0)
+    return percentiles(samples)
+
+
+def time_filter(path: Path, camera_frames: np.ndarray, providers, calls: int, warmup: int) -> dict[str, float]:
+    from student_edge.runtime import FailSafeWarning, SafetyFilter
+
+    filt = SafetyFilter(path, providers, threads=1)
+    period = filt.spec.control_period_s
+    n = len(camera_frames)
+    count = [0]
+
+    def step(_i: int) -> None:
+        k = count[0] = count[0] + 1
+        filt.step(camera_frames[k % n], 0.5, (0.3, 0.1), stamp_s=k * period)
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", FailSafeWarning)  # a fail-safe would time the wrong path
+        return time_calls(step, calls, warmup)
+
+
+def random_weight_checkpoint(path: Path, seed: int = 0) -> Path:
+    """A default-architecture student with every weight drawn at random (fan-in scaled), saved as a checkpoint."""
+    import torch
+
+    from student_edge.checkpoint import default_meta, save_checkpoint
+    from student_edge.model import StudentNet
+
+    net = StudentNet()
+    gen = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for p in net.parameters():
+            fan_in = p[0].numel() if p.ndim > 1 else 4
+            p.copy_(torch.randn(p.shape, generator=gen) * (1.0 / fan_in) ** 0.5)
+        net.mlp[-1].weight.mul_(0.3)
+    meta = {k: v for k, v in default_meta(net.config).items() if k not in ("model_config", "package_version", "report")}
+    return save_checkpoint(path, net.eval(), model_config=net.config, dataset_meta=meta)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--checkpoint", default=None, help="student checkpoint or student:SCENE (default: untrained default architecture)")
+    parser.add_argument("--dataset", default=None, help="dataset folder for the int8 calibration and the accuracy figures")
+    parser.add_argument("--random-weights", action="store_true", help="time a student with every weight random (so the fp16/int8 errors mean something before a trained one exists)")
+    parser.add_argument("--calls", type=int, default=2000)
+    parser.add_argument("--quick", action="store_true", help="300 calls per measurement")
+    parser.add_argument("--providers", default=None, help="onnxruntime execution providers, comma-separated (default CPU)")
+    parser.add_argument("--out", default=None, help="keep the exported files in this folder (default: a temporary one)")
+    args = parser.parse_args()
+    calls = 300 if args.quick else args.calls
+    warmup = max(50, calls // 10)
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    import logging
+
+    import onnxruntime as ort
+    import torch
+
+    for noisy in ("torch.onnx", "onnx_ir", "onnxscript"):
+        logging.getLogger(noisy).setLevel(logging.ERROR)
+    torch.set_num_threads(1)
+    from export import quantise
+    from export.check import check_student_onnx, random_inputs
+    from export.writer import CALIBRATION_SAMPLES, VARIANT_ATOL, export_student, variant_path
+    from student_edge.checkpoint import PRETRAINED_DIR, load_student
+    from student_edge.model import default_student
+
+    scratch = None if args.out else tempfile.TemporaryDirectory(prefix="dcbf-onnx-latency-")
+    folder = Path(args.out) if args.out else Path(scratch.name)
+    model_label = args.checkpoint
+    if args.random_weights:
+        args.checkpoint = str(random_weight_checkpoint(folder / "random.pt"))
+        model_label = "default architecture, every weight random (seed 0)"
+    elif args.checkpoint is None and (PRETRAINED_DIR / f"{DEFAULT_SCENE}.pt").is_file():
+        args.checkpoint = model_label = f"student:{DEFAULT_SCENE}"
+    providers = [p.strip() for p in args.providers.split(",")] if args.providers else None
+    fp32 = folder / "filter.onnx"
+    if args.dataset:
+        result = export_student(args.checkpoint, fp32, untrained=args.checkpoint is None, dataset=args.dataset, variants=("fp16", "int8"))
+        reports = result.reports
+        calibration = "dataset"
+    else:
+        reports = export_student(args.checkpoint, fp32, untrained=args.checkpoint is None, variants=("fp16",)).reports
+        spec = reports["fp32"].spec
+        int8 = variant_path(fp32, "int8")
+        quantise.write_int8(fp32, int8, random_inputs(spec, CALIBRATION_SAMPLES, seed=1))
+        reports["int8"] = check_student_onnx(int8, reference=fp32, atol=VARIANT_ATOL["int8"])
+        calibration = "random states (no --dataset)"
+    spec = reports["fp32"].spec
+    net = load_student(args.checkpoint)[0] if args.checkpoint else default_student(0)
+
+    rng = np.random.default_rng(0)
+    h, w = spec.image_height, spec.image_width
+    frames_model = rng.integers(0, 256, (16, h, w, 3), dtype=np.uint8)
+    frames_camera = rng.integers(0, 256, (16, 4 * h, 4 * w, 3), dtype=np.uint8)
+    batch = {"frames": frames_model[None, :3].copy(), "speed": np.float32([[0.5]]), "u_nom": np.float32([[0.3, 0.1]])}
+
+    results: dict[str, dict] = {}
+    for name in ("fp32", "fp16", "int8"):
+        path = reports[name].path
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = 1
+        options.inter_op_num_threads = 1
+        session = ort.InferenceSession(str(path), options, providers=providers or ["CPUExecutionProvider"])
+        results[name] = {
+            "file_bytes": path.stat().st_size,
+            "max_abs_err_vs": reports[name].against,
+            "max_abs_err": reports[name].max_abs_err,
+            "session": time_calls(lambda i, s=session: s.run(["u_safe"], batch), calls, warmup),
+            "step": time_filter(path, frames_model, providers, calls, warmup),
+            "step_resize": time_filter(path, frames_camera, providers, calls, warmup),
+        }
+    torch_batch = [torch.from_numpy(batch[k]) for k in ("frames", "speed", "u_nom")]
+    with torch.inference_mode():
+        torch_eager = time_calls(lambda i: net(*torch_batch), calls, warmup)
+    summary = {
+        "image": f"{w}x{h}",
+        "threads": 1,
+        "providers": providers or ["CPUExecutionProvider"],
+        "model": model_label or "untrained default_student(0) (pass-through: variant errors are ~0)",
+        "trained": spec.trained,
+        "int8_calibration": calibration,
+        "results": results,
+        "torch_eager_fp32": torch_eager,
+        "targets": {"step_p50_ms": TARGET_STEP_P50_MS, "file_bytes": TARGET_FILE_BYTES, "published_jetson_orin_nx_ms": PUBLISHED_JETSON_MS},
+        "onnxruntime": ort.__version__,
+        "torch": torch.__version__,
+    }
+    if scratch is not None:
+        scratch.cleanup()
+    print(json.dumps(summary, indent=2))
+    r = results["fp32"]
+    print(
+        f"onnx_latency[{w}x{h}, 1 thread]: SafetyFilter.step fp32 p50 {r['step']['p50_ms']:.3f} ms (p99 {r['step']['p99_ms']:.3f}; "
+        f"with 4x resize {r['step_resize']['p50_ms']:.3f}), bare session {r['session']['p50_ms']:.3f} ms; "
+        f"fp16 step {results['fp16']['step']['p50_ms']:.3f} ms (max err {max(results['fp16']['max_abs_err'].values()):.2g}), "
+        f"int8 step {results['int8']['step']['p50_ms']:.3f} ms (max err {max(results['int8']['max_abs_err'].values()):.2g}); "
+        f"baseline PyTorch eager {torch_eager['p50_ms']:.3f} ms; file {r['file_bytes'] / 1e6:.2f} MB "
+        f"(targets: step p50 <= {TARGET_STEP_P50_MS} ms, < 4 MB; published Jetson Orin NX {PUBLISHED_JETSON_MS} ms)"
+    )
+
+
+if __name__ == "__main__":
+    main()

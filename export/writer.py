@@ -1,0 +1,193 @@
+"""Writing a student filter as one self-describing ONNX file, kept only once ``check_student_onnx`` passes.
+
+``torch.onnx.export`` (the torch.export-based exporter) traces ``StudentNet.forward``, which
+already holds the preprocessing (uint8 HWC RGB -> normalised float NCHW) and the clip to the
+action box, and leaves out the visibility head. The batch dimension is dynamic; weights are
+stored inside the file (no external data). The metadata (``student_edge.runtime.FilterSpec``)
+comes from the checkpoint, plus ``model_config`` (the architecture, JSON) and ``precision``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from export.check import PARITY_ATOL, CheckReport, check_student_onnx, dataset_inputs
+from student_edge.runtime import INPUT_NAMES, OUTPUT_NAMES, SCHEMA_VERSION, FilterSpec
+
+OPSET = 18
+"""ONNX opset of written files (onnxruntime >= 1.16 runs it)."""
+MAX_FRAME_GAP_PERIODS = 1.5
+"""The runtime brakes when two frames are more than this many control periods apart (a dropped frame)."""
+VARIANTS = ("fp16", "int8")
+VARIANT_ATOL = {"fp16": 1e-2, "int8": 0.3}
+"""Largest |variant - fp32 file| a variant may show on a command component, m/s^2 or rad/s; the measured error is reported."""
+CALIBRATION_SAMPLES = 256
+"""Dataset states the int8 variant is calibrated on."""
+
+_log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ExportResult:
+    """Files written by ``export_student`` and what the checker established about each."""
+
+    reports: dict[str, CheckReport]
+    """'fp32' and each variant -> its check report (``report.path`` is the file)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return {name: r.to_dict() for name, r in self.reports.items()}
+
+
+def filter_spec(meta: dict[str, Any], config) -> FilterSpec:
+    """The file metadata for a student with ``config`` (a ``StudentConfig``) and checkpoint ``meta``."""
+    return FilterSpec(
+        image_height=config.image_height,
+        image_width=config.image_width,
+        history_stride=int(meta["history_stride"]),
+        control_period_s=float(meta["control_period_s"]),
+        a_min=config.a_min,
+        a_max=config.a_max,
+        omega_max=config.omega_max,
+        fov_deg=float(meta["fov_deg"]),
+        max_frame_gap_s=MAX_FRAME_GAP_PERIODS * float(meta["control_period_s"]),
+        dataset_config_hash=str(meta.get("dataset_config_hash") or "none"),
+        package_version=str(meta.get("package_version") or "unknown"),
+        schema_version=SCHEMA_VERSION,
+        trained=bool(meta.get("trained")),
+    )
+
+
+def set_metadata(model, spec: FilterSpec, extra: dict[str, str]) -> None:
+    """Replace ``model.metadata_props`` (an ``onnx.ModelProto``) with ``spec`` and ``extra``."""
+    del model.metadata_props[:]
+    for key, value in {**spec.to_metadata(), **extra}.items():
+        entry = model.metadata_props.add()
+        entry.key, entry.value = key, value
+
+
+def write_onnx(net, spec: FilterSpec, out: str | Path) -> Path:
+    """Export ``net`` (a ``StudentNet``) to ``out`` with ``spec`` as metadata; no check (``export_student`` checks)."""
+    import onnx
+    import torch
+
+    out = Path(out)
+    cfg = net.config
+    example = (
+        torch.zeros(2, 3, cfg.image_height, cfg.image_width, 3, dtype=torch.uint8),
+        torch.zeros(2, 1),
+        torch.zeros(2, 2),
+    )
+    batch = torch.export.Dim("batch")
+    with warnings.catch_warnings():  # the exporter's own deprecation and axis-naming notes, not about our model
+        for category in (FutureWarning, UserWarning, DeprecationWarning):
+            warnings.filterwarnings("ignore", category=category, module=r"(torch|onnxscript|copyreg)")
+        torch.onnx.export(
+            net.eval(),
+            example,
+            str(out),
+            input_names=list(INPUT_NAMES),
+            output_names=list(OUTPUT_NAMES),
+            dynamic_shapes={name: {0: batch} for name in INPUT_NAMES},
+            opset_version=OPSET,
+            dynamo=True,
+            external_data=False,
+            verbose=False,
+        )
+    model = onnx.load(str(out))
+    set_metadata(model, spec, {"model_config": json.dumps(cfg.to_dict(), sort_keys=True), "precision": "fp32"})
+    onnx.save(model, str(out))
+    return out
+
+
+def _keep_if_checked(out: Path, write: Callable[[Path], object], check: Callable[[Path], CheckReport]) -> CheckReport:
+    """Write to a temporary file beside ``out``, check it, and only then move it to ``out`` (a failing file is deleted)."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp.onnx")
+    try:
+        write(tmp)
+        report = check(tmp)
+        os.replace(tmp, out)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return replace(report, path=out)
+
+
+def variant_path(out: str | Path, variant: str) -> Path:
+    """Where a variant of ``out`` goes: filter.onnx -> filter.fp16.onnx."""
+    out = Path(out)
+    return out.with_name(f"{out.stem}.{variant}{out.suffix or '.onnx'}")
+
+
+def export_student(
+    checkpoint: str | Path | None,
+    out: str | Path,
+    *,
+    untrained: bool = False,
+    seed: int = 0,
+    dataset: str | Path | None = None,
+    variants: Sequence[str] = (),
+    samples: int = 64,
+) -> ExportResult:
+    """Export a student to ``out`` and, optionally, its fp16 / int8 variants beside it; every file is checked.
+
+    Args:
+        checkpoint: a checkpoint path or 'student:SCENE'; None with ``untrained``.
+        out: the fp32 file to write (an existing file is replaced only by a file that passed the check).
+        untrained: export ``default_student(seed)`` (default architecture and camera size, marked untrained).
+        seed: weight seed of the untrained student; seed of the checker's random inputs.
+        dataset: a dataset folder: real states for the parity checks, and the int8 calibration set.
+        variants: any of 'fp16', 'int8' (int8 needs ``dataset``), each checked against the fp32 file.
+        samples: states per parity check.
+
+    Raises ValueError (``OnnxCheckError`` when a file fails its check; nothing is left at its path).
+    """
+    from student_edge.checkpoint import default_meta, load_student
+    from student_edge.model import default_student
+
+    unknown = [v for v in variants if v not in VARIANTS]
+    if unknown:
+        raise ValueError(f"unknown variant(s) {unknown} (known: {', '.join(VARIANTS)})")
+    if "int8" in variants and dataset is None:
+        raise ValueError("the int8 variant is calibrated on dataset states: pass a dataset folder (--dataset DIR)")
+    if untrained == (checkpoint is not None):
+        raise ValueError("export either a checkpoint (path or student:SCENE) or --untrained, not both or neither")
+    if untrained:
+        net = default_student(seed)
+        meta = default_meta(net.config)
+        source: Any = net
+    else:
+        net, meta = load_student(checkpoint)  # type: ignore[arg-type]
+        source = checkpoint
+    spec = filter_spec(meta, net.config)
+    out = Path(out)
+    reports = {
+        "fp32": _keep_if_checked(
+            out,
+            lambda p: write_onnx(net, spec, p),
+            lambda p: check_student_onnx(p, source, dataset=dataset, atol=PARITY_ATOL, samples=samples, seed=seed),
+        )
+    }
+    _log.info("wrote %s (%d bytes), max |onnxruntime - pytorch| %s", out, reports["fp32"].size_bytes, reports["fp32"].max_abs_err)
+    from export import quantise
+
+    for variant in variants:
+        target = variant_path(out, variant)
+        if variant == "fp16":
+            write: Callable[[Path], object] = lambda p: quantise.write_fp16(out, p)
+        else:
+            calibration, _ = dataset_inputs(dataset, spec, CALIBRATION_SAMPLES, seed + 1)  # type: ignore[arg-type]
+            write = lambda p, c=calibration: quantise.write_int8(out, p, c)
+        reports[variant] = _keep_if_checked(
+            target,
+            write,
+            lambda p, v=variant: check_student_onnx(p, reference=out, dataset=dataset, atol=VARIANT_ATOL[v], samples=samples, seed=seed),
+        )
+        _log.info("wrote %s (%d bytes), max |%s - fp32| %s", target, reports[variant].size_bytes, variant, reports[variant].max_abs_err)
+    return ExportResult(reports)
