@@ -130,7 +130,7 @@ def _perception(label: int) -> PerceptionProperties:
     return props
 
 
-def _proximity_shape(ob: Obstacle) -> tuple[object, RigidTransform]:
+def proximity_shape(ob: Obstacle) -> tuple[object, RigidTransform]:
     """The exact collision prism of ``ob`` and its pose X_WG."""
     if ob.shape == "cylinder":
         return Cylinder(ob.radius, ob.height), planar_pose(*ob.center, 0.0, 0.5 * ob.height)
@@ -259,7 +259,7 @@ class DrakeScene:
         """Collision prisms one by one; generated visuals merged per material (fewer render actors, faster frames)."""
         groups: dict[tuple[str, tuple[float, float, float]], list[TexturedMesh]] = {}
         for ob in self.scene.obstacles:
-            shape, X_WG = _proximity_shape(ob)
+            shape, X_WG = proximity_shape(ob)
             collision = GeometryInstance(X_WG, shape, f"{ob.name}/collision")
             collision.set_proximity_properties(ProximityProperties())
             self.static_ids[self.scene_graph.RegisterAnchoredGeometry(self.source_id, collision)] = ob.name
