@@ -111,6 +111,7 @@ def run_episode(
     if np.linalg.norm(obs.privileged.x[:2] - np.asarray(trial.goal)) <= cfg.goal_tolerance_m:
         outcome = "success"
         max_steps = 0
+        min_static, min_human = world.robot_distances()  # no step taken: the start's clearance (else it would stay inf)
     for _ in range(max_steps):
         u_nom = np.asarray(policy.act(obs), float).reshape(2)
         if safety_filter is None:
@@ -160,7 +161,8 @@ def episode_metrics(results: Sequence[EpisodeResult], time_limit_s: float = 50.0
     - ``SR``: success rate.
     - ``CFR``: collision-free rate, fraction with neither S nor D.
     - ``margin_m``: mean minimum surface distance, failed (not successful) trials counted as 0, m.
-    - ``T_s``: mean episode time, failed trials counted at ``time_limit_s``, s.
+    - ``T_s``: mean episode time, failed trials counted at ``time_limit_s`` (pass the world's
+      ``WorldConfig.time_limit_s``; 50 s is only its default), s.
     - ``S``, ``D``, ``TO``: fractions of each failure.
     - ``n``: number of episodes; ``intervention_rate``: share of steps the filter intervened.
     """

@@ -32,9 +32,15 @@ FD_TOL_SINGULAR = 1e-4
 """The tolerance there."""
 CONTINUITY_STEP = 1e-10
 """Perturbation around a singular state."""
-CONTINUITY_TOL = 1e-3
-"""Allowed change of any output under that perturbation: a jump is caught; a smooth but steep region
-(local Lipschitz constant up to 1e7, e.g. the margin's gradient exactly on top of the human) is not flagged."""
+CONTINUITY_TOL = 2e-4
+"""Allowed change of h, Lf h, Lg h, sigma_h and the DP-CBF's dh/dx under that perturbation. The regularised
+barrier changes them by at most 5e-5 (Lf h of the human barrier inside R_s, 20000 states; 3e-6 for the
+DP-CBF): a jump is caught, the steep but smooth regularisation is not flagged."""
+CONTINUITY_TOL_MARGIN_GRADIENT = 1e-3
+"""The same for dh~/dx of the human barrier, which changes by up to 6e-4 exactly on top of the human (its
+margin's gradient has a local Lipschitz constant up to ~5e6 there). The change is in the position
+components, which reach the QP row only through Lf h times the robot's speed, zero at these states;
+Lf h and Lg h themselves are held to ``CONTINUITY_TOL``."""
 QP_TOL = 1e-7
 """Allowed |u - u_reference|, and allowed row violation of u is 1e-9."""
 INVARIANCE_TOL = 1e-3
@@ -180,24 +186,37 @@ def covariance_reference(v_hat: np.ndarray, sigma_par: float, sigma_perp: float,
 
 
 def check_singular(rng: np.random.Generator, n: int, params: DPCBFParams = DPCBFParams()) -> list[Check]:
-    """Every output finite at the singular states, and nearly unchanged by a tiny perturbation there."""
+    """Every output finite at the singular states, and nearly unchanged by a tiny perturbation there.
+
+    One line per barrier (``CONTINUITY_TOL``), and one for the human barrier's dh~/dx
+    (``CONTINUITY_TOL_MARGIN_GRADIENT``); a non-finite output fails its line.
+    """
     s = singular_states(rng, n, params)
     x, p_o, v_o, r = s["x"], s["p_o"], s["v_o"], s["r"]
     checks = []
-    for label, fn in (
-        ("dpcbf", lambda x_, p_, v_: dpcbf_terms(x_, p_, v_, r, params)),
-        ("human h~", lambda x_, p_, v_: human_terms(x_, p_, v_, r, 0.3, 0.1, 1.0, params)),
+    for label, fn, steep in (
+        ("dpcbf", lambda x_, p_, v_: dpcbf_terms(x_, p_, v_, r, params), ()),
+        ("human h~", lambda x_, p_, v_: human_terms(x_, p_, v_, r, 0.3, 0.1, 1.0, params), ("dh_dx",)),
     ):
         base = fn(x, p_o, v_o)
-        outs = [np.asarray(getattr(base, k)) for k in base.__dataclass_fields__]
-        finite = all(np.all(np.isfinite(o)) for o in outs)
-        jump = 0.0
+        keys = list(base.__dataclass_fields__)
+        finite = {k: bool(np.all(np.isfinite(np.asarray(getattr(base, k))))) for k in keys}
+        jump = dict.fromkeys(keys, 0.0)
         for _ in range(3):
             dx = CONTINUITY_STEP * rng.normal(size=x.shape)
             dx[:, 3] = np.abs(dx[:, 3])
             near = fn(x + dx, p_o + CONTINUITY_STEP * rng.normal(size=p_o.shape), v_o + CONTINUITY_STEP * rng.normal(size=v_o.shape))
-            jump = max(jump, max(float(np.max(np.abs(np.asarray(getattr(near, k)) - o))) for k, o in zip(base.__dataclass_fields__, outs)))
-        checks.append(Check(f"{label}: singular states finite and continuous", 4 * n, jump if finite else np.inf, CONTINUITY_TOL))
+            for k in keys:
+                jump[k] = max(jump[k], float(np.max(np.abs(np.asarray(getattr(near, k)) - np.asarray(getattr(base, k))))))
+
+        def worst(ks: list[str]) -> float:
+            return max(jump[k] for k in ks) if all(finite[k] for k in ks) else np.inf
+
+        smooth = [k for k in keys if k not in steep]
+        checks.append(Check(f"{label}: singular states finite and continuous", 4 * n, worst(smooth), CONTINUITY_TOL))
+        for k in steep:
+            name = k.replace("_", "/", 1)  # dh_dx -> dh/dx
+            checks.append(Check(f"{label}: {name} finite and continuous at singular states", 4 * n, worst([k]), CONTINUITY_TOL_MARGIN_GRADIENT))
     return checks
 
 

@@ -12,12 +12,13 @@ obstacle, inside R_s, on top of the obstacle):
   - closed-loop invariance: the exact unicycle under the CBF-QP among constant-velocity
     obstacles keeps h >= -tolerance while the QP is feasible.
 
-Exits 1 if any check fails.
+Exits 1 if any check fails (also with --json), 2 on bad arguments.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 
 HELP = "check barrier derivatives, the CBF-QP and closed-loop invariance; print the symbolic barrier"
 
@@ -37,7 +38,8 @@ def run(args: argparse.Namespace) -> int:
     from teacher_drake import barriers, compiled, verification
 
     if args.samples < 1:
-        raise SystemExit("--samples must be >= 1")
+        print(f"dcbf verify-barrier: error: --samples must be >= 1, got {args.samples}", file=sys.stderr)
+        return 2
     report = verification.verify(seed=args.seed, samples=args.samples)
     written = []
     if args.codegen:

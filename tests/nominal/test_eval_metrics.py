@@ -77,8 +77,8 @@ def test_eval_pick_intervention_trial_prefers_an_avoided_human_collision():
 
 
 def test_eval_rejects_bad_input():
-    with pytest.raises(ValueError, match="unknown safety filter 'student'"):
-        evaluate(SCENE, ["expert"], ["student"], trials=1, num_workers=1)
+    with pytest.raises(ValueError, match="unknown safety filter 'pupil'"):
+        evaluate(SCENE, ["expert"], ["pupil"], trials=1, num_workers=1)
     with pytest.raises(ValueError, match="trials must be >= 1"):
         evaluate(SCENE, ["expert"], ["none"], trials=0, num_workers=1)
     with pytest.raises(ValueError, match="unknown nominal policy"):

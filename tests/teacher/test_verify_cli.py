@@ -40,5 +40,5 @@ def test_closed_loop_reaches_the_boundary():
     # The invariance check must exercise active constraints: some episode drives h close to zero.
     run = verification.closed_loop(np.random.default_rng(0), 20)
     assert run.checked.sum() >= 15
-    assert np.min(run.min_h[run.checked]) >= -verification.INVARIANCE_TOL
+    assert np.min(run.min_h[run.checked]) >= -1e-6  # this test's own bound; measured +4e-4
     assert np.min(run.min_h[run.checked]) < 0.02
