@@ -85,6 +85,8 @@ def write_onnx(net, spec: FilterSpec, out: str | Path) -> Path:
         torch.zeros(2, 2),
     )
     batch = torch.export.Dim("batch")
+    # The exporter logs a warning per torchvision operator it cannot register; the student uses none.
+    logging.getLogger("torch.onnx._internal.exporter._registration").setLevel(logging.ERROR)
     with warnings.catch_warnings():  # the exporter's own deprecation and axis-naming notes, not about our model
         for category in (FutureWarning, UserWarning, DeprecationWarning):
             warnings.filterwarnings("ignore", category=category, module=r"(torch|onnxscript|copyreg)")

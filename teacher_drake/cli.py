@@ -21,6 +21,13 @@ COMMANDS: dict[str, str] = {
     "train-nominal": "teacher_drake.commands.train_nominal",
     "eval": "teacher_drake.commands.eval",
     "demo": "teacher_drake.commands.demo",
+    "collect": "teacher_drake.commands.collect",
+    "augment": "teacher_drake.commands.augment",
+    "data": "teacher_drake.commands.data",
+    "train": "teacher_drake.commands.train",
+    "student": "teacher_drake.commands.student",
+    "plot": "teacher_drake.commands.plot",
+    "export": "teacher_drake.commands.export",
     "reconstruct": "reconstruct.command",
 }
 

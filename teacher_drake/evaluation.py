@@ -8,9 +8,10 @@ own world (``num_workers = 1`` runs in this process, without Ray).
 Metrics per pair (``episode.episode_metrics``): SR (reached within 1 m, no
 collision, within 50 s), CFR (no collision, goal or not), margin_m (minimum
 surface-to-surface distance to any obstacle per trial, failed trials counted as
-0, averaged, m), T_s (mean time to goal with failed trials at the 50 s limit,
-s) and the failure shares S (static collision), D (human collision), TO
-(timeout). Rates are fractions in [0, 1]; the markdown table shows percent.
+0, averaged, m), T_s (mean time to goal with failed trials at the world's time
+limit ``WorldConfig.time_limit_s``, 50 s by default, s) and the failure shares
+S (static collision), D (human collision), TO (timeout). Rates are fractions
+in [0, 1]; the markdown table shows percent.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from teacher_drake.filters import check_filter, make_filter
+from teacher_drake.filters import check_filter, check_filter_for_scene, make_filter
 from teacher_drake.progress import progress
 
 _log = logging.getLogger(__name__)
@@ -49,10 +50,13 @@ class EvalResult:
     """One summary per trial, in trial-index order (see ``trial_summary``)."""
     episodes: tuple = field(default=(), repr=False, compare=False)
     """The ``episode.EpisodeResult`` of every trial, in trial-index order (paths for videos and plots; not in the JSON)."""
+    nominal_file: dict[str, str] | None = None
+    """Which policy file the nominal ran (``nominal.registry.nominal_provenance``: file, sha256, source); None for expert, forward, random."""
 
     def to_json(self) -> dict[str, Any]:
-        """The JSON object: scene, nominal, filter, trials, seed, the metrics at top level, per_trial."""
-        return {"scene": self.scene, "nominal": self.nominal, "filter": self.filter, "trials": self.trials, "seed": self.seed, **self.metrics, "per_trial": self.per_trial}
+        """The JSON object: scene, nominal, nominal_file, filter, trials, seed, the metrics at top level, per_trial."""
+        head = {"scene": self.scene, "nominal": self.nominal, "nominal_file": self.nominal_file, "filter": self.filter, "trials": self.trials, "seed": self.seed}
+        return {**head, **self.metrics, "per_trial": self.per_trial}
 
 
 def trial_summary(result) -> dict[str, Any]:
@@ -133,10 +137,12 @@ def evaluate(
 
     Returns one ``EvalResult`` per pair, in the order nominals x filters.
     """
-    from teacher_drake.episode import episode_metrics
-    from teacher_drake.nominal.registry import check_nominal
+    from dataclasses import replace
+
+    from teacher_drake.nominal.registry import check_nominal, nominal_provenance
     from teacher_drake.scenarios import sample_trials
     from teacher_drake.seeds import eval_trial_seed
+    from teacher_drake.world import WorldConfig
 
     _check_names(nominals, filters)
     if trials < 1:
@@ -146,7 +152,10 @@ def evaluate(
         raise ValueError(f"num_workers must be >= 1, got {workers}")
     trial_set = sample_trials(scene, eval_trial_seed(seed), trials)
     for nominal in nominals:  # fail here, not inside a worker
-        check_nominal(nominal, trial_set[0].scene)
+        check_nominal(nominal, scene)
+    for name in filters:
+        check_filter_for_scene(name, trial_set[0].scene)
+    provenance = {nominal: nominal_provenance(nominal, scene) for nominal in nominals}
     jobs = [(n, f, t) for n in nominals for f in filters for t in trial_set]
     workers = min(workers, len(jobs))
     if workers == 1:
@@ -157,13 +166,27 @@ def evaluate(
     by_pair: dict[tuple[str, str], dict[int, Any]] = {}
     for nominal, filter_name, index, result in outputs:
         by_pair.setdefault((nominal, filter_name), {})[index] = result
-    results = []
-    for nominal in nominals:
-        for filter_name in filters:
-            episodes = [by_pair[(nominal, filter_name)][t.index] for t in trial_set]
-            metrics = {key: float(episode_metrics(episodes)[key]) for key in METRIC_KEYS}
-            results.append(EvalResult(str(scene), nominal, filter_name, trials, seed, metrics, [trial_summary(e) for e in episodes], tuple(episodes)))
-    return results
+    time_limit_s = (world_config if world_config is not None else WorldConfig()).time_limit_s
+    return [
+        replace(
+            pair_result(str(scene), nominal, filter_name, seed, [by_pair[(nominal, filter_name)][t.index] for t in trial_set], time_limit_s),
+            nominal_file=provenance[nominal],
+        )
+        for nominal in nominals
+        for filter_name in filters
+    ]
+
+
+def pair_result(scene: str, nominal: str, filter_name: str, seed: int, episodes: Sequence, time_limit_s: float) -> EvalResult:
+    """The ``EvalResult`` of one pair from its episodes (``episode.EpisodeResult``, in trial-index order).
+
+    ``time_limit_s``: the episodes' world time limit, s; failed trials count at it in T_s.
+    """
+    from teacher_drake.episode import episode_metrics
+
+    metrics = episode_metrics(episodes, time_limit_s)
+    summary = {key: float(metrics[key]) for key in METRIC_KEYS}
+    return EvalResult(scene, nominal, filter_name, len(episodes), seed, summary, [trial_summary(e) for e in episodes], tuple(episodes))
 
 
 def _run_ray(scene: str, world_config, jobs: list, workers: int, quiet: bool) -> list:
@@ -206,20 +229,6 @@ def write_json(results: Sequence[EvalResult], path: str | Path) -> Path:
     return path
 
 
-@dataclass(frozen=True)
-class DemoReport:
-    folder: Path
-    """Where everything was written."""
-    table: str
-    """The markdown table (also in ``folder/results.md``)."""
-    results: list[EvalResult]
-    video_trial: int | None
-    """Index of the filmed trial; None when the teacher never intervened."""
-    video_interventions: int
-    """Steps in which the teacher changed the command in that trial."""
-    videos: list[Path]
-
-
 def pick_intervention_trial(unfiltered: EvalResult, filtered: EvalResult) -> int | None:
     """The trial to film: one where the filter intervened, preferring a human collision it turned into a success.
 
@@ -235,33 +244,3 @@ def pick_intervention_trial(unfiltered: EvalResult, filtered: EvalResult) -> int
         if best_key is None or key > best_key:
             best, best_key = b["index"], key
     return best
-
-
-def run_demo(scene: str = "outside", *, trials: int = 20, seed: int = 0, out: str | Path | None = None, num_workers: int | None = None, quiet: bool = False) -> DemoReport:
-    """The README's demo: the expert with and without the teacher on ``trials`` seeded trials of ``scene``.
-
-    Writes ``results.json``, ``results.md`` and, for one trial where the teacher intervened
-    (``pick_intervention_trial``), ``trial_<i>_none.mp4`` and ``trial_<i>_teacher.mp4`` into
-    ``out`` (default ``runs/demo/<scene>-seed<seed>``); returns what it wrote.
-    """
-    from teacher_drake.scene import load_scene
-    from teacher_drake.video import write_episode_video
-
-    folder = Path(out) if out is not None else Path("runs") / "demo" / f"{Path(scene).name}-seed{seed}"
-    folder.mkdir(parents=True, exist_ok=True)
-    results = evaluate(scene, ["expert"], ["none", "teacher"], trials=trials, seed=seed, num_workers=num_workers, quiet=quiet)
-    table = markdown_table(results)
-    write_json(results, folder / "results.json")
-    (folder / "results.md").write_text(table + "\n")
-    unfiltered, filtered = results
-    index = pick_intervention_trial(unfiltered, filtered)
-    videos: list[Path] = []
-    interventions = 0
-    if index is not None:
-        position = [t["index"] for t in filtered.per_trial].index(index)
-        interventions = filtered.per_trial[position]["interventions"]
-        scene_data, scene_folder = load_scene(scene)
-        for result in (unfiltered, filtered):
-            path = folder / f"trial_{index}_{result.filter}.mp4"
-            videos.append(write_episode_video(result.episodes[position], scene_data, scene_folder, path))
-    return DemoReport(folder, table, results, index, interventions, videos)

@@ -4,6 +4,13 @@ Specs (``dcbf eval --filter``):
 
 - ``none``: no filter, u_nom is executed;
 - ``teacher``: the privileged DP-CBF teacher (``teacher.TeacherFilter``), matched to the world's camera and limits.
+- ``teacher-nomargin``: the same teacher without the human's uncertainty margin (beta = 0; the margin ablation).
+- ``safer-splat``, ``nerf-cbf``: the visual-CBF baselines (``teacher_drake.baselines``), matched to the world's
+  scene, camera, limits and control period.
+- ``onnx:PATH``: any file written by ``dcbf export``, run through the robot runtime
+  (``student_edge.runtime.SafetyFilter``, one camera frame per step; ``student_edge.world_filter``);
+- ``student``: the shipped student for the scene under evaluation, exported once to a cached ONNX file and
+  run through the same runtime.
 
 Each filter is a ``teacher_drake.policy.SafetyFilter``. A spec is checked (``check_filter``)
 before any episode starts, so a typo fails in the caller, not inside a Ray worker.
@@ -16,17 +23,24 @@ from typing import Any
 
 import numpy as np
 
-NAMES = ("none", "teacher")
+NAMES = ("none", "teacher", "teacher-nomargin", "safer-splat", "nerf-cbf", "student")
 """Specs that are plain names (prefixed specs such as ``onnx:PATH`` are listed in ``PREFIXES``)."""
-PREFIXES: tuple[str, ...] = ()
+PREFIXES: tuple[str, ...] = ("onnx",)
 """Spec prefixes that take an argument after the colon."""
 
 
 def teacher_config_for(world, **overrides):
-    """The ``TeacherConfig`` matched to ``world``: its ray count, its camera's horizontal field of view, its limits."""
+    """The ``TeacherConfig`` matched to ``world``: its ray count, its camera's horizontal field of view, its limits
+    (v_max included) and its control period."""
     from teacher_drake.teacher import TeacherConfig
 
-    return TeacherConfig(n_rays=world.config.n_rays, fov_rad=float(np.deg2rad(world.camera.fov_x_deg)), limits=world.config.limits, **overrides)
+    return TeacherConfig(
+        n_rays=world.config.n_rays,
+        fov_rad=float(np.deg2rad(world.camera.fov_x_deg)),
+        limits=world.config.limits,
+        control_period_s=world.config.history.control_period_s,
+        **overrides,
+    )
 
 
 def _teacher(world, _arg: str):
@@ -35,7 +49,46 @@ def _teacher(world, _arg: str):
     return TeacherFilter(teacher_config_for(world))
 
 
-_BUILDERS: dict[str, Callable[[Any, str], Any]] = {"teacher": _teacher}
+def _teacher_nomargin(world, _arg: str):
+    from teacher_drake.teacher import TeacherFilter
+
+    teacher = TeacherFilter(teacher_config_for(world, beta=0.0))
+    teacher.name = "teacher-nomargin"
+    return teacher
+
+
+def _safer_splat(world, _arg: str):
+    from teacher_drake.baselines.safer_splat import for_world
+
+    return for_world(world)
+
+
+def _nerf_cbf(world, _arg: str):
+    from teacher_drake.baselines.nerf_cbf import for_world
+
+    return for_world(world)
+
+
+def _onnx(world, arg: str):
+    from student_edge.world_filter import OnnxWorldFilter
+
+    return OnnxWorldFilter(arg, world)
+
+
+def _student(world, _arg: str):
+    from student_edge.world_filter import student_filter
+
+    return student_filter(world)
+
+
+_BUILDERS: dict[str, Callable[[Any, str], Any]] = {
+    "teacher": _teacher,
+    "teacher-nomargin": _teacher_nomargin,
+    "safer-splat": _safer_splat,
+    "nerf-cbf": _nerf_cbf,
+    "onnx": _onnx,
+    "student": _student,
+}
 """Name or prefix -> builder(world, argument after the colon or '')."""
 
 
@@ -54,6 +107,22 @@ def check_filter(spec: str) -> None:
     if head not in NAMES and head not in PREFIXES:
         known = ", ".join([*NAMES, *(f"{p}:..." for p in PREFIXES)])
         raise ValueError(f"unknown safety filter {spec!r} (known: {known})")
+
+
+def check_filter_for_scene(spec: str, scene_name: str) -> None:
+    """``check_filter``, plus what can be checked before a world exists: the student shipped for
+    ``scene_name`` and an ``onnx:`` file exist (ValueError naming the remedy otherwise)."""
+    check_filter(spec)
+    head, arg = _split(spec)
+    if head == "student":
+        from student_edge.checkpoint import resolve_spec
+
+        resolve_spec(f"student:{scene_name}")
+    elif head == "onnx":
+        from pathlib import Path
+
+        if not Path(arg).is_file():
+            raise ValueError(f"safety filter {spec!r}: no such file; write one with `dcbf export CKPT --out {arg}`")
 
 
 def make_filter(spec: str, world):

@@ -40,9 +40,8 @@ from teacher_drake.limits import RobotLimits
 from teacher_drake.observation import Observation
 from teacher_drake.qp import braking_fallback, solve_cbf_qp
 from teacher_drake.scene import Scene
+from teacher_drake.teacher import INTERVENE_TOL
 
-INTERVENE_TOL = 1e-9
-"""The filter intervened when max |u_safe - u_nom| exceeds this (m/s^2 or rad/s)."""
 
 
 @dataclass(frozen=True)

@@ -1,23 +1,24 @@
-"""dcbf demo at a tiny scale: the table, the JSON and the two videos of a trial where the teacher intervened."""
+"""dcbf demo at a tiny scale with the student shipped for the scene: the table, the JSON and the filter file."""
 
 import json
 
 from teacher_drake.cli import main
 
-SCENE = "lobby"  # the built-in scene of the conftest fixtures
+SCENE = "lobby"
 
 
-def test_eval_demo_writes_table_json_and_videos(tmp_path, capsys):
+def test_eval_demo_runs_the_shipped_student(tmp_path, capsys):
     out = tmp_path / "demo"
     assert main(["demo", "--scene", SCENE, "--trials", "2", "--seed", "0", "--workers", "1", "--quiet", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
-    assert "| lobby | expert | none | 2 |" in printed and "| lobby | expert | teacher | 2 |" in printed
+    for name in ("none", "teacher", "student"):
+        assert f"| lobby | expert | {name} | 2 |" in printed
     assert f"output folder: {out.resolve()}" in printed.splitlines()[-1]
     results = json.loads((out / "results.json").read_text())
-    assert [r["filter"] for r in results] == ["none", "teacher"]
+    assert [r["filter"] for r in results] == ["none", "teacher", "student"]
     assert (out / "results.md").read_text().startswith("| Scene |")
-    teacher_trials = results[1]["per_trial"]
-    assert any(t["interventions"] > 0 for t in teacher_trials)  # seed 0: the teacher acts in trial 0 or 1
-    videos = sorted(out.glob("trial_*_*.mp4"))
-    assert [v.name.rsplit("_", 1)[1] for v in videos] == ["none.mp4", "teacher.mp4"]
-    assert all(v.stat().st_size > 1000 for v in videos)
+    assert (out / "filter.onnx").stat().st_size > 10_000
+    student_trials = results[2]["per_trial"]
+    assert any(t["interventions"] > 0 for t in student_trials)  # a trained student acts on the expert at seed 0
+    assert len(list(out.glob("trial_*_student.mp4"))) == 1
+    assert (out / "boundary.png").stat().st_size > 5000

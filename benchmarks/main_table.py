@@ -1,0 +1,94 @@
+"""The published main table in our world: scenes x nominal policies x safety filters on identical trials.
+
+Baseline (what the numbers are compared with): the published evaluation (100 trials per
+cell), where the privileged teacher raised the mean SR from 48.9 % to 76.8 % and CFR from
+53.0 % to 91.5 %, and the RGB student came within 2.8 SR and 5.4 CFR points of the teacher.
+Our targets: teacher above none in SR, CFR and m for every nominal policy; the student
+within 3 points of the teacher's mean SR and CFR and above the unfiltered CFR in every cell.
+
+Filters default to none, teacher and the shipped student (run through the ONNX runtime,
+exactly what the robot runs); `--baselines` adds safer-splat and nerf-cbf. `--vint MODEL`
+adds a ViNT-style nominal policy.
+
+  python benchmarks/main_table.py                        # 10 trials per cell, seed 0
+  python benchmarks/main_table.py --trials 100 --baselines
+
+Writes OUT/main_table.json (one object per cell, as `dcbf eval --json`), OUT/main_table.md
+and prints the JSON summary and a one-line verdict.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from teacher_drake.evaluation import EvalResult, evaluate, markdown_table, write_json
+
+SCENES = ("outside", "lobby", "library")
+
+
+def summarise(results: list[EvalResult]) -> dict:
+    """Mean SR / CFR / m per filter over all cells, the student-teacher gaps and the cells where a target fails."""
+    by_filter: dict[str, list[EvalResult]] = {}
+    for r in results:
+        by_filter.setdefault(r.filter, []).append(r)
+    means = {f: {k: float(np.mean([r.metrics[k] for r in rs])) for k in ("SR", "CFR", "margin_m", "D")} for f, rs in by_filter.items()}
+    cell = {(r.scene, r.nominal, r.filter): r.metrics for r in results}
+    out: dict = {"mean": means, "cells": len({(r.scene, r.nominal) for r in results})}
+    if "teacher" in means and "none" in means:
+        out["teacher_not_above_none"] = [
+            f"{s}/{n}" for (s, n, f) in cell if f == "teacher" and not (cell[(s, n, "teacher")]["CFR"] > cell[(s, n, "none")]["CFR"])
+        ]
+    if "student" in means and "teacher" in means:
+        out["student_gap_SR_points"] = 100 * (means["teacher"]["SR"] - means["student"]["SR"])
+        out["student_gap_CFR_points"] = 100 * (means["teacher"]["CFR"] - means["student"]["CFR"])
+    if "student" in means and "none" in means:
+        out["student_CFR_not_above_none"] = [
+            f"{s}/{n}" for (s, n, f) in cell if f == "student" and not (cell[(s, n, "student")]["CFR"] > cell[(s, n, "none")]["CFR"])
+        ]
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--scenes", default=",".join(SCENES), help="comma-separated scenes")
+    parser.add_argument("--nominals", default="il,rl,forward", help="comma-separated nominal policies (default il,rl,forward)")
+    parser.add_argument("--filters", default="none,teacher,student", help="comma-separated filters")
+    parser.add_argument("--baselines", action="store_true", help="add safer-splat and nerf-cbf")
+    parser.add_argument("--vint", default=None, help="a ViNT-style model file: adds vint:MODEL to the nominal policies")
+    parser.add_argument("--trials", type=int, default=10, help="trials per cell (published: 100)")
+    parser.add_argument("--seed", type=int, default=0, help="evaluation trial seed")
+    parser.add_argument("--workers", type=int, default=None, help="parallel episodes (default all cores)")
+    parser.add_argument("--out", default="runs/benchmarks/main_table", help="output folder")
+    parser.add_argument("--quiet", action="store_true")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING)
+    nominals = args.nominals.split(",") + ([f"vint:{args.vint}"] if args.vint else [])
+    filters = args.filters.split(",") + (["safer-splat", "nerf-cbf"] if args.baselines else [])
+    out = Path(args.out)
+    start = time.perf_counter()
+    results: list[EvalResult] = []
+    for scene in args.scenes.split(","):
+        results += evaluate(scene, nominals, filters, trials=args.trials, seed=args.seed, num_workers=args.workers, quiet=args.quiet)
+    wall = time.perf_counter() - start
+    write_json(results, out / "main_table.json")
+    table = markdown_table(results)
+    (out / "main_table.md").write_text(table + "\n")
+    print(table, file=sys.stderr)
+    summary = {"trials": args.trials, "seed": args.seed, "wall_s": wall, **summarise(results)}
+    print(json.dumps(summary, indent=2))
+    m = summary["mean"]
+    line = " | ".join(f"{f}: SR {100 * v['SR']:.1f} CFR {100 * v['CFR']:.1f}" for f, v in m.items())
+    gap = f"; student gap SR {summary['student_gap_SR_points']:.1f} / CFR {summary['student_gap_CFR_points']:.1f} points (published 2.8 / 5.4)" if "student_gap_SR_points" in summary else ""
+    print(f"main table, {summary['cells']} cells x {args.trials} trials in {wall:.0f} s: {line}{gap}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,205 @@
+"""``dcbf demo``: the product on one built-in scene, end to end.
+
+``run_demo`` (about a minute on 2 cores): one nominal policy on seeded trials with no filter,
+the privileged teacher and the RGB student (the one shipped for the scene, exported to the
+single ONNX file a robot would run and evaluated through the robot runtime), then, for one
+trial where the student intervened, the boundary figure at its strongest intervention and a
+video of that trial (camera view with u_nom and u_safe drawn, beside the top-down map).
+
+``run_full_demo`` (about 15 minutes on 2 cores at the default scale): the whole distillation
+chain at small scale, collect -> augment -> train -> export -> evaluate, into one folder.
+
+Every stage is a library call (``dataset.collect``, ``dataset.augment``, ``student_edge.train``,
+``export.writer``, ``evaluation.evaluate``); this module only chains them and writes the outputs.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from teacher_drake.evaluation import EvalResult, evaluate, markdown_table, pick_intervention_trial, write_json
+
+_log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class DemoReport:
+    """What a demo wrote."""
+
+    folder: Path
+    """Where everything was written."""
+    table: str
+    """The markdown table (also in ``folder/results.md``)."""
+    results: list[EvalResult]
+    filter_file: Path
+    """The student's ONNX file (``folder/filter.onnx``)."""
+    video_trial: int | None
+    """Index of the filmed trial; None when the student never intervened."""
+    video_interventions: int
+    """Steps in which the student changed the command in that trial."""
+    videos: list[Path]
+    boundary: Path | None
+    """The boundary figure at the filmed trial's strongest intervention (None without one)."""
+
+
+def _student_result(result: EvalResult) -> EvalResult:
+    return replace(result, filter="student")
+
+
+def run_demo(
+    scene: str = "outside",
+    *,
+    nominal: str = "expert",
+    student: str | None = None,
+    trials: int = 10,
+    seed: int = 0,
+    out: str | Path | None = None,
+    num_workers: int | None = None,
+    quiet: bool = False,
+) -> DemoReport:
+    """None / teacher / student for ``nominal`` on ``trials`` seeded trials of ``scene``.
+
+    Args:
+        scene: built-in scene name (or a scene folder with ``student`` given).
+        nominal: the nominal policy spec (``nominal.registry``).
+        student: student checkpoint spec (default ``student:<scene>``, the shipped one).
+        trials, seed: the evaluation trials (identical for the three filters).
+        out: output folder (default ``runs/demo/<scene>-seed<seed>``).
+    Writes ``results.json``, ``results.md``, ``filter.onnx``, ``boundary.png`` and
+    ``trial_<i>_student.mp4`` into ``out``.
+    """
+    from export.writer import export_student
+    from teacher_drake.scene import load_scene
+    from teacher_drake.video import write_episode_video
+
+    load_scene(scene)  # a bad scene fails before anything is exported or written
+    if trials < 1:
+        raise ValueError(f"trials must be >= 1, got {trials}")
+    spec = student or f"student:{Path(scene).name}"
+    folder = Path(out) if out is not None else Path("runs") / "demo" / f"{Path(scene).name}-seed{seed}"
+    filter_file = folder / "filter.onnx"
+    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        export_student(spec, filter_file)
+        results = evaluate(scene, [nominal], ["none", "teacher", f"onnx:{filter_file}"], trials=trials, seed=seed, num_workers=num_workers, quiet=quiet)
+    except Exception:
+        if not any(p != filter_file for p in folder.iterdir()):
+            filter_file.unlink(missing_ok=True)
+            folder.rmdir()
+        raise
+    results = [*results[:2], _student_result(results[2])]
+    table = markdown_table(results)
+    write_json(results, folder / "results.json")
+    (folder / "results.md").write_text(table + "\n")
+    unfiltered, _, student_run = results
+    index = pick_intervention_trial(unfiltered, student_run)
+    videos: list[Path] = []
+    boundary = None
+    interventions = 0
+    if index is not None:
+        position = [t["index"] for t in student_run.per_trial].index(index)
+        interventions = student_run.per_trial[position]["interventions"]
+        episode, step = _replay_strongest_intervention(scene, nominal, filter_file, student_run.episodes[position].trial)
+        scene_data, scene_folder = load_scene(scene)
+        path = folder / f"trial_{index}_student.mp4"
+        videos.append(write_episode_video(replace(episode, filter="student"), scene_data, scene_folder, path, commands=True))
+        boundary = _boundary_png(spec, scene, episode, step, folder / "boundary.png")
+    return DemoReport(folder, table, results, filter_file, index, interventions, videos, boundary)
+
+
+def _replay_strongest_intervention(scene: str, nominal: str, filter_file: Path, trial):
+    """Rerun ``trial`` with the student recording every step; returns (episode, step of the largest |u_safe - u_nom|)."""
+    from teacher_drake.episode import run_episode
+    from teacher_drake.filters import make_filter
+    from teacher_drake.nominal.registry import load_nominal
+    from teacher_drake.world import World, WorldConfig
+
+    world = World(scene, WorldConfig())
+    episode = run_episode(world, trial, load_nominal(nominal, world), make_filter(f"onnx:{filter_file}", world), record=True)
+    change = np.abs(episode.u_safe - episode.u_nom).max(axis=1)
+    change[0] = -np.inf if len(change) > 1 else change[0]  # step 0 filtered the reset observation, which is not recorded
+    return episode, int(np.argmax(change))
+
+
+def _boundary_png(spec: str, scene: str, episode, step: int, out: Path) -> Path:
+    """The boundary figure at the observation the student filtered in ``step`` of ``episode``."""
+    from student_edge.checkpoint import load_student
+    from student_edge.plots import boundary_figure_at
+    from teacher_drake.filters import teacher_config_for
+    from teacher_drake.teacher import Teacher
+    from teacher_drake.world import World, WorldConfig
+
+    net, _ = load_student(spec)
+    teacher = Teacher(teacher_config_for(World(scene, WorldConfig())))
+    obs = episode.records[max(step - 1, 0)].observation
+    title = f"{episode.policy} + student, trial {episode.trial.index}, t = {0.1 * step:.1f} s"
+    return boundary_figure_at(net, teacher, obs, episode.u_nom[step], out, title=title)
+
+
+# ------------------------------------------------------------------------------------------ the full chain
+
+
+@dataclass(frozen=True)
+class FullDemoScale:
+    """How big the full chain runs (the default takes about 15 minutes on 2 cores)."""
+
+    nominals: tuple[str, ...] = ("expert", "forward")
+    """Nominal policies collected (both rollout types each)."""
+    episodes: int = 12
+    """Episodes per (nominal, rollout) source."""
+    per_state: int = 8
+    """Augmented samples per state (the logged command included)."""
+    epochs: int = 4
+    """Student training epochs."""
+    eval_trials: int = 10
+    """Evaluation trials per filter."""
+    workers: int = 2
+    """Parallel collection and evaluation workers."""
+    time_limit_s: float = 50.0
+    """Episode time limit of collection and evaluation, s."""
+
+
+TINY = FullDemoScale(nominals=("forward",), episodes=1, per_state=2, epochs=1, eval_trials=1, workers=1, time_limit_s=6.0)
+"""The scale the test tier runs the chain at."""
+
+
+def run_full_demo(scene: str = "lobby", *, out: str | Path | None = None, scale: FullDemoScale = FullDemoScale(), seed: int = 0, quiet: bool = False) -> DemoReport:
+    """collect -> augment -> train -> export -> evaluate none / teacher / student at ``scale``; returns what it wrote.
+
+    Writes ``data/`` (the dataset), ``student/`` (the training run), ``filter.onnx`` and
+    ``results.json`` / ``results.md`` into ``out`` (default ``runs/demo/<scene>-full``).
+    Rerunning resumes: collection and augmentation skip what is complete.
+    """
+    from export.writer import export_student
+    from student_edge.train import TrainConfig, train
+    from teacher_drake.dataset.augment import AugmentConfig, augment
+    from teacher_drake.dataset.collect import CollectConfig, collect
+    from teacher_drake.world import WorldConfig
+
+    folder = Path(out) if out is not None else Path("runs") / "demo" / f"{Path(scene).name}-full"
+    folder.mkdir(parents=True, exist_ok=True)
+    data = folder / "data"
+    world = WorldConfig(time_limit_s=scale.time_limit_s)
+    _log.info("full demo 1/5: collecting %s episodes per source of %s", scale.episodes, ",".join(scale.nominals))
+    collect(CollectConfig(scene=scene, nominals=tuple(scale.nominals), episodes=scale.episodes, seed=seed, world=world), data, workers=scale.workers, quiet=quiet)
+    _log.info("full demo 2/5: augmenting to %d samples per state", scale.per_state)
+    augment(data, AugmentConfig(per_state=scale.per_state, seed=seed), quiet=quiet)
+    _log.info("full demo 3/5: training the student for %d epochs", scale.epochs)
+    checkpoint = train([data], folder / "student", TrainConfig(epochs=scale.epochs, seed=seed), resume=(folder / "student" / "last.pt").is_file(), quiet=quiet)
+    _log.info("full demo 4/5: exporting %s", folder / "filter.onnx")
+    filter_file = folder / "filter.onnx"
+    export_student(checkpoint, filter_file, dataset=data)
+    _log.info("full demo 5/5: evaluating none / teacher / student on %d trials", scale.eval_trials)
+    nominal = scale.nominals[0]
+    results = evaluate(scene, [nominal], ["none", "teacher", f"onnx:{filter_file}"], trials=scale.eval_trials, seed=seed, num_workers=scale.workers, world_config=world, quiet=quiet)
+    results = [*results[:2], _student_result(results[2])]
+    table = markdown_table(results)
+    write_json(results, folder / "results.json")
+    (folder / "results.md").write_text(table + "\n")
+    (folder / "scale.json").write_text(json.dumps(scale.__dict__ | {"scene": scene, "seed": seed}, indent=2, default=list))
+    return DemoReport(folder, table, results, filter_file, None, 0, [], None)
