@@ -232,6 +232,7 @@ class CollectRunner:
 
 def dataset_meta(config: CollectConfig, runner: CollectRunner) -> dict[str, Any]:
     """``dataset.json`` contents (less schema version and hash) for ``config`` run by ``runner``."""
+    from teacher_drake.nominal.files import file_sha256
     from teacher_drake.nominal.registry import nominal_provenance
 
     world = runner.world
@@ -254,7 +255,7 @@ def dataset_meta(config: CollectConfig, runner: CollectRunner) -> dict[str, Any]
             "teacher": to_dict(tc),
             "world": to_dict(config.world),
             "nominal_files": files,
-            "scene_sha256": _sha256(scene_file) if scene_file.is_file() else None,
+            "scene_sha256": file_sha256(scene_file) if scene_file.is_file() else None,
         },
         "image_height": int(camera.height),
         "image_width": int(camera.width),
@@ -271,12 +272,6 @@ def dataset_meta(config: CollectConfig, runner: CollectRunner) -> dict[str, Any]
         "rollouts": list(ROLLOUTS),
         "outcomes": list(OUTCOMES),
     }
-
-
-def _sha256(path: Path) -> str:
-    import hashlib
-
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def collect(
