@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 
 @dataclass(frozen=True)
 class RobotLimits:
@@ -23,3 +25,13 @@ class RobotLimits:
     def __post_init__(self) -> None:
         if not (self.a_min < 0.0 < self.a_max and self.omega_max > 0.0 and self.v_max > 0.0 and self.radius > 0.0):
             raise ValueError(f"inconsistent robot limits: {self}")
+
+    @property
+    def u_min(self) -> np.ndarray:
+        """(2,) lower corner of the command box (a_min m/s^2, -omega_max rad/s)."""
+        return np.array([self.a_min, -self.omega_max])
+
+    @property
+    def u_max(self) -> np.ndarray:
+        """(2,) upper corner of the command box (a_max m/s^2, omega_max rad/s)."""
+        return np.array([self.a_max, self.omega_max])

@@ -81,13 +81,13 @@ class TeacherConfig:
 
     @property
     def u_min(self) -> np.ndarray:
-        """(2,) lower box corner (a_min m/s^2, -omega_max rad/s)."""
-        return np.array([self.limits.a_min, -self.limits.omega_max])
+        """(2,) lower box corner (``RobotLimits.u_min``)."""
+        return self.limits.u_min
 
     @property
     def u_max(self) -> np.ndarray:
-        """(2,) upper box corner (a_max m/s^2, omega_max rad/s)."""
-        return np.array([self.limits.a_max, self.limits.omega_max])
+        """(2,) upper box corner (``RobotLimits.u_max``)."""
+        return self.limits.u_max
 
     def action_box(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(B, 2) lower and upper corners of the box of realisable commands at speeds ``v`` (B,) m/s.

@@ -38,6 +38,7 @@ from typing import Any
 
 import numpy as np
 
+from teacher_drake.baselines.inputs import invalid_field
 from teacher_drake.limits import RobotLimits
 from teacher_drake.observation import Observation
 from teacher_drake.robot import integrate
@@ -77,19 +78,11 @@ class NerfCBFConfig:
         if not self.control_period_s > 0.0:
             raise ValueError(f"NerfCBFConfig.control_period_s must be > 0, got {self.control_period_s}")
 
-    @property
-    def u_min(self) -> np.ndarray:
-        return np.array([self.limits.a_min, -self.limits.omega_max])
-
-    @property
-    def u_max(self) -> np.ndarray:
-        return np.array([self.limits.a_max, self.limits.omega_max])
-
 
 def sample_candidates(u_nom: np.ndarray, rng: np.random.Generator, config: NerfCBFConfig) -> np.ndarray:
     """(K, 2) candidates, nearest to u_nom first: u_nom clipped to the box, then the clipped perturbations."""
     noise = rng.normal(size=(config.candidates - 1, 2)) * np.array([config.sigma_a, config.sigma_omega])
-    cands = np.clip(np.vstack([u_nom, u_nom + noise]), config.u_min, config.u_max)
+    cands = np.clip(np.vstack([u_nom, u_nom + noise]), config.limits.u_min, config.limits.u_max)
     return cands[np.argsort(np.linalg.norm(cands - u_nom, axis=1), kind="stable")]
 
 
@@ -189,10 +182,9 @@ class NerfCBFFilter:
         x = np.asarray(priv.x, float)
         p_WH = np.asarray(priv.human_track, float)[-1]
         brake = np.array([cfg.limits.a_min, 0.0])
-        bad = next((k for k, val in (("u_nom", u_nom), ("x", x), ("human_track", p_WH), ("human_radius", priv.human_radius))
-                    if not np.all(np.isfinite(val))), "")
-        if bad or not priv.human_radius > 0.0:
-            return NerfStep(brake, False, True, np.nan, np.nan, 0, f"non-finite input: {bad or 'human_radius'}")
+        bad = invalid_field(u_nom, x, p_WH, float(priv.human_radius))
+        if bad:
+            return NerfStep(brake, False, True, np.nan, np.nan, 0, f"non-finite input: {bad}")
         cands = sample_candidates(u_nom, self._rng, cfg)
         self.renderer.set_human(p_WH, float(priv.human_radius), self._human_height)
         h_now = self.barrier(x)

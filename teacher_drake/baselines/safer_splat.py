@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from teacher_drake.baselines.ellipses import MAX_PIECE_M, Ellipses, cover_scene, ellipse_distance
+from teacher_drake.baselines.inputs import invalid_field
 from teacher_drake.limits import RobotLimits
 from teacher_drake.observation import Observation
 from teacher_drake.qp import braking_fallback, solve_cbf_qp
@@ -63,14 +64,6 @@ class SaferSplatConfig:
         for name in ("alpha1", "alpha2", "range_m", "max_piece_m"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"SaferSplatConfig.{name} must be > 0, got {getattr(self, name)}")
-
-    @property
-    def u_min(self) -> np.ndarray:
-        return np.array([self.limits.a_min, -self.limits.omega_max])
-
-    @property
-    def u_max(self) -> np.ndarray:
-        return np.array([self.limits.a_max, self.limits.omega_max])
 
 
 def barrier_rows(x: np.ndarray, ellipses: Ellipses, config: SaferSplatConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -157,17 +150,16 @@ class SaferSplatFilter:
         priv = obs.privileged
         x = np.asarray(priv.x, float)
         p_WH = np.asarray(priv.human_track, float)[-1]
-        bad = next((k for k, val in (("u_nom", u_nom), ("x", x), ("human_track", p_WH), ("human_radius", priv.human_radius))
-                    if not np.all(np.isfinite(val))), "")
-        if bad or not priv.human_radius > 0.0:
-            return SplatStep(np.array([cfg.limits.a_min, 0.0]), False, True, -np.inf, 0, f"non-finite input: {bad or 'human_radius'}")
+        bad = invalid_field(u_nom, x, p_WH, float(priv.human_radius))
+        if bad:
+            return SplatStep(np.array([cfg.limits.a_min, 0.0]), False, True, -np.inf, 0, f"non-finite input: {bad}")
         prims = self.visible_primitives(x[:2], p_WH, float(priv.human_radius))
         G, b, h = barrier_rows(x, prims, cfg)
-        res = solve_cbf_qp(u_nom[None], G[None], b[None], cfg.u_min, cfg.u_max)
+        res = solve_cbf_qp(u_nom[None], G[None], b[None], cfg.limits.u_min, cfg.limits.u_max)
         if res.ok[0]:
             u, reason = res.u[0], ""
         else:
-            u, reason = braking_fallback(G, b, cfg.u_min, cfg.u_max, omega_nom=float(u_nom[1])), "infeasible"
+            u, reason = braking_fallback(G, b, cfg.limits.u_min, cfg.limits.u_max, omega_nom=float(u_nom[1])), "infeasible"
         intervened = bool(np.abs(u - u_nom).max() > INTERVENE_TOL)
         return SplatStep(u, bool(res.ok[0]), intervened, float(h.min()) if h.size else np.inf, len(h), reason)
 

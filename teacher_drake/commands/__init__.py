@@ -1,0 +1,13 @@
+"""The `dcbf` sub-commands, one module each (see ``teacher_drake.cli``), and the argument types they share."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def comma_names(text: str) -> list[str]:
+    """argparse type of a non-empty comma-separated list of names ('expert, il' -> ['expert', 'il'])."""
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names:
+        raise argparse.ArgumentTypeError("expected a comma-separated list of names")
+    return names

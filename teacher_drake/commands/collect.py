@@ -18,20 +18,15 @@ import argparse
 import json
 import sys
 
+from teacher_drake.commands import comma_names
+
 HELP = "collect a teacher-labelled dataset (RGB histories, commands, labels) into a crash-safe store"
-
-
-def _names(text: str) -> list[str]:
-    names = [n.strip() for n in text.split(",") if n.strip()]
-    if not names:
-        raise argparse.ArgumentTypeError("expected a comma-separated list of names")
-    return names
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scene", required=True, help="built-in scene name or scene folder/file (a `dcbf reconstruct` twin included)")
-    parser.add_argument("--nominal", type=_names, required=True, help="nominal policies, comma-separated: expert, il, rl, forward, a policy file, vint:MODEL")
-    parser.add_argument("--rollouts", type=_names, default=["nominal", "teacher"], help="rollout types, comma-separated: nominal, teacher (default both)")
+    parser.add_argument("--nominal", type=comma_names, required=True, help="nominal policies, comma-separated: expert, il, rl, forward, a policy file, vint:MODEL")
+    parser.add_argument("--rollouts", type=comma_names, default=["nominal", "teacher"], help="rollout types, comma-separated: nominal, teacher (default both)")
     parser.add_argument("--episodes", type=int, required=True, help="episodes per (nominal, rollout) pair")
     parser.add_argument("--seed", type=int, default=0, help="collection seed K: trial seed 1e6 + K, disjoint from evaluation (default 0)")
     parser.add_argument("--out", required=True, help="dataset folder (created, or resumed when it holds the same config)")

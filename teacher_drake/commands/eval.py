@@ -14,20 +14,15 @@ from __future__ import annotations
 import argparse
 import sys
 
+from teacher_drake.commands import comma_names
+
 HELP = "evaluate nominal policies with/without a safety filter on seeded trials"
-
-
-def _names(text: str) -> list[str]:
-    names = [n.strip() for n in text.split(",") if n.strip()]
-    if not names:
-        raise argparse.ArgumentTypeError("expected a comma-separated list of names")
-    return names
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scene", required=True, help="built-in scene name or scene folder/file")
-    parser.add_argument("--nominal", type=_names, required=True, help="nominal policies, comma-separated: expert, forward, random, il, rl, a policy file, vint:MODEL")
-    parser.add_argument("--filter", type=_names, default=["none"], help="safety filters, comma-separated: none, teacher, teacher-nomargin, student (the one shipped for the scene), onnx:PATH (an exported filter file), safer-splat, nerf-cbf (default none)")
+    parser.add_argument("--nominal", type=comma_names, required=True, help="nominal policies, comma-separated: expert, forward, random, il, rl, a policy file, vint:MODEL")
+    parser.add_argument("--filter", type=comma_names, default=["none"], help="safety filters, comma-separated: none, teacher, teacher-nomargin, student (the one shipped for the scene), onnx:PATH (an exported filter file), safer-splat, nerf-cbf (default none)")
     parser.add_argument("--trials", type=int, default=20, help="trials per (nominal, filter) pair (default 20)")
     parser.add_argument("--seed", type=int, default=0, help="trial seed (default 0)")
     parser.add_argument("--json", default=None, help="write the results here: a JSON list, one object per pair")

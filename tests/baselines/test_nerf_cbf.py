@@ -92,7 +92,7 @@ def test_candidates_are_seeded_sorted_and_distributed_as_documented():
     b = sample_candidates(u_nom, np.random.default_rng(5), cfg)
     assert a.shape == (cfg.candidates, 2) and np.array_equal(a, b) and np.array_equal(a[0], u_nom)
     dist = np.linalg.norm(a - u_nom, axis=1)
-    assert np.all(np.diff(dist) >= 0.0) and np.all((a >= cfg.u_min) & (a <= cfg.u_max))
+    assert np.all(np.diff(dist) >= 0.0) and np.all((a >= cfg.limits.u_min) & (a <= cfg.limits.u_max))
     many = sample_candidates(np.array([-0.5, 0.0]), np.random.default_rng(6), replace(cfg, candidates=20001, sigma_a=0.3, sigma_omega=0.2))
     np.testing.assert_allclose(many[1:].std(axis=0), [0.3, 0.2], rtol=0.03)
     np.testing.assert_allclose(many[1:].mean(axis=0), [-0.5, 0.0], atol=0.01)

@@ -72,8 +72,8 @@ def test_qp_matches_clarabel_on_random_rows(lobby):
     for k, (g, bb, _) in enumerate(rows):
         G[k, : len(bb)], b[k, : len(bb)] = g, bb
     u_nom = np.column_stack([rng.uniform(-3.0, 2.0, len(xs)), rng.uniform(-2.5, 2.5, len(xs))])
-    ours = solve_cbf_qp(u_nom, G, b, CFG.u_min, CFG.u_max)
-    ref = solve_cbf_qp_reference(u_nom, G, b, CFG.u_min, CFG.u_max, "clarabel")
+    ours = solve_cbf_qp(u_nom, G, b, CFG.limits.u_min, CFG.limits.u_max)
+    ref = solve_cbf_qp_reference(u_nom, G, b, CFG.limits.u_min, CFG.limits.u_max, "clarabel")
     assert np.array_equal(ours.ok, ref.ok) and 0.5 < ours.ok.mean() < 1.0
     np.testing.assert_allclose(ours.u[ours.ok], ref.u[ours.ok], atol=1e-6)
     slack = np.einsum("bnk,bk->bn", G[ours.ok], ours.u[ours.ok]) - b[ours.ok]
@@ -114,7 +114,7 @@ def test_infeasible_brakes_like_the_teacher(yard, obs_at):
     step = filt.step(obs_at(x), np.array([0.5, 0.3]))
     assert not step.feasible and step.reason == "infeasible"
     G, b, _ = barrier_rows(x, filt.visible_primitives(x[:2], np.array([-5.0, 3.5]), 0.25), CFG)
-    np.testing.assert_array_equal(step.u_safe, braking_fallback(G, b, CFG.u_min, CFG.u_max, omega_nom=0.3))
+    np.testing.assert_array_equal(step.u_safe, braking_fallback(G, b, CFG.limits.u_min, CFG.limits.u_max, omega_nom=0.3))
     assert step.u_safe[0] == CFG.limits.a_min
 
 
