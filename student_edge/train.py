@@ -86,6 +86,12 @@ class TrainConfig:
     """Held-out metrics."""
     model: dict = field(default_factory=dict)
     """StudentConfig overrides (width, hidden, ...); the camera size and action box come from the data."""
+    relabel: dict = field(default_factory=dict)
+    """TeacherConfig overrides to relabel every dataset with before training (``dataset.relabel``), e.g.
+    {'beta': 0.0} for the margin ablation's student; {} = the stored labels."""
+    init: str = ""
+    """Initial weights: a checkpoint path or 'student:SCENE' whose architecture matches (fine-tuning, DAgger
+    rounds); '' = fresh weights from ``seed``."""
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_states", "block_rows", "buffer_blocks"):
@@ -245,6 +251,18 @@ def _dist_from_env(device: str) -> Dist:
 # ---------------------------------------------------------------- the run
 
 
+def _load_init(net: StudentNet, student_config: StudentConfig, spec: str) -> None:
+    """Start ``net`` from the weights of checkpoint ``spec``; ValueError when its architecture or box differs."""
+    from student_edge.checkpoint import resolve_spec
+
+    record = read_checkpoint(resolve_spec(spec))
+    saved, wanted = record["model_config"], student_config.to_dict()
+    diff = {k: (saved.get(k), v) for k, v in wanted.items() if saved.get(k) != v}
+    if diff:
+        raise ValueError(f"--init {spec}: its model differs from the one these datasets need (saved, needed): {diff}")
+    net.load_state_dict(record["state_dict"])
+
+
 def train(
     dataset_paths,
     out: str | Path,
@@ -275,6 +293,10 @@ def train(
 
     dataset_paths = [str(p) for p in dataset_paths]
     datasets = open_datasets(dataset_paths)
+    if config.relabel:
+        from teacher_drake.dataset.relabel import Relabelled
+
+        datasets = [Relabelled(ds, config.relabel) for ds in datasets]
     split = make_split(datasets, config)
     hashes = [ds.config_hash for ds in datasets]
     student_config = student_config_for(datasets, config.model)
@@ -286,6 +308,8 @@ def train(
 
     torch.manual_seed(config.seed)
     net = StudentNet(student_config).to(device)
+    if config.init and not resume:
+        _load_init(net, student_config, config.init)
     optimiser = torch.optim.AdamW(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     start_epoch, history, best_loss, wall_before = 0, [], math.inf, 0.0
     last_path = out / "last.pt"

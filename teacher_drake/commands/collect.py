@@ -2,7 +2,8 @@
 
 For each nominal policy and rollout type, N episodes on the seeded collection trials
 (trial seed 1e6 + K, never an evaluation trial): 'nominal' rollouts execute u_nom and record
-the teacher's answer as a counterfactual label, 'teacher' rollouts execute the teacher's output.
+the teacher's answer as a counterfactual label, 'teacher' rollouts execute the teacher's output,
+'student' rollouts execute a student filter (--student) and the teacher labels the states it reaches (DAgger).
 Every step logs the RGB frame (once), the history index (t-2D, t-D, t), v, u_nom, the label,
 feasibility, intervention, the human-visibility label and the privileged state for relabelling.
 
@@ -10,6 +11,7 @@ Crash safe: a killed run keeps every finished episode; the same command resumes 
 exactly the dataset an uninterrupted run writes. Another config in the same --out is refused.
 
   dcbf collect --scene lobby --nominal expert,il,rl,forward --rollouts nominal,teacher --episodes 25 --seed 0 --out runs/data/lobby --workers 2
+  dcbf collect --scene lobby --nominal il,rl,forward --rollouts student --student student --episodes 20 --seed 2 --out runs/data/lobby-dagger
 """
 
 from __future__ import annotations
@@ -26,7 +28,8 @@ HELP = "collect a teacher-labelled dataset (RGB histories, commands, labels) int
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scene", required=True, help="built-in scene name or scene folder/file (a `dcbf reconstruct` twin included)")
     parser.add_argument("--nominal", type=comma_names, required=True, help="nominal policies, comma-separated: expert, il, rl, forward, a policy file, vint:MODEL")
-    parser.add_argument("--rollouts", type=comma_names, default=["nominal", "teacher"], help="rollout types, comma-separated: nominal, teacher (default both)")
+    parser.add_argument("--rollouts", type=comma_names, default=["nominal", "teacher"], help="rollout types, comma-separated: nominal, teacher, student (default nominal,teacher)")
+    parser.add_argument("--student", default=None, help="filter executed by 'student' rollouts: student (the shipped one for the scene) or onnx:PATH")
     parser.add_argument("--episodes", type=int, required=True, help="episodes per (nominal, rollout) pair")
     parser.add_argument("--seed", type=int, default=0, help="collection seed K: trial seed 1e6 + K, disjoint from evaluation (default 0)")
     parser.add_argument("--out", required=True, help="dataset folder (created, or resumed when it holds the same config)")
@@ -40,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     from teacher_drake.dataset.collect import CollectConfig, collect
 
     try:
-        config = CollectConfig(scene=args.scene, nominals=tuple(args.nominal), rollouts=tuple(args.rollouts), episodes=args.episodes, seed=args.seed)
+        config = CollectConfig(scene=args.scene, nominals=tuple(args.nominal), rollouts=tuple(args.rollouts), episodes=args.episodes, seed=args.seed, student=args.student)
         report = collect(config, args.out, workers=args.workers, address=args.address, quiet=args.quiet)
     except ValueError as err:  # bad scene, policy or count, another config in --out: DatasetError and SceneError are ValueErrors
         print(f"dcbf collect: error: {err}", file=sys.stderr)

@@ -9,6 +9,8 @@ rollout type); the student with the lowest held-out loss is kept. OUT receives:
   dcbf train runs/data/lobby --out runs/student/lobby --epochs 10
   dcbf train runs/data/lobby --out runs/student/lobby-il --sources il           # per-nominal ablation
   dcbf train runs/data/lobby --out runs/student/lobby-noaug --no-augment        # without augmentation
+  dcbf train runs/data/lobby --out runs/student/lobby-nomargin --relabel beta=0   # margin ablation: beta = 0 labels
+  dcbf train runs/data/lobby runs/data/lobby-dagger --out runs/student/lobby-r1 --init student:lobby   # a DAgger round
   torchrun --nproc_per_node 4 -m teacher_drake.cli train DATA --out OUT --device cuda   # multi-GPU (DDP)
 """
 
@@ -36,6 +38,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--width", type=int, default=None, help="CNN channels (default 16)")
     parser.add_argument("--hidden", type=int, default=None, help="action-MLP width (default 128)")
     parser.add_argument("--deadzone", type=float, default=None, help="deployed output drops corrections below this per axis (default 0 = off)")
+    parser.add_argument("--relabel", default="", help="relabel the data with teacher overrides FIELD=VALUE,... before training, e.g. beta=0 (the margin ablation)")
+    parser.add_argument("--init", default="", help="start from this checkpoint's weights (path or student:SCENE; same architecture): fine-tuning, DAgger rounds")
     parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="training device (default cpu)")
     parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (default: torch's choice)")
     parser.add_argument("--max-minutes", type=float, default=None, help="wall-time budget, min: stop early when another epoch would overrun it, keeping the best epoch so far")
@@ -48,8 +52,11 @@ def run(args: argparse.Namespace) -> int:
 
     from student_edge.train import TrainConfig, train
 
+    from teacher_drake.dataset.relabel import parse_overrides
+
     model = {k: v for k, v in (("width", args.width), ("hidden", args.hidden), ("deadzone", args.deadzone)) if v is not None}
     try:
+        relabel = parse_overrides(args.relabel)
         config = TrainConfig(
             epochs=args.epochs,
             batch_states=args.batch_states,
@@ -64,6 +71,8 @@ def run(args: argparse.Namespace) -> int:
             threads=args.threads,
             device=args.device,
             model=model,
+            init=args.init,
+            relabel=relabel,
         )
         path = train(args.datasets, args.out, config, resume=args.resume, quiet=args.quiet, max_minutes=args.max_minutes)
     except ValueError as err:  # bad data, flags or run folder: DatasetError is a ValueError too

@@ -3,7 +3,9 @@
 For each nominal policy P and rollout type R (``store.ROLLOUTS``) N episodes run:
 ``nominal`` rollouts execute u_nom and record the teacher's answer as a counterfactual label,
 ``teacher`` rollouts execute the teacher's output (its braking fallback where the QP is
-infeasible). Every step is logged, infeasible ones included (so histories stay whole) but
+infeasible), ``student`` rollouts execute a student filter's output (``CollectConfig.student``, run
+through the robot runtime) so the teacher labels the states the student itself drives into
+(DAgger-style: the cure for a student that drifts off the teacher's state distribution). Every step is logged, infeasible ones included (so histories stay whole) but
 flagged; they are no training samples.
 
 Trials. Collection seed K draws trial seed ``seeds.collect_trial_seed(K)`` = 1e6 + K, a
@@ -51,14 +53,17 @@ class CollectConfig:
     """Built-in scene name or scene folder / scene.yaml (a ``dcbf reconstruct`` twin included)."""
     nominals: tuple[str, ...] = ("expert",)
     """Nominal policy specs (``nominal.registry.load_nominal``)."""
-    rollouts: tuple[str, ...] = ROLLOUTS
-    """Rollout types, from ``store.ROLLOUTS``."""
+    rollouts: tuple[str, ...] = ("nominal", "teacher")
+    """Rollout types, from ``store.ROLLOUTS`` (default: the published two; 'student' needs ``student``)."""
     episodes: int = 10
     """Episodes per (nominal, rollout) source."""
     seed: int = 0
     """Collection seed K (trial seed 1e6 + K)."""
     world: WorldConfig = field(default_factory=WorldConfig)
     """World settings (the teacher is ``filters.teacher_config_for`` of this world)."""
+    student: str | None = None
+    """Filter spec executed by ``student`` rollouts (``student``: the shipped one for the scene, or ``onnx:PATH``);
+    required by, and only allowed with, the ``student`` rollout type."""
 
     def __post_init__(self) -> None:
         if not self.nominals:
@@ -70,6 +75,14 @@ class CollectConfig:
             raise ValueError(f"CollectConfig.rollouts: {bad or 'none given'}; choose from {', '.join(ROLLOUTS)}")
         if self.episodes < 1:
             raise ValueError(f"CollectConfig.episodes must be >= 1, got {self.episodes}")
+        if ("student" in self.rollouts) != (self.student is not None):
+            raise ValueError(
+                "CollectConfig: 'student' rollouts need a student filter (--student student or onnx:PATH), and --student needs the 'student' rollout type"
+                if self.student is None
+                else f"CollectConfig: --student {self.student} is only used by 'student' rollouts; add 'student' to the rollout types"
+            )
+        if self.student is not None and not (self.student == "student" or self.student.startswith("onnx:")):
+            raise ValueError(f"CollectConfig.student must be 'student' or 'onnx:PATH', got {self.student!r}")
         from teacher_drake.seeds import collect_trial_seed
 
         collect_trial_seed(self.seed)  # ValueError outside the collection namespace
@@ -139,18 +152,30 @@ def _f32(value: Any) -> np.ndarray:
 
 
 class _Recorder:
-    """A ``SafetyFilter`` that labels every step with the teacher, logs it, and executes u_nom or u_safe."""
+    """A ``SafetyFilter`` that labels every step with the teacher, logs it, and executes u_nom, u_safe or a student's command.
+
+    Args:
+        teacher: the labelling ``Teacher``.
+        stride: history stride D in control steps.
+        rollout: one of ``ROLLOUTS``.
+        student: the executed ``SafetyFilter`` of a 'student' rollout (None otherwise).
+    """
 
     name = "teacher"
 
-    def __init__(self, teacher, stride: int, execute_teacher: bool) -> None:
+    def __init__(self, teacher, stride: int, rollout: str, student=None) -> None:
+        if (rollout == "student") != (student is not None):
+            raise ValueError(f"rollout {rollout!r} with student filter {student!r}")
         self.teacher = teacher
         self.stride = stride
-        self.execute_teacher = execute_teacher
+        self.rollout = rollout
+        self.student = student
         self.log: dict[str, list] = {}
 
     def reset(self, trial: Any) -> None:
         self.log = {}
+        if self.student is not None:
+            self.student.reset(trial)
 
     def filter(self, obs, u_nom):
         p = obs.privileged
@@ -159,7 +184,10 @@ class _Recorder:
         step = self.teacher.filter(rounded, u)
         k = len(self.log.get("speed", ()))
         history = [max(0, k - j * self.stride) for j in range(HISTORY_LENGTH - 1, -1, -1)]
-        u_exec = step.u_safe if self.execute_teacher else u
+        if self.rollout == "student":
+            u_exec = _f32(self.student.filter(obs, u)[0])
+        else:
+            u_exec = step.u_safe if self.rollout == "teacher" else u
         row = {
             "frames": obs.robot.frames[-1],
             "history": history,
@@ -197,6 +225,15 @@ class CollectRunner:
         self.teacher_config = teacher_config_for(self.world)
         self.teacher = Teacher(self.teacher_config)
         self._nominals: dict[str, Any] = {}
+        self._student = None
+
+    def student(self):
+        """The executed filter of 'student' rollouts (built on first use)."""
+        if self._student is None:
+            from teacher_drake.filters import make_filter
+
+            self._student = make_filter(self.config.student, self.world)
+        return self._student
 
     def nominal(self, spec: str):
         if spec not in self._nominals:
@@ -214,7 +251,8 @@ class CollectRunner:
         index, nominal, rollout = job
         cfg = self.config
         trial = sample_trial(self.world.scene, collect_trial_seed(cfg.seed), index, cfg.world.limits)
-        recorder = _Recorder(self.teacher, cfg.world.history.stride_steps, execute_teacher=rollout == "teacher")
+        student = self.student() if rollout == "student" else None
+        recorder = _Recorder(self.teacher, cfg.world.history.stride_steps, rollout, student)
         result = run_episode(self.world, trial, self.nominal(nominal), recorder)
         steps = recorder.arrays()
         if not len(steps.get("speed", ())):
@@ -247,6 +285,7 @@ def dataset_meta(config: CollectConfig, runner: CollectRunner) -> dict[str, Any]
         "rollouts": list(config.rollouts),
         "episodes": config.episodes,
         "seed": config.seed,
+        "student": config.student,
     }
     return {
         "package_version": importlib.metadata.version("dcbf"),
@@ -255,6 +294,7 @@ def dataset_meta(config: CollectConfig, runner: CollectRunner) -> dict[str, Any]
             "teacher": to_dict(tc),
             "world": to_dict(config.world),
             "nominal_files": files,
+            "student_file": student_provenance(config.student, world.scene.name),
             "scene_sha256": file_sha256(scene_file) if scene_file.is_file() else None,
         },
         "image_height": int(camera.height),
@@ -272,6 +312,21 @@ def dataset_meta(config: CollectConfig, runner: CollectRunner) -> dict[str, Any]
         "rollouts": list(ROLLOUTS),
         "outcomes": list(OUTCOMES),
     }
+
+
+def student_provenance(spec: str | None, scene_name: str) -> dict[str, str] | None:
+    """``{file, sha256}`` of the filter file that ``spec`` runs (None without a student)."""
+    if spec is None:
+        return None
+    from teacher_drake.nominal.files import file_sha256
+
+    if spec == "student":
+        from student_edge.checkpoint import resolve_spec
+
+        path = resolve_spec(f"student:{scene_name}")
+    else:
+        path = Path(spec.partition(":")[2])
+    return {"spec": spec, "file": str(path), "sha256": file_sha256(path)}
 
 
 def collect(
@@ -301,6 +356,11 @@ def collect(
         check_nominal(spec, config.scene)
     started = time.perf_counter()
     runner = CollectRunner(config)
+    if config.student is not None:
+        from teacher_drake.filters import check_filter_for_scene
+
+        check_filter_for_scene(config.student, runner.world.scene.name)
+        runner.student()  # the file matches this world (and the shipped student's ONNX is cached before workers start)
     with DatasetWriter.open(out, dataset_meta(config, runner)) as writer:
         all_jobs = config.jobs()
         done = writer.committed["episodes"]

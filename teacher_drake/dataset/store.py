@@ -45,8 +45,9 @@ SCHEMA_VERSION = 1
 META_FILE = "dataset.json"
 STORE_DIR = "store.zarr"
 LOCK_FILE = "writer.lock"
-ROLLOUTS = ("nominal", "teacher")
-"""Rollout types: 'nominal' executes u_nom (the teacher's answer is a counterfactual label), 'teacher' executes u_safe."""
+ROLLOUTS = ("nominal", "teacher", "student")
+"""Rollout types: 'nominal' executes u_nom (the teacher's answer is a counterfactual label), 'teacher' executes u_safe,
+'student' executes a student filter's output (DAgger: the teacher labels the states the student itself reaches)."""
 OUTCOMES = ("success", "S", "D", "TO")
 """Episode outcomes (``episode.OUTCOMES``), coded by index in ``episode_outcome``."""
 

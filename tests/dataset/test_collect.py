@@ -156,3 +156,56 @@ def test_two_ray_workers_write_the_same_dataset_as_one(tmp_path):
     assert a.episodes == b.episodes and a.config_hash == b.config_hash
     for name in step_schema(*a.image_shape, int(a.meta["n_rays"])):
         np.testing.assert_array_equal(a.read(name, slice(None)), b.read(name, slice(None)), err_msg=name)
+
+
+STUDENT_CONFIG = CollectConfig(
+    scene="lobby", nominals=("forward",), rollouts=("nominal", "student"), episodes=1, seed=5, world=WorldConfig(time_limit_s=4.0), student="student"
+)
+"""A 'forward' nominal rollout and a rollout executing the shipped lobby student (DAgger)."""
+
+
+def test_student_rollouts_execute_the_runtime_and_are_labelled_by_the_teacher(tmp_path):
+    from student_edge.runtime import SafetyFilter
+    from student_edge.world_filter import shipped_student_onnx
+
+    folder = tmp_path / "dagger"
+    collect(STUDENT_CONFIG, folder, quiet=True)
+    ds = open_dataset(folder)
+    assert [(e["nominal"], e["rollout"]) for e in ds.episodes] == [("forward", "nominal"), ("forward", "student")]
+    meta = json.loads((folder / "dataset.json").read_text())
+    assert meta["config"]["collect"]["student"] == "student" and len(meta["config"]["student_file"]["sha256"]) == 64
+    ep = ds.episodes[1]
+    rows = slice(ep["start"], ep["stop"])
+    u_exec, u_nom, u_safe = ds.read("u_exec", rows), ds.read("u_nom", rows), ds.read("u_safe", rows)
+    # Replaying the stored frames, speeds and commands through a fresh robot runtime gives the executed commands.
+    runtime = SafetyFilter(shipped_student_onnx("lobby"))
+    frames, speed = ds.history_frames(rows)[:, -1], ds.read("speed", rows)
+    period = meta["control_period_s"]
+    replay = np.array([runtime.step(f, v, u, stamp_s=k * period) for k, (f, v, u) in enumerate(zip(frames, speed, u_nom))])
+    np.testing.assert_allclose(u_exec, replay.astype(np.float32), atol=1e-5)
+    # The student moves some commands (it is not the pass-through) and is not the teacher.
+    feasible = ds.read("feasible", rows)
+    assert np.abs(u_exec - u_nom).max() > 0.05
+    assert np.abs(u_exec[feasible] - u_safe[feasible]).max() > 0.05
+    # The labels are the teacher's on the states the student reached: relabelling reproduces them.
+    teacher = Teacher(teacher_config_for(World("lobby", STUDENT_CONFIG.world)))
+    index = np.arange(ep["start"], ep["stop"])
+    res = teacher.relabel(teacher.constraints(ds.privileged(index)), u_nom.astype(np.float64)[:, None])
+    assert np.array_equal(res.feasible[:, 0], feasible) and feasible.sum() > 0
+    np.testing.assert_array_equal(res.u_safe[feasible, 0].astype(np.float32), u_safe[feasible])
+
+
+def test_student_rollouts_need_a_student_and_only_they_take_one():
+    with pytest.raises(ValueError, match="need a student filter"):
+        replace(STUDENT_CONFIG, student=None)
+    with pytest.raises(ValueError, match="only used by 'student' rollouts"):
+        replace(STUDENT_CONFIG, rollouts=("nominal",))
+    with pytest.raises(ValueError, match="'student' or 'onnx:PATH'"):
+        replace(STUDENT_CONFIG, student="teacher")
+
+
+def test_cli_student_rollout_refuses_a_missing_file(tmp_path, capsys):
+    args = ["collect", "--scene", "lobby", "--nominal", "forward", "--rollouts", "student", "--student", f"onnx:{tmp_path / 'none.onnx'}", "--episodes", "1", "--out", str(tmp_path / "d"), "--quiet"]
+    assert main(args) == 2
+    assert "no such file" in capsys.readouterr().err
+    assert not (tmp_path / "d").exists()

@@ -57,6 +57,14 @@ def test_train_cli_errors_exit_2(tmp_path, capsys):
     assert "no such dataset folder" in capsys.readouterr().err
     assert main(["student", "report", "student:nowhere", str(tmp_path)]) == 2
     assert "no shipped student" in capsys.readouterr().err
+    assert main(["train", str(tmp_path / "missing"), "--out", str(tmp_path / "o"), "--relabel", "betta=0"]) == 2
+    assert "TeacherConfig field" in capsys.readouterr().err
+
+
+def test_train_cli_init_refuses_another_architecture(blob, tmp_path, capsys):
+    ds, _, student, _ = blob
+    assert main(["train", str(ds), "--out", str(tmp_path / "o"), "--init", str(student), "--epochs", "1", "--quiet"]) == 2
+    assert "model differs" in capsys.readouterr().err and not (tmp_path / "o" / "student.pt").exists()
 
 
 def test_checkpoint_round_trip_and_foreign_files(tmp_path):

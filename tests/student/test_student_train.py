@@ -135,3 +135,20 @@ def test_ddp_with_two_gloo_processes(tmp_path):
     _, meta = load_student(out / "student.pt")
     assert meta["report"]["world_size"] == 2
     assert meta["report"]["held_out"]["samples"] > 0
+
+
+def test_init_starts_from_a_checkpoint_and_refuses_another_architecture(tmp_path, blob):
+    """--init: fine-tuning starts where the given student ended (a DAgger round), not from fresh weights."""
+    ds_path, _, student, config = blob
+    datasets = open_datasets([ds_path])
+    base = evaluate(datasets, make_split(datasets, config).rows(datasets, "val"), net=load_student(student)[0], config=FAST_EVAL)
+    tuned_cfg = TrainConfig(epochs=1, batch_states=16, lr=1e-5, val_fraction=0.2, model=TINY_MODEL, eval=FAST_EVAL, threads=1, init=str(student))
+    tuned = train([ds_path], tmp_path / "tuned", tuned_cfg, quiet=True)
+    fresh = train([ds_path], tmp_path / "fresh", TrainConfig(**{**tuned_cfg.to_dict(), "init": "", "eval": FAST_EVAL}), quiet=True)
+    held = lambda p: load_student(p)[1]["report"]["held_out"]["mse"]  # noqa: E731
+    # one epoch at a tiny learning rate keeps the trained student's quality (batch-norm statistics move a little);
+    # from fresh weights it is far worse
+    assert held(tuned) < 1.5 * base["mse"]
+    assert held(fresh) > 5 * held(tuned)
+    with pytest.raises(ValueError, match="model differs"):
+        train([ds_path], tmp_path / "wide", TrainConfig(epochs=1, model={**TINY_MODEL, "width": 4}, eval=FAST_EVAL, init=str(student)), quiet=True)
