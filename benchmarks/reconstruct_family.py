@@ -16,7 +16,8 @@ Per room and config: registered fraction (of kept frames), median camera-centre
 error after the similarity alignment to the truth, focal error, up-axis error,
 scale error (when a marker gives the scale), the worst obstacle footprint IoU
 (also over the obstacles seen within 3 m in 5+ frames: the others are only seen
-from across the room, if at all),
+from across the room, if at all) and each obstacle's IoU, the missed-obstacle
+gate's share of unexplained above-floor points,
 whether the quality gates refused the twin (and which check), and whether the
 issue-15 targets hold (95 % registered, 5 cm, 2 deg, 3 % with a marker, IoU 0.5;
 a refused twin counts as handled when it misses them). A refused twin is then
@@ -45,6 +46,8 @@ from pathlib import Path
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 
 KEPT_FRAMES = 48
+OBSTACLE_CHECKS = ("unexplained_obstacle_points",)
+"""Quality checks on the obstacle stage, not the SfM model (model_handled ignores them)."""
 TARGETS = {"registered_fraction": 0.95, "center_error_median_m": 0.05, "up_error_deg": 2.0, "scale_error": 0.03, "min_iou": 0.5}
 
 
@@ -121,6 +124,8 @@ def evaluate_room(seed: int, root: Path, names: list[str], num_threads: int) -> 
             scale_error=round(acc["scale_error"], 4),
             min_iou=round(min(acc["obstacle_iou"].values()), 3) if acc["obstacle_iou"] else None,
             min_iou_seen_close=_min_or_none([iou for ob, iou in acc["obstacle_iou"].items() if seen_close(video.X_WC, truth[ob], video.focal_px)]),
+            obstacle_iou={ob: round(iou, 2) for ob, iou in acc["obstacle_iou"].items()},
+            unexplained_obstacle_points=next((round(c["value"], 3) for c in report["quality"]["checks"] if c["name"] == "unexplained_obstacle_points"), None),
             marker_pnp_spread=(report.get("marker") or {}).get("pnp_spread"),
             refused=refused is not None,
             failed_checks=[c["name"] for c in report["quality"]["checks"] if not c["passed"]],
@@ -131,10 +136,11 @@ def evaluate_room(seed: int, root: Path, names: list[str], num_threads: int) -> 
         row["misses"] = misses
         row["meets_targets"] = not misses and not row["refused"]
         # A room is handled when its twin meets the targets, or misses them and is refused with a reason;
-        # model_handled asks the same of the SfM-side targets only (all but the footprint IoU).
+        # model_handled asks the same of the SfM-side targets only (all but the footprint IoU), and of the model's own gates.
         row["handled"] = row["meets_targets"] or (bool(misses) and row["refused"])
         model_misses = [k for k in misses if k != "min_iou"]
-        row["model_handled"] = (not model_misses and not row["refused"]) or (bool(model_misses) and row["refused"])
+        model_refused = any(c not in OBSTACLE_CHECKS for c in row["failed_checks"]) if row["refused"] else False
+        row["model_handled"] = (not model_misses and not model_refused) or (bool(model_misses) and row["refused"])
         rows.append(row)
     return rows
 

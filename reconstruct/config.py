@@ -94,12 +94,28 @@ class ObstaclesConfig:
     """A cell with fewer points is empty."""
     min_area_m2: float = 0.02
     """Footprints smaller than this are noise, m^2."""
+    min_cluster_points: int = 5
+    """An occupied blob with fewer points is noise, not an obstacle."""
+    ray_stop_m: float = 0.15
+    """Free-space carving leaves out the last this much of each camera-to-point ray, m (the point's depth noise
+    would otherwise carve the surface it lies on)."""
+    max_view_gap_deg: float = 180.0
+    """A blob whose points' viewing directions leave a larger gap was seen from one side: its unseen back is
+    completed into the space no viewing ray carved (reconstruct.obstacles.complete_unseen), deg."""
+    carve_height_quantile: float = 0.75
+    """Free space carved below this quantile of a one-sided blob's point heights bounds its unseen back: a little
+    under its top, so that a stray high point does not make the rays that graze the top look like free space."""
     wall_inlier_m: float = 0.03
     """Vertical-plane RANSAC inlier distance for walls, m."""
     wall_min_points: int = 150
     """A vertical plane with fewer inliers is not a wall."""
     wall_min_length_m: float = 1.5
     """A vertical plane spanning less than this is an obstacle side, not a wall, m."""
+    explained_within_m: float = 0.1
+    """An obstacle point farther than this from every footprint is unexplained (reconstruct.obstacles.coverage), m."""
+    wall_clearance_m: float = 0.15
+    """Points closer than this to a wall (in front of it) are wall, not obstacle, m: far walls triangulate
+    with several cm of depth noise, more than ``wall_inlier_m``."""
     max_walls: int = 6
     seed: int = 0
 
@@ -143,6 +159,10 @@ class QualityConfig:
     (reconstruct.quality.marker_inconsistency; fractions); checked when a marker size is given."""
     min_marker_frames: int = 3
     """Registered frames that must detect the marker when a marker size is given."""
+    max_unexplained_obstacle_points: float = 0.03
+    """Share of the points 10 cm - 2 m above the floor (not walls) that no footprint explains
+    (reconstruct.obstacles.coverage): an obstacle seen but dropped. 0.3-0.4 % on the built-in test room,
+    2.1 % on family room 0 (every footprint right), 4-18 % on family rooms 2, 4 and 6 (each misses an obstacle)."""
 
 
 @dataclass(frozen=True)

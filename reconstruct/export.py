@@ -63,13 +63,14 @@ def scene_obstacles(geometry: dict) -> list[dict]:
 
 
 def main(conf: TextureConfig, name: str, frames_json: Path, sfm_dir: Path, align_json: Path, geometry_json: Path, out_dir: Path) -> Path:
-    """Write ``out_dir/scene.yaml`` and its meshes; returns the scene.yaml path (skips if it exists)."""
+    """Write ``out_dir/scene.yaml`` and its meshes; returns the scene.yaml path (skips if it exists and is
+    newer than ``geometry_json``, i.e. made from this geometry)."""
     from reconstruct.align import load_world_model
     from teacher_drake.scene import SCENE_FILE, Floor, Obstacle, Scene, save_scene
 
     out_dir = Path(out_dir)
     scene_file = out_dir / SCENE_FILE
-    if scene_file.is_file():
+    if scene_file.is_file() and scene_file.stat().st_mtime >= Path(geometry_json).stat().st_mtime:
         _log.info("scene: %s exists, skipping", scene_file)
         return scene_file
     out_dir.mkdir(parents=True, exist_ok=True)

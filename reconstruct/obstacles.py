@@ -1,20 +1,26 @@
 """Stage 4: walls, obstacle footprints and the navigable region from the metric, gravity-aligned points.
 
 All in W: metres, z up, floor at z = 0. Walls are vertical planes (RANSAC)
-with nearly all cameras on one side; their points are set aside. The other
-points between ``min_height_m`` and ``max_height_m`` fill an occupancy grid;
-cleaned components become footprints (a non-convex one is cut into convex
-parts), each an oriented box, a disc or a convex polygon, extruded to the
-observed height. The navigable region is the observed floor (plus the camera
-path), closed, hole-filled and cut at the walls; free space is that region minus
-the footprints.
+with nearly all cameras on one side; their points (and those just in front of
+them) are set aside. Every viewing ray (camera centre to an observed point)
+carves free space: per grid cell, the lowest height a ray crossed it at
+(:func:`lowest_ray_heights`). The other points between ``min_height_m`` and
+``max_height_m`` fill an occupancy grid whose blobs become footprints. A blob
+seen from all round keeps its outline (a non-convex one is cut into convex
+parts); a blob seen from one side only is completed behind its visible faces
+into the space no ray carved (:func:`complete_unseen`). Each footprint is an
+oriented box, a disc or a convex polygon, extruded to the observed height. The
+navigable region is the observed floor, the cells rays crossed just above the
+floor and the walked path, closed, hole-filled and cut at the walls; free space
+is that region minus the footprints. :func:`coverage` counts the obstacle
+points no footprint explains, for the missed-obstacle quality gate.
 """
 
 from __future__ import annotations
 
 import json
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -22,6 +28,10 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
 from reconstruct.config import ObstaclesConfig
+
+STAGE_VERSION = 2
+"""Bumped when the stage's output changes for the same inputs: an older geometry.json is recomputed, not reused
+(version 2: free-space carving, one-sided completion, the ``coverage`` record of the missed-obstacle gate)."""
 from reconstruct.geometry import ransac_plane
 
 _log = logging.getLogger(__name__)
@@ -54,6 +64,8 @@ class Footprint:
     size: tuple[float, float] = (0.0, 0.0)
     yaw: float = 0.0
     radius: float = 0.0
+    one_sided: bool = False
+    """Seen from one side only: the part behind its visible faces is completed (complete_unseen), a guess."""
 
 
 @dataclass(frozen=True)
@@ -165,6 +177,18 @@ def find_walls(points: np.ndarray, centers: np.ndarray, conf: ObstaclesConfig) -
     return walls, on_wall
 
 
+def near_walls(points: np.ndarray, walls: list[Wall], clearance_m: float) -> np.ndarray:
+    """Mask of the points (P, 3 or 2; W, m) within ``clearance_m`` in front of a wall (or behind it), along its extent."""
+    near = np.zeros(len(points), bool)
+    for wall in walls:
+        p1, p2, n = np.asarray(wall.p1), np.asarray(wall.p2), np.asarray(wall.normal)
+        d = (p2 - p1) / max(np.linalg.norm(p2 - p1), 1e-9)
+        rel = points[:, :2] - p1
+        along = rel @ d
+        near |= (rel @ n < clearance_m) & (along > -clearance_m) & (along < np.linalg.norm(p2 - p1) + clearance_m)
+    return near
+
+
 def join_walls(walls: list[Wall], max_gap_m: float = 0.6) -> list[Wall]:
     """Walls with each end moved to the corner where it meets a non-parallel wall, when that corner is within ``max_gap_m``.
 
@@ -259,43 +283,188 @@ def fit_footprint(xy: np.ndarray, height: float) -> Footprint:
     return Footprint("prism", hull, height)
 
 
-def find_obstacles(points: np.ndarray, grid: Grid, conf: ObstaclesConfig) -> list[Footprint]:
-    """Footprints from the non-wall points (P, 3) in W, m (heights from points up to 3 m inside each part)."""
+def lowest_ray_heights(grid: Grid, centers: np.ndarray, points: np.ndarray, observations, stop_m: float, floor_height_m: float, max_height_m: float = 3.0) -> np.ndarray:
+    """Per grid cell, the lowest height at which a viewing ray crossed it, m (inf where none did).
+
+    A camera that observes a point sees through the space between them, so a
+    cell that a ray crossed at height z holds no obstacle taller than z
+    (footprints are extruded from the floor). For a point at or above
+    ``floor_height_m`` the last ``stop_m`` of its ray (3-D, m) is left out, so
+    that its depth noise does not carve the surface it lies on.
+
+    Args:
+        centers: (N, 3) camera centres in W, m. points: (P, 3) points in W, m.
+        observations: per camera, (pixels, rows): ``rows`` indexes ``points`` (reconstruct.model.SparseModel.observations).
+    """
+    cams = np.concatenate([np.full(len(rows), i) for i, (_, rows) in enumerate(observations)] + [np.zeros(0, int)])
+    rows = np.concatenate([np.asarray(rows, int) for _, rows in observations] + [np.zeros(0, int)])
+    start, delta = centers[cams], points[rows] - centers[cams]
+    length = np.linalg.norm(delta, axis=1)
+    step = 0.7 * grid.cell
+    # Samples every 0.7 cell along the horizontal part of each ray, up to stop_m short of a point above the
+    # floor (a floor point's ray goes all the way: the floor next to an obstacle is free up to its base).
+    stop = np.where(points[rows, 2] >= floor_height_m, stop_m, 0.0)
+    horizontal = np.maximum(np.linalg.norm(delta[:, :2], axis=1), 1e-9)
+    n = np.maximum(np.floor((length - stop) * horizontal / np.maximum(length, 1e-9) / step), 0).astype(int)
+    per_step = (delta * (step / horizontal)[:, None]).astype(np.float32)
+    start = start.astype(np.float32)
+    lowest = np.full(grid.shape, np.inf)
+    edges = np.concatenate([[0], np.cumsum(n)])
+    # In chunks of rays, to bound the memory of the samples.
+    bounds = np.unique(np.append(np.minimum(np.searchsorted(edges, np.arange(0, edges[-1], 2_000_000)), len(n)), len(n)))
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        if b <= a:
+            continue
+        ray = np.repeat(np.arange(a, b), n[a:b])
+        k = np.arange(len(ray)) - np.repeat(edges[a:b] - edges[a], n[a:b])
+        p = start[ray] + (k + 0.5).astype(np.float32)[:, None] * per_step[ray]
+        keep = (p[:, 2] < max_height_m) & _on_grid(grid, p[:, :2])
+        r, c = grid.cells(p[keep, :2])
+        np.minimum.at(lowest.reshape(-1), r * grid.shape[1] + c, p[keep, 2])
+    return lowest
+
+
+def _on_grid(grid: Grid, xy: np.ndarray) -> np.ndarray:
+    col = (xy[:, 0] - grid.x0) / grid.cell
+    row = (xy[:, 1] - grid.y0) / grid.cell
+    return (col >= 0) & (col < grid.shape[1]) & (row >= 0) & (row < grid.shape[0])
+
+
+def viewing_directions(centers: np.ndarray, points: np.ndarray, observations) -> np.ndarray:
+    """(P, 2) mean horizontal direction from the observing cameras to each point (unit; zero when unobserved)."""
+    total = np.zeros((len(points), 2))
+    for i, (_, rows) in enumerate(observations):
+        d = points[rows, :2] - centers[i, :2]
+        np.add.at(total, rows, d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9))
+    norm = np.linalg.norm(total, axis=1, keepdims=True)
+    return np.where(norm > 1e-9, total / np.maximum(norm, 1e-9), 0.0)
+
+
+def complete_unseen(xy: np.ndarray, view: np.ndarray, carve_below_m: float, lowest: np.ndarray, grid: Grid, room: np.ndarray) -> np.ndarray:
+    """The points (M, 2) of one obstacle blob plus the unseen space behind them that no ray carved, m.
+
+    A camera sees the faces turned towards it; the obstacle goes on behind them
+    for an unknown depth. Each point is swept away from its cameras (along its
+    mean viewing direction ``view`` (M, 2), unit) until a viewing ray crossed
+    the cell lower than ``carve_below_m`` (free space there, below the
+    obstacle's top; a height a little under the top, m), and at most as far as the blob is wide (its largest
+    extent): an obstacle seen from all round stops at its far faces, where
+    the cameras on the other side saw free space; one seen from one side is
+    completed to about as deep as wide unless the cameras saw free space
+    sooner. The sweep also stops where it leaves ``room`` (a grid mask: past
+    the twin's boundary a footprint bounds no free space; this keeps a wall too
+    sparse to be found as a wall from growing a footprint outside the room).
+    Returns the points and the swept samples.
+    """
+    reach = _extent(xy)
+    step = 0.5 * grid.cell
+    if reach < step:
+        return xy
+    offsets = np.arange(1, int(reach / step) + 1) * step
+    samples = xy[:, None, :] + offsets[None, :, None] * view[:, None, :]
+    flat = samples.reshape(-1, 2)
+    r, c = grid.cells(flat)
+    # The cells holding the blob's own points (and their neighbours) are obstacle whatever the rays say: rays to
+    # the floor at the foot of a face end in the face's cell.
+    own = np.zeros(grid.shape, np.uint8)
+    own[grid.cells(xy)] = 1
+    own = cv2.dilate(own, np.ones((3, 3), np.uint8)).astype(bool)
+    carved = (~_on_grid(grid, flat) | ~room[r, c] | ((lowest[r, c] < carve_below_m) & ~own[r, c])).reshape(samples.shape[:2])
+    # Swept up to (not including) the first carved sample; unobserved points (view 0) stay put.
+    reached = np.where(carved.any(axis=1), carved.argmax(axis=1), len(offsets))
+    reached[np.linalg.norm(view, axis=1) < 0.5] = 0
+    swept = samples[np.arange(len(offsets))[None, :] < reached[:, None]]
+    return np.vstack([xy, swept])
+
+
+def largest_view_gap_deg(view: np.ndarray) -> float:
+    """Largest gap between the viewing directions (M, 2; unit, zero when unobserved) of one blob's points, deg.
+
+    360 when no point was observed; above 180 the cameras saw the blob from less than a half turn of directions.
+    """
+    seen = view[np.linalg.norm(view, axis=1) > 0.5]
+    if len(seen) == 0:
+        return 360.0
+    angles = np.sort(np.degrees(np.arctan2(seen[:, 1], seen[:, 0])))
+    return float(np.max(np.diff(np.append(angles, angles[0] + 360.0))))
+
+
+def _extent(xy: np.ndarray) -> float:
+    """Largest distance between two of the points (M, 2), m."""
+    try:
+        ends = xy[ConvexHull(xy).vertices]
+    except (QhullError, ValueError):  # collinear or fewer than 3 points: every point is a candidate end
+        ends = xy
+    return float(np.max(np.linalg.norm(ends[:, None] - ends[None], axis=2))) if len(ends) > 1 else 0.0
+
+
+def find_obstacles(points: np.ndarray, view: np.ndarray, lowest: np.ndarray, room: np.ndarray, grid: Grid, conf: ObstaclesConfig) -> list[Footprint]:
+    """Footprints from the non-wall points (P, 3) in W, m (heights from points up to 3 m inside each part).
+
+    Blobs of occupied cells (gaps closed, interiors filled) with at least
+    ``min_cluster_points`` points. A blob seen from all round keeps its outline:
+    opened to cut one-cell spurs of stray points, cut into convex parts, each
+    fitted to its points. A blob seen from one side (its points' viewing
+    directions leave a gap over ``max_view_gap_deg``) is a thin line of surface
+    points, which an opening would erase: it is completed behind its faces
+    (complete_unseen) and fitted whole.
+
+    Args:
+        view: (P, 2) each point's mean viewing direction (unit, see viewing_directions).
+        lowest: the lowest viewing-ray height per cell (lowest_ray_heights), m.
+        room: grid mask a one-sided footprint is completed within (complete_unseen).
+    """
     band = (points[:, 2] >= conf.min_height_m) & (points[:, 2] <= conf.max_height_m)
-    rows, cols = grid.cells(points[band, :2])
+    band_points, band_view = points[band], view[band]
+    rows, cols = grid.cells(band_points[:, :2])
     counts = np.zeros(grid.shape, np.int32)
     np.add.at(counts, (rows, cols), 1)
-    occupied = (counts >= conf.min_points_per_cell).astype(np.uint8)
-    # Close gaps between the sparse surface points, fill the interiors, then open to cut
-    # one-cell spurs of stray points (they would make a blob look non-convex).
-    occupied = cv2.morphologyEx(occupied, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
-    occupied = _fill_holes(occupied)
-    occupied = cv2.morphologyEx(occupied, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(occupied, connectivity=8)
-    min_cells = conf.min_area_m2 / grid.cell**2
-    band_points = points[band]
+    occupied = _fill_holes(cv2.morphologyEx((counts >= conf.min_points_per_cell).astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)))
+    solid = cv2.morphologyEx(occupied, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)).astype(bool)
+    n, labels = cv2.connectedComponents(occupied, connectivity=8)
+    label_of = labels[rows, cols]
     above = points[(points[:, 2] >= conf.min_height_m) & (points[:, 2] <= 3.0)]
+    min_cells = conf.min_area_m2 / grid.cell**2
     footprints = []
     for k in range(1, n):
-        if stats[k, cv2.CC_STAT_AREA] < min_cells:
+        mine = label_of == k
+        if mine.sum() < conf.min_cluster_points:
             continue
-        for part in split_convex(labels == k):
-            in_part = part[rows, cols]
-            if in_part.sum() < 3 or part.sum() < min_cells:
-                continue
-            xy = trim_strays(band_points[in_part, :2], conf.outlier_neighbours, conf.outlier_distance_ratio)
-            try:
-                hull = convex_hull(xy)
-            except QhullError:  # all points on a line: no area, not an obstacle
-                continue
-            mask = _in_convex(hull, above[:, :2])
-            height = float(np.percentile(above[mask, 2], 98)) if mask.any() else conf.max_height_m
-            footprints.append(fit_footprint(xy, height))
+        if largest_view_gap_deg(band_view[mine]) <= conf.max_view_gap_deg:
+            for part in split_convex(solid & (labels == k)):
+                in_part = part[rows, cols]
+                if in_part.sum() >= 3 and part.sum() >= min_cells:
+                    xy = band_points[in_part, :2]
+                    footprints += _fit_part(xy[trim_strays(xy, conf.outlier_neighbours, conf.outlier_distance_ratio)], above, False, conf.max_height_m)
+            continue
+        xy, view_k, z = band_points[mine, :2], band_view[mine], band_points[mine, 2]
+        kept = trim_strays(xy, conf.outlier_neighbours, conf.outlier_distance_ratio)
+        xy, view_k, z = xy[kept], view_k[kept], z[kept]
+        # Side faces are swept back; points near the top stay (the obstacle is below them, not behind).
+        carve_below = float(np.quantile(band_points[mine, 2], conf.carve_height_quantile))
+        side = z < carve_below
+        xy = np.vstack([complete_unseen(xy[side], view_k[side], carve_below, lowest, grid, room), xy[~side]])
+        blob = np.zeros(grid.shape, bool)
+        blob[grid.cells(xy)] = True
+        if blob.sum() >= min_cells:
+            footprints += _fit_part(xy, above, True, conf.max_height_m)
     return footprints
 
 
+def _fit_part(xy: np.ndarray, above: np.ndarray, one_sided: bool, default_height_m: float) -> list[Footprint]:
+    """The footprint (a list of 0 or 1) through one convex part's 2-D points (M, 2), m; its height from the
+    points ``above`` (Q, 3) inside its hull (98th percentile; ``default_height_m`` when none is)."""
+    try:
+        hull = convex_hull(xy)
+    except (QhullError, ValueError):  # all points on a line (or too few): no area, not an obstacle
+        return []
+    mask = _in_convex(hull, above[:, :2])
+    height = float(np.percentile(above[mask, 2], 98)) if mask.any() else default_height_m
+    return [replace(fit_footprint(xy, height), one_sided=one_sided)]
+
+
 def trim_strays(xy: np.ndarray, k: int, ratio: float) -> np.ndarray:
-    """The 2-D points (M, 2) of one footprint without its strays.
+    """Mask (M,) of the 2-D points (M, 2) of one footprint that are not strays.
 
     Surface points crowd along the sides and over the top in the top view; a
     stray triangulation next to an obstacle sits alone and would push the hull
@@ -305,9 +474,9 @@ def trim_strays(xy: np.ndarray, k: int, ratio: float) -> np.ndarray:
     from scipy.spatial import cKDTree
 
     if len(xy) <= k + 2:
-        return xy
+        return np.ones(len(xy), bool)
     distance = cKDTree(xy).query(xy, k=k + 1)[0][:, k]
-    return xy[distance <= ratio * np.median(distance)]
+    return distance <= ratio * np.median(distance)
 
 
 def _in_convex(poly: np.ndarray, pts: np.ndarray) -> np.ndarray:
@@ -346,15 +515,19 @@ def wall_loop(walls: list[Wall], tol_m: float = 0.01) -> np.ndarray | None:
     return poly if signed_area(poly) > 0 else poly[::-1]
 
 
-def navigable_region(floor_xy: np.ndarray, camera_xy: np.ndarray, walls: list[Wall], grid: Grid) -> np.ndarray:
-    """Mask of the navigable region: observed floor and camera path, closed (0.3 m), hole-filled, cut at the walls.
+def navigable_region(floor_xy: np.ndarray, camera_xy: np.ndarray, walls: list[Wall], grid: Grid, seen_free: np.ndarray) -> np.ndarray:
+    """Mask of the navigable region: observed floor, camera path and ``seen_free`` cells, closed (0.3 m), hole-filled, cut at the walls.
 
     When the walls close into a loop, everything inside the loop is navigable
     too (floor near walls and in corners is often unseen, not absent).
+    ``seen_free``: cells a viewing ray crossed just above the floor (sparse floor points leave gaps there).
     """
     mask = np.zeros(grid.shape, np.uint8)
     mask[grid.cells(floor_xy)] = 1
-    mask[grid.cells(camera_xy)] = 1
+    # The phone was walked along its path: a 0.3 m wide band of it is free, and it joins what the cameras saw.
+    path = np.round((camera_xy - [grid.x0, grid.y0]) / grid.cell - 0.5).astype(np.int32)
+    cv2.polylines(mask, [path], False, 1, thickness=max(1, int(round(0.3 / grid.cell))))
+    mask |= seen_free.astype(np.uint8)
     loop = wall_loop(walls)
     if loop is not None:
         mask |= grid.rasterize(loop).astype(np.uint8)
@@ -396,37 +569,76 @@ def build_geometry(conf: ObstaclesConfig, world_model) -> tuple[dict, np.ndarray
     above = above[reliable_points(points[above], world_model.track_lengths[above], world_model.errors[above], conf)]
     walls, on_wall = find_walls(points[above], centers, conf)
     walls = join_walls(walls)
-    candidates = points[above][~on_wall]
-    region = navigable_region(points[floor, :2], centers[:, :2], walls, grid)
-    inside_region = region[grid.cells(candidates[:, :2])]
-    footprints = find_obstacles(candidates[inside_region], grid, conf)
+    candidates = above[~on_wall & ~near_walls(points[above], walls, conf.wall_clearance_m)]
+    lowest = lowest_ray_heights(grid, centers, points, world_model.observations, conf.ray_stop_m, conf.min_height_m)
+    region = navigable_region(points[floor, :2], centers[:, :2], walls, grid, seen_free=lowest < conf.min_height_m)
+    # An obstacle's visible face borders the unseen space behind it, at the edge of the region: points up to
+    # 0.3 m (the region's closing scale) outside it are kept too.
+    k = 2 * int(round(0.3 / grid.cell)) + 1
+    near_region = cv2.dilate(region.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))).astype(bool)
+    inside_region = near_region[grid.cells(points[candidates, :2])]
+    view = viewing_directions(centers, points, world_model.observations)
+    footprints = find_obstacles(points[candidates[inside_region]], view[candidates[inside_region]], lowest, near_region, grid, conf)
     boundary = grid.contour_polygon(region)
     free = region.copy()
     for fp in footprints:
         free &= ~grid.rasterize(fp.polygon)
+    obstacle_points = points[candidates[inside_region]]
+    obstacle_points = obstacle_points[(obstacle_points[:, 2] >= conf.min_height_m) & (obstacle_points[:, 2] <= conf.max_height_m)]
     data = {
         "walls": [w.__dict__ for w in walls],
         "obstacles": [
-            {"shape": f.shape, "footprint": f.polygon.tolist(), "height": f.height, "center": list(f.center), "size": list(f.size), "yaw": f.yaw, "radius": f.radius}
+            {"shape": f.shape, "footprint": f.polygon.tolist(), "height": f.height, "center": list(f.center), "size": list(f.size), "yaw": f.yaw, "radius": f.radius,
+             "one_sided": f.one_sided}
             for f in footprints
         ],
         "boundary": boundary.tolist(),
         "grid": {"x0": grid.x0, "y0": grid.y0, "cell_m": grid.cell, "shape": list(grid.shape)},
         "free_area_m2": float(free.sum() * grid.cell**2),
+        "coverage": coverage(obstacle_points, footprints, grid, conf),
     }
     return data, free
+
+
+def coverage(obstacle_points: np.ndarray, footprints: list[Footprint], grid: Grid, conf: ObstaclesConfig) -> dict:
+    """What the footprints rest on, for the quality gate on missed obstacles (reconstruct.quality), no truth needed.
+
+    ``unexplained_points`` of ``obstacle_points``: the points 10 cm - 2 m above the floor (not walls) farther
+    than ``explained_within_m`` from every footprint, evidence of an obstacle the stage dropped (too few
+    points, a thin line); ``one_sided_footprints``: footprints completed behind faces seen from one side only.
+
+    Args:
+        obstacle_points: (P, 3) candidate obstacle points in W, m.
+    """
+    near = np.zeros(grid.shape, np.uint8)
+    for fp in footprints:
+        near |= grid.rasterize(fp.polygon).astype(np.uint8)
+    k = 2 * int(round(conf.explained_within_m / grid.cell)) + 1
+    near = cv2.dilate(near, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))).astype(bool)
+    explained = near[grid.cells(obstacle_points[:, :2])] if len(obstacle_points) else np.zeros(0, bool)
+    return {
+        "obstacle_points": int(len(obstacle_points)),
+        "unexplained_points": int((~explained).sum()),
+        "one_sided_footprints": int(sum(fp.one_sided for fp in footprints)),
+    }
 
 
 def main(conf: ObstaclesConfig, sfm_dir: Path, align_json: Path, out_dir: Path) -> Path:
     """Stage: geometry of the SfM model moved into W; returns ``out_dir/geometry.json`` (skips if it and free_space.png exist)."""
     from reconstruct.align import load_world_model
 
+    from dataclasses import asdict
+
     out_dir = Path(out_dir)
     out_file = out_dir / GEOMETRY_JSON
+    made_by = {"stage_version": STAGE_VERSION, "config": json.loads(json.dumps(asdict(conf)))}
     if out_file.is_file() and (out_dir / FREE_SPACE_PNG).is_file():
-        _log.info("obstacles: %s exists, skipping", out_file)
-        return out_file
+        if json.loads(out_file.read_text()).get("made_by") == made_by:
+            _log.info("obstacles: %s exists, skipping", out_file)
+            return out_file
+        _log.info("obstacles: %s was made by another version or config of this stage; recomputing", out_file)
     data, free = build_geometry(conf, load_world_model(sfm_dir, align_json))
+    data["made_by"] = made_by
     out_dir.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(out_dir / FREE_SPACE_PNG), free.astype(np.uint8) * 255)
     out_file.write_text(json.dumps(data, indent=1))

@@ -57,18 +57,20 @@ def run(conf: ReconstructConfig, video: Path, out_dir: Path, quiet: bool = False
         start = time.perf_counter()
         do()
         timings[name] = time.perf_counter() - start
-        if name == "align":
-            gate = quality_gate(conf, paths["sfm"], paths["align"])
+        if name == "obstacles":
+            gate = quality_gate(conf, paths["sfm"], paths["align"], paths["obstacles"])
     return write_report(video, paths, align.load_world_model(work / "sfm", paths["align"]), timings, out_dir, gate)
 
 
-def quality_gate(conf: ReconstructConfig, sfm_json: Path, align_json: Path) -> dict:
-    """Run the quality checks on the SfM and align outputs; returns the report's ``quality`` section.
+def quality_gate(conf: ReconstructConfig, sfm_json: Path, align_json: Path, geometry_json: Path) -> dict:
+    """Run the quality checks on the SfM, align and obstacles outputs (before the textured scene is written);
+    returns the report's ``quality`` section.
 
     Raises reconstruct.errors.LowQualityError (each failed check, its cause and a remedy)
     unless ``conf.quality.accept_low_quality``; then failures are logged as warnings.
     """
-    all_checks = quality.checks(conf.quality, json.loads(Path(sfm_json).read_text()), json.loads(Path(align_json).read_text()), conf.scale.aruco_size_m > 0)
+    all_checks = quality.checks(conf.quality, json.loads(Path(sfm_json).read_text()), json.loads(Path(align_json).read_text()), conf.scale.aruco_size_m > 0,
+                                coverage=json.loads(Path(geometry_json).read_text())["coverage"])
     quality.enforce(all_checks, conf.quality.accept_low_quality)
     for c in all_checks:
         if not c.passed:
@@ -99,7 +101,8 @@ def write_report(video: Path, paths: dict[str, Path], world_model, timings: dict
         "marker": align_info.get("marker"),
         "quality": quality_section,
         "cameras": camera_poses(world_model),
-        "obstacles": [{"name": ob["name"], "kind": ob["kind"], "shape": ob["shape"], "footprint": ob["footprint"], "height": ob["height"]} for ob in items],
+        "obstacles": [{"name": ob["name"], "kind": ob["kind"], "shape": ob["shape"], "footprint": ob["footprint"], "height": ob["height"],
+                       "one_sided": bool(ob.get("one_sided", False))} for ob in items],
         "walls": geometry["walls"],
         "boundary": geometry["boundary"],
         "free_area_m2": geometry["free_area_m2"],

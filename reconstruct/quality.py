@@ -1,7 +1,7 @@
 """Quality gates of a reconstruction: each check's value, threshold and verdict, with the cause and a remedy.
 
-Pure functions of the SfM summary (``sfm.json``) and the align stage's
-measurements (``align.json``). :func:`enforce` raises
+Pure functions of the SfM summary (``sfm.json``), the align stage's
+measurements (``align.json``) and the obstacles stage's coverage (``geometry.json``). :func:`enforce` raises
 :class:`~reconstruct.errors.LowQualityError` naming every failed check unless
 the user accepts a low-quality twin.
 """
@@ -55,8 +55,12 @@ def marker_inconsistency(marker: dict, scale: dict) -> float:
     return float("inf") if marker.get("distortion") is None else float(marker["distortion"])
 
 
-def checks(conf: QualityConfig, sfm_info: dict, align_info: dict, marker_requested: bool) -> list[Check]:
-    """All quality checks of one reconstruction (see QualityConfig for each threshold)."""
+def checks(conf: QualityConfig, sfm_info: dict, align_info: dict, marker_requested: bool, coverage: dict | None = None) -> list[Check]:
+    """All quality checks of one reconstruction (see QualityConfig for each threshold).
+
+    ``coverage``: the obstacles stage's ``coverage`` (geometry.json, reconstruct.obstacles.coverage); when given,
+    the missed-obstacle check is added.
+    """
     kept, registered = sfm_info["frames_total"], sfm_info["frames_registered"]
     camera = sfm_info["camera"]
     focal = float(camera["params"][0])
@@ -95,7 +99,18 @@ def checks(conf: QualityConfig, sfm_info: dict, align_info: dict, marker_request
                                  f"the marker seen in {seen} frames is inconsistent with the model (corner distortion {_pct(marker['distortion']) if marker['distortion'] is not None else ': the corners do not triangulate'}, "
                                  f"per-frame PnP scale spread {_pct(marker['pnp_spread'])}): the model is distorted or the marker is not flat",
                                  "film slowly with the marker and its surroundings in view from several places; print the marker flat on stiff card"))
+    if coverage is not None:
+        result.append(unexplained_check(conf, coverage))
     return result
+
+
+def unexplained_check(conf: QualityConfig, coverage: dict) -> Check:
+    """Share of the above-floor obstacle points that no footprint explains: an obstacle seen but not reconstructed."""
+    total, missed = coverage["obstacle_points"], coverage["unexplained_points"]
+    return _check("unexplained_obstacle_points", missed / max(total, 1), conf.max_unexplained_obstacle_points, "<=",
+                  f"{missed} of {total} points 10 cm - 2 m above the floor lie on no obstacle footprint: an obstacle was seen "
+                  "(too few points or from too far) but not reconstructed, so the twin's free space may run through it",
+                  "film every obstacle from 1-3 m, walking round it or past it on two sides; keep it in view for several steps")
 
 
 def _pct(value: float | None) -> str:

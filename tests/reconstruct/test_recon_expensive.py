@@ -27,15 +27,18 @@ def test_round_trip_meets_every_target(tmp_path, num_frames, seed):
     assert min(acc["obstacle_iou"].values()) >= 0.5, acc["obstacle_iou"]
 
 
-def family_twin(tmp_path, seed):
-    """Reconstruct family room ``seed`` with the default settings; returns (video, report) or (video, the error)."""
+def family_twin(tmp_path, seed, obstacle_gate=True):
+    """Reconstruct family room ``seed`` with the default settings (without the missed-obstacle gate unless
+    ``obstacle_gate``); returns (video, report) or (video, the error)."""
+    from reconstruct.config import QualityConfig
     from reconstruct.errors import ReconstructionError
     from reconstruct.pipeline import run
     from reconstruct.synthetic import family_case, render_case
 
     room, walk = family_case(seed)
     video = render_case(tmp_path, room, walk)
-    conf = ReconstructConfig(frames=FramesConfig(num_frames=48), scale=ScaleConfig(aruco_size_m=video.marker_size_m))
+    conf = ReconstructConfig(frames=FramesConfig(num_frames=48), scale=ScaleConfig(aruco_size_m=video.marker_size_m),
+                             quality=QualityConfig() if obstacle_gate else QualityConfig(max_unexplained_obstacle_points=1.0))
     try:
         return video, json.loads(run(conf, video.video, tmp_path / "twin", quiet=True).read_text())
     except ReconstructionError as err:
@@ -46,10 +49,11 @@ def family_twin(tmp_path, seed):
 @pytest.mark.parametrize("seed", range(8))
 def test_family_room_model_meets_the_targets_or_is_refused(tmp_path, seed):
     """Issue 15's bar for the model on every room of the family: 95 % registered, median camera error < 5 cm,
-    up axis < 2 deg, scale < 3 % with a marker; or a non-zero exit (a ReconstructionError) naming the cause."""
+    up axis < 2 deg, scale < 3 % with a marker; or a non-zero exit (a ReconstructionError) naming the cause.
+    The missed-obstacle gate is off here: it judges the obstacle stage, not the model."""
     from reconstruct.errors import LowQualityError, ReconstructionError
 
-    video, report = family_twin(tmp_path, seed)
+    video, report = family_twin(tmp_path, seed, obstacle_gate=False)
     if isinstance(report, LowQualityError):
         assert "Remedy:" in str(report) and "--accept-low-quality" in str(report)
         return
@@ -66,13 +70,15 @@ def test_family_room_model_meets_the_targets_or_is_refused(tmp_path, seed):
 
 
 @pytest.mark.expensive
-@pytest.mark.xfail(reason="obstacle stage: footprints of obstacles seen from one side or only from across the room are wrong "
-                          "(benchmarks/reconstruct_family.py: min IoU < 0.5 in most family rooms)", strict=False)
-@pytest.mark.parametrize("seed", [0, 6])
+@pytest.mark.parametrize("seed", [0, pytest.param(6, marks=pytest.mark.xfail(
+    reason="three of room 6's obstacles are never in view long enough to triangulate (0-2 points each); "
+           "the missed-obstacle gate refuses the twin", strict=True))])
 def test_family_room_footprints(tmp_path, seed):
-    """Every obstacle footprint IoU >= 0.5 on family rooms whose model is right (rooms 0 and 6)."""
+    """Every obstacle footprint IoU >= 0.5 on family rooms whose model is right (room 0: one-sided obstacles completed
+    behind their faces; room 6: obstacles never seen, so the twin is refused instead)."""
     from teacher_drake.scene_geometry import footprint_polygon
 
     video, report = family_twin(tmp_path, seed)
     truth = {ob.name: footprint_polygon(ob) for ob in video.scene.obstacles if ob.name in video.objects}
+    assert not isinstance(report, Exception), report
     assert min(compare(report, video.X_WC, truth)["obstacle_iou"].values()) >= 0.5

@@ -54,7 +54,11 @@ def room():
     a = np.linspace(0, 2 * np.pi, 40, endpoint=False)
     centers = np.column_stack([2.2 * np.cos(a), 1.8 * np.sin(a), np.full(40, 1.4)])
     points = np.vstack([floor, *walls, *objects, noise])
-    model = SimpleNamespace(points=points, centers=centers, track_lengths=np.full(len(points), 5), errors=np.full(len(points), 0.3))
+    # Each point seen from 3 random cameras (the free-space carving needs viewing rays; occlusion is left out:
+    # every obstacle here is sampled all round, so its footprint needs no completion).
+    observers = rng.integers(0, len(centers), (len(points), 3))
+    observations = [(np.zeros((0, 2)), np.flatnonzero((observers == i).any(axis=1))) for i in range(len(centers))]
+    model = SimpleNamespace(points=points, centers=centers, observations=observations, track_lengths=np.full(len(points), 5), errors=np.full(len(points), 0.3))
     return truth, model
 
 
@@ -83,11 +87,25 @@ def test_obstacles_walls_and_free_space(room):
     assert free.sum() * 0.05**2 == pytest.approx(geometry["free_area_m2"])
 
 
-def test_stage_skips_when_output_exists(tmp_path):
-    (tmp_path / "geometry.json").write_text("{}")
+def test_stage_skips_when_output_exists_from_this_stage_version_and_config(tmp_path):
+    import json
+    from dataclasses import asdict
+
+    from reconstruct.obstacles import STAGE_VERSION
+
+    made_by = {"stage_version": STAGE_VERSION, "config": json.loads(json.dumps(asdict(ObstaclesConfig())))}
+    (tmp_path / "geometry.json").write_text(json.dumps({"made_by": made_by}))
     (tmp_path / "free_space.png").write_bytes(b"")
     # Complete output: the stage returns without reading its (here missing) inputs.
     assert main(ObstaclesConfig(), tmp_path / "no_sfm", tmp_path / "no_align.json", tmp_path) == tmp_path / "geometry.json"
+    # Output of an older stage version or another config is recomputed (here: the missing inputs are read and fail).
+    for stale in ({}, {"made_by": {**made_by, "stage_version": STAGE_VERSION - 1}}):
+        (tmp_path / "geometry.json").write_text(json.dumps(stale))
+        with pytest.raises(FileNotFoundError):
+            main(ObstaclesConfig(), tmp_path / "no_sfm", tmp_path / "no_align.json", tmp_path)
+    (tmp_path / "geometry.json").write_text(json.dumps({"made_by": made_by}))
+    with pytest.raises(FileNotFoundError):
+        main(ObstaclesConfig(min_area_m2=0.05), tmp_path / "no_sfm", tmp_path / "no_align.json", tmp_path)
 
 
 def test_fit_footprint_shapes():
