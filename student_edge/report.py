@@ -22,6 +22,12 @@ def held_out_rows(meta: dict, ds) -> tuple[np.ndarray, str]:
         else:
             _, val = split_episodes(ds.episodes, float(train_config["val_fraction"]), int(train_config["split_seed"]) + 1000 * d)
         how = f"the {len(val)} episodes its training held out"
+    elif train_config and _same_folder(ds.folder, meta.get("datasets") or []) is not None:
+        # collected again since (another config hash): the split is a function of each episode's trial, so the
+        # episodes on the trials its training held out are still ones it never saw
+        d = _same_folder(ds.folder, meta["datasets"])
+        _, val = split_episodes(ds.episodes, float(train_config["val_fraction"]), int(train_config["split_seed"]) + 1000 * d)
+        how = f"the {len(val)} episodes on the trials its training held out (the dataset was collected again since it trained)"
     else:
         val = list(range(ds.n_episodes))
         how = f"all {len(val)} episodes (the student was not trained on this dataset)"
@@ -29,6 +35,15 @@ def held_out_rows(meta: dict, ds) -> tuple[np.ndarray, str]:
         raise ValueError(f"no held-out episode of {getattr(ds, 'folder', 'the dataset')} to evaluate on")
     rows = np.concatenate([np.arange(ds.episode_slice(e).start, ds.episode_slice(e).stop) for e in val])
     return rows, how
+
+
+def _same_folder(folder, paths) -> int | None:
+    """Index of ``folder`` among the training dataset ``paths`` (resolved), None if absent."""
+    target = Path(folder).resolve()
+    for d, path in enumerate(paths):
+        if Path(path).resolve() == target:
+            return d
+    return None
 
 
 def held_out_report(spec: str, dataset: str, *, filters: Sequence[str] = ("student", "passthrough", "teacher"), boundary_states: int = 128, grid: int = 21) -> list[dict]:

@@ -94,3 +94,37 @@ def test_ship_writes_the_student_and_its_report(blob, tmp_path):
     assert summary["held_out"]["student"]["mse"] < summary["held_out"]["passthrough"]["mse"]
     _, meta = load_student(pt)
     assert meta["trained"] and summary["file_bytes"] == pt.stat().st_size
+
+
+def test_held_out_rows_follow_the_trials_when_the_dataset_was_collected_again(blob, tmp_path, monkeypatch):
+    """A dataset collected again (another config hash) at the training path: the held-out episodes are the ones on
+    the trials training held out, never the whole dataset (which would score the student on its training data)."""
+    import json
+    import shutil
+
+    from student_synthetic import FAST_EVAL, TINY_MODEL
+
+    from student_edge.report import held_out_rows
+    from student_edge.train import TrainConfig, train
+    from teacher_drake.dataset.store import config_hash, open_dataset
+
+    ds_path, _, student, _ = blob
+    monkeypatch.chdir(tmp_path)
+    shutil.copytree(ds_path, tmp_path / "data")
+    run = train(["data"], tmp_path / "run", TrainConfig(epochs=1, batch_states=16, val_fraction=0.2, model=TINY_MODEL, eval=FAST_EVAL, threads=1), quiet=True)
+    _, meta = load_student(run)
+    trained_val = meta["val_episodes"][0]
+    meta_file = tmp_path / "data" / "dataset.json"
+    recollected = json.loads(meta_file.read_text())
+    recollected["config"]["collect"] = {**recollected["config"].get("collect", {}), "note": "collected again"}
+    recollected["config_hash"] = config_hash(recollected["config"])
+    meta_file.write_text(json.dumps(recollected))
+    ds = open_dataset("data")
+    assert ds.config_hash not in meta["dataset_config_hashes"]
+    rows, how = held_out_rows(meta, ds)
+    expected = np.concatenate([np.arange(ds.episode_slice(e).start, ds.episode_slice(e).stop) for e in trained_val])
+    assert np.array_equal(rows, expected) and rows.size < ds.n_transitions and "collected again" in how
+    # another folder of unknown provenance is scored whole, and says so
+    shutil.copytree(tmp_path / "data", tmp_path / "other")
+    rows, how = held_out_rows(meta, open_dataset("other"))
+    assert rows.size == ds.n_transitions and "not trained on this dataset" in how
