@@ -81,6 +81,8 @@ def main(conf: FramesConfig, video: Path, out_dir: Path) -> Path:
         if all((out_dir / IMAGES_DIR / f["name"]).is_file() for f in listed):
             _log.info("frames: %d frames already in %s, skipping", len(listed), out_dir)
             return index_file
+    if conf.num_frames < conf.min_frames:
+        raise ReconstructionError(f"frames to keep ({conf.num_frames}) is below the {conf.min_frames} that structure from motion needs: keep at least {conf.min_frames} (--frames)")
     capture = cv2.VideoCapture(str(video))
     if not capture.isOpened():
         raise ReconstructionError(f"{video}: OpenCV cannot open this video. Check the path, or convert it to H.264 MP4 (ffmpeg -i IN -c:v libx264 OUT.mp4).")
@@ -102,7 +104,7 @@ def main(conf: FramesConfig, video: Path, out_dir: Path) -> Path:
         )
     chosen = select_frames(np.array(scores), conf.num_frames, conf.min_sharpness_ratio)
     if len(chosen) < conf.min_frames:
-        raise ReconstructionError(f"{video}: only {len(chosen)} sharp frames. Move more slowly, add light, or lower frames.min_sharpness_ratio.")
+        raise ReconstructionError(f"{video}: only {len(chosen)} sharp frames (need {conf.min_frames}). Move more slowly, add light, or lower frames.min_sharpness_ratio.")
     # Pass 2: decode again and write the chosen frames.
     wanted = set(chosen)
     images = out_dir / IMAGES_DIR

@@ -174,9 +174,12 @@ def test_too_few_sharp_frames(tmp_path):
         frame = base[k : k + 240, 2 * k : 2 * k + 320].copy()
         writer.write(cv2.GaussianBlur(frame, (0, 0), 6) if k in (2, 6, 10) else frame)
     writer.release()
-    with pytest.raises(ReconstructionError, match="only 9 sharp frames. Move more slowly"):
+    with pytest.raises(ReconstructionError, match=r"only 9 sharp frames \(need 10\). Move more slowly"):
         extract(FramesConfig(num_frames=20, min_frames=10, max_size_px=160), video, tmp_path / "frames")
     assert not (tmp_path / "frames" / FRAMES_JSON).exists()
+    # asking to keep fewer frames than SfM needs names that, not the video's sharpness
+    with pytest.raises(ReconstructionError, match=r"frames to keep \(8\) is below the 10 .* \(--frames\)"):
+        extract(FramesConfig(num_frames=8, min_frames=10, max_size_px=160), video, tmp_path / "frames")
 
 
 def rendered_walk(scene_name: str, frames: int, size=(320, 240)) -> list[np.ndarray]:
