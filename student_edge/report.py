@@ -15,18 +15,19 @@ def held_out_rows(meta: dict, ds) -> tuple[np.ndarray, str]:
     """(rows, how): the episodes the checkpoint's training held out of ``ds`` when it trained on it, else all."""
     hashes = meta.get("dataset_config_hashes") or [meta.get("dataset_config_hash")]
     train_config = meta.get("report", {}).get("train_config")
+
+    def split_of(d: int) -> list[int]:  # the split is a function of each episode's trial (data.split_episodes)
+        return split_episodes(ds.episodes, float(train_config["val_fraction"]), int(train_config["split_seed"]) + 1000 * d)[1]
+
+    recollected = _same_folder(ds.folder, meta.get("datasets") or []) if train_config else None
     if ds.config_hash in hashes and (meta.get("val_episodes") or train_config):
         d = hashes.index(ds.config_hash)
-        if meta.get("val_episodes"):
-            val = [e for e in meta["val_episodes"][d] if e < ds.n_episodes]
-        else:
-            _, val = split_episodes(ds.episodes, float(train_config["val_fraction"]), int(train_config["split_seed"]) + 1000 * d)
+        val = [e for e in meta["val_episodes"][d] if e < ds.n_episodes] if meta.get("val_episodes") else split_of(d)
         how = f"the {len(val)} episodes its training held out"
-    elif train_config and _same_folder(ds.folder, meta.get("datasets") or []) is not None:
-        # collected again since (another config hash): the split is a function of each episode's trial, so the
-        # episodes on the trials its training held out are still ones it never saw
-        d = _same_folder(ds.folder, meta["datasets"])
-        _, val = split_episodes(ds.episodes, float(train_config["val_fraction"]), int(train_config["split_seed"]) + 1000 * d)
+    elif recollected is not None:
+        # collected again since (another config hash): the episodes on the trials its training held out are
+        # still ones it never saw
+        val = split_of(recollected)
         how = f"the {len(val)} episodes on the trials its training held out (the dataset was collected again since it trained)"
     else:
         val = list(range(ds.n_episodes))

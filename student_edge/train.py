@@ -40,7 +40,7 @@ import torch
 import torch.nn.functional as F
 
 from student_edge import data as sdata
-from student_edge.checkpoint import dataset_meta_of, read_checkpoint, save_checkpoint
+from student_edge.checkpoint import dataset_meta_of, read_checkpoint, resolve_spec, save_checkpoint
 from student_edge.evaluate import EvalConfig, evaluate
 from student_edge.model import StudentConfig, StudentNet
 
@@ -251,16 +251,20 @@ def _dist_from_env(device: str) -> Dist:
 # ---------------------------------------------------------------- the run
 
 
-def _load_init(net: StudentNet, student_config: StudentConfig, spec: str) -> None:
-    """Start ``net`` from the weights of checkpoint ``spec``; ValueError when its architecture or box differs."""
-    from student_edge.checkpoint import resolve_spec
+def _load_init(net: StudentNet, student_config: StudentConfig, spec: str) -> str:
+    """Start ``net`` from the weights of checkpoint ``spec``; returns the file's SHA-256 (the report names the
+    weights by it: 'student:SCENE' means another file once a new student ships). ValueError when its
+    architecture or box differs."""
+    from teacher_drake.nominal.files import file_sha256
 
-    record = read_checkpoint(resolve_spec(spec))
+    path = resolve_spec(spec)
+    record = read_checkpoint(path)
     saved, wanted = record["model_config"], student_config.to_dict()
     diff = {k: (saved.get(k), v) for k, v in wanted.items() if saved.get(k) != v}
     if diff:
         raise ValueError(f"--init {spec}: its model differs from the one these datasets need (saved, needed): {diff}")
     net.load_state_dict(record["state_dict"])
+    return file_sha256(path)
 
 
 def train(
@@ -308,8 +312,7 @@ def train(
 
     torch.manual_seed(config.seed)
     net = StudentNet(student_config).to(device)
-    if config.init and not resume:
-        _load_init(net, student_config, config.init)
+    init_sha256 = _load_init(net, student_config, config.init) if config.init and not resume else None
     optimiser = torch.optim.AdamW(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     start_epoch, history, best_loss, wall_before = 0, [], math.inf, 0.0
     last_path = out / "last.pt"
@@ -327,6 +330,7 @@ def train(
         net.load_state_dict(record["state_dict"])
         optimiser.load_state_dict(state["optimiser"])
         start_epoch, best_loss, wall_before = int(state["epoch"]), float(state["best_loss"]), float(state["wall_s"])
+        init_sha256 = state.get("init_sha256")
         history = json.loads(state["history_json"])
 
     step_fn = TrainStep(net)
@@ -407,6 +411,7 @@ def train(
                 "config_json": json.dumps(config.to_dict()),
                 "dataset_hashes": hashes,
                 "history_json": json.dumps(history),
+                "init_sha256": init_sha256,
             }
             save_checkpoint(last_path, net, model_config=student_config, dataset_meta=dataset_meta, train_state=train_state)
         if dist.world > 1:
@@ -444,6 +449,7 @@ def train(
             "samples_per_s": float(np.mean([h["samples_per_s"] for h in history])) if history else None,
             "world_size": dist.world,
             "train_config": config.to_dict(),
+            "init_sha256": init_sha256,
             "held_out": best["report"]["held_out"],
         }
         save_checkpoint(final, net, model_config=student_config, dataset_meta=dataset_meta, report=report)
