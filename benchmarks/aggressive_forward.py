@@ -32,13 +32,13 @@ from pathlib import Path
 
 import numpy as np
 
-from teacher_drake.episode import run_episode
-from teacher_drake.filters import make_filter
-from teacher_drake.human import HumanBehavior
+from teacher_drake.world.episode import run_episode
+from teacher_drake.evaluation.filters import make_filter
+from teacher_drake.world.human import HumanBehavior
 from teacher_drake.nominal.registry import load_nominal
-from teacher_drake.scenarios import Trial
-from teacher_drake.scene_geometry import Footprints
-from teacher_drake.world import World, WorldConfig
+from teacher_drake.world.scenarios import Trial
+from teacher_drake.world.scene_geometry import Footprints
+from teacher_drake.world.simulation import World, WorldConfig
 
 OBSTACLE_AHEAD_M = 4.0
 CROSS_AHEAD_M = 4.0
@@ -104,7 +104,7 @@ def human_trial(scene: str) -> Trial:
 
 
 def _scene(scene: str):
-    from teacher_drake.scene import load_scene
+    from teacher_drake.world.scene import load_scene
 
     return load_scene(scene)[0]
 
@@ -146,7 +146,7 @@ def plot(scene: str, paths: dict, out: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from teacher_drake.scene_geometry import footprint_polygon
+    from teacher_drake.world.scene_geometry import footprint_polygon
 
     sc = _scene(scene)
     fig, axes = plt.subplots(1, 2, figsize=(11, 5))

@@ -28,7 +28,7 @@ def source_dataset(tmp: Path, data: str | None) -> Path:
     if data is not None:
         return Path(data)
     from teacher_drake.dataset.collect import CollectConfig, collect
-    from teacher_drake.world import WorldConfig
+    from teacher_drake.world.simulation import WorldConfig
 
     out = tmp / "source"
     collect(CollectConfig(scene="lobby", nominals=("expert", "forward"), episodes=2, seed=901, world=WorldConfig(time_limit_s=20.0)), out, quiet=True)
@@ -66,7 +66,7 @@ def online_baseline(folder: Path, n: int) -> dict[str, float]:
     from teacher_drake.config import from_dict
     from teacher_drake.dataset.store import open_dataset
     from teacher_drake.observation import PrivilegedObservation
-    from teacher_drake.teacher import Teacher, TeacherConfig
+    from teacher_drake.cbf.teacher import Teacher, TeacherConfig
 
     ds = open_dataset(folder)
     teacher = Teacher(from_dict(TeacherConfig, ds.meta["config"]["teacher"]))

@@ -33,8 +33,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
 
-    from teacher_drake.barriers import DPCBFParams, dpcbf_terms, human_terms
-    from teacher_drake.verification import random_states
+    from teacher_drake.cbf.barriers import DPCBFParams, dpcbf_terms, human_terms
+    from teacher_drake.cbf.verification import random_states
 
     n = 100_000 if args.quick else 1_000_000
     s = random_states(np.random.default_rng(args.seed), n, DPCBFParams())

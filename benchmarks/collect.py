@@ -33,15 +33,15 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import torch  # noqa: E402
 
 from teacher_drake.dataset.collect import CollectConfig, CollectRunner, collect  # noqa: E402
-from teacher_drake.world import WorldConfig  # noqa: E402
+from teacher_drake.world.simulation import WorldConfig  # noqa: E402
 
 PUBLISHED_TRANSITIONS = 1_500_000
 
 
 def bare(config: CollectConfig) -> dict[str, float]:
     """The nominal policies alone over the same trials (one warm-up episode excluded)."""
-    from teacher_drake.episode import run_episode
-    from teacher_drake.scenarios import sample_trial
+    from teacher_drake.world.episode import run_episode
+    from teacher_drake.world.scenarios import sample_trial
     from teacher_drake.seeds import collect_trial_seed
 
     runner = CollectRunner(config)

@@ -30,7 +30,7 @@ import numpy as np
 from export.writer import export_student
 from student_edge.train import TrainConfig, train
 from teacher_drake.dataset.store import open_dataset
-from teacher_drake.evaluation import evaluate
+from teacher_drake.evaluation.closed_loop import evaluate
 
 
 def variants(per_nominal: str) -> dict[str, dict]:

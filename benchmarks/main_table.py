@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from teacher_drake.evaluation import EvalResult, evaluate, markdown_table, write_json
+from teacher_drake.evaluation.closed_loop import EvalResult, evaluate, markdown_table, write_json
 
 SCENES = ("outside", "lobby", "library")
 

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from teacher_drake.evaluation import evaluate, markdown_table, write_json
+from teacher_drake.evaluation.closed_loop import evaluate, markdown_table, write_json
 
 
 def main(argv: list[str] | None = None) -> int:

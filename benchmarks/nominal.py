@@ -31,12 +31,12 @@ from dataclasses import replace
 
 import numpy as np
 
-from teacher_drake.evaluation import evaluate, markdown_table, write_json
+from teacher_drake.evaluation.closed_loop import evaluate, markdown_table, write_json
 from teacher_drake.nominal.files import default_path
 from teacher_drake.nominal.il import ILConfig, train_il
 from teacher_drake.nominal.registry import policy_file
 from teacher_drake.nominal.rl import RLConfig, train_rl
-from teacher_drake.scene import builtin_scenes
+from teacher_drake.world.scene import builtin_scenes
 
 _log = logging.getLogger("benchmarks.nominal")
 

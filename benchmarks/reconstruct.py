@@ -1,7 +1,7 @@
 """Stage timings and accuracy of ``dcbf reconstruct`` on a rendered video of the seeded test room.
 
 The video (reconstruct.synthetic: 6 m x 5 m room, three obstacles, textured
-walls and floor, a 0.4 m ArUco marker) is rendered with teacher_drake.render,
+walls and floor, a 0.4 m ArUco marker) is rendered with teacher_drake.world.render,
 reconstructed with the default pipeline settings (scale from the marker), and
 compared with the truth after a similarity alignment of the camera centres.
 Baseline (the targets the round-trip test enforces at 48 frames): >= 95 %
@@ -42,7 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     from reconstruct.evaluate import compare
     from reconstruct.pipeline import run
     from reconstruct.synthetic import render_video
-    from teacher_drake.scene_geometry import footprint_polygon
+    from teacher_drake.world.scene_geometry import footprint_polygon
 
     num_frames = args.frames or (48 if args.quick else 120)
     with tempfile.TemporaryDirectory() as tmp:

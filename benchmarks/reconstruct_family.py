@@ -82,7 +82,7 @@ def evaluate_room(seed: int, root: Path, names: list[str], num_threads: int) -> 
     from reconstruct.evaluate import compare
     from reconstruct.pipeline import run
     from reconstruct.synthetic import family_case, render_case
-    from teacher_drake.scene_geometry import footprint_polygon
+    from teacher_drake.world.scene_geometry import footprint_polygon
 
     room, walk = family_case(seed)
     folder = root / f"room{seed}"

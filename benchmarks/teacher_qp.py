@@ -32,8 +32,8 @@ def main(argv: list[str] | None = None) -> int:
     from scipy import sparse
 
     from teacher_drake.limits import RobotLimits
-    from teacher_drake.qp import solve_cbf_qp, solve_cbf_qp_reference
-    from teacher_drake.verification import random_qp_rows
+    from teacher_drake.cbf.qp import solve_cbf_qp, solve_cbf_qp_reference
+    from teacher_drake.cbf.verification import random_qp_rows
 
     n_batch, n_base = (100_000, 50) if args.quick else (1_000_000, 300)
     rng = np.random.default_rng(args.seed)

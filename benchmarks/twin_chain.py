@@ -201,8 +201,8 @@ def reconstruction_quality(out: Path, room_seed: int) -> dict:
     """
     from reconstruct.evaluate import compare
     from reconstruct.synthetic import family_case, walk_poses
-    from teacher_drake.scene import load_scene
-    from teacher_drake.scene_geometry import footprint_polygon
+    from teacher_drake.world.scene import load_scene
+    from teacher_drake.world.scene_geometry import footprint_polygon
 
     report = json.loads((out / "twin" / "reconstruction_report.json").read_text())
     room, walk = family_case(room_seed)

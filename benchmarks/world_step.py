@@ -25,8 +25,8 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from teacher_drake.scenarios import sample_trial  # noqa: E402
-from teacher_drake.world import World, WorldConfig  # noqa: E402
+from teacher_drake.world.scenarios import sample_trial  # noqa: E402
+from teacher_drake.world.simulation import World, WorldConfig  # noqa: E402
 
 
 def _drive(obs) -> np.ndarray:

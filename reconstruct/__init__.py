@@ -6,7 +6,7 @@ Stages (each ``main(conf, inputs..., out_dir) -> Path``, skipped when its output
 - :mod:`reconstruct.sfm`       frames -> pycolmap sparse model (cam_from_world in COLMAP's frame M)
 - :mod:`reconstruct.align`     floor plane (gravity) + metric scale -> ``world_from_model`` similarity
 - :mod:`reconstruct.obstacles` walls, obstacle footprints, navigable region in W
-- :mod:`reconstruct.export`    scene.yaml + textured OBJ meshes (teacher_drake.scene format)
+- :mod:`reconstruct.export`    scene.yaml + textured OBJ meshes (teacher_drake.world.scene format)
 
 :func:`reconstruct.pipeline.run` chains them and writes reconstruction_report.json and
 map.png; ``dcbf reconstruct`` (:mod:`reconstruct.command`) is the CLI over it.

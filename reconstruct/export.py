@@ -1,4 +1,4 @@
-"""Stage 5: the scene folder (scene.yaml + textured OBJ meshes) in the teacher_drake.scene format.
+"""Stage 5: the scene folder (scene.yaml + textured OBJ meshes) in the teacher_drake.world.scene format.
 
 Free-standing obstacles keep the shape the obstacles stage fitted (box,
 cylinder or convex prism); each wall becomes a 0.1 m thick box behind its
@@ -44,7 +44,7 @@ def flat_lighting():
     2.41-2.61 (so intensity 0.4 each: 0.97-1.04), and one light straight down
     gives the floor and tops 1.0; no headlight, so shading never follows the camera.
     """
-    from teacher_drake.scene import Light, Lighting
+    from teacher_drake.world.scene import Light, Lighting
 
     horizontal = tuple(Light(direction=(float(np.cos(a)), float(np.sin(a)), 0.0), intensity=0.4) for a in np.arange(8) * np.pi / 4)
     return Lighting(lights=horizontal + (Light(direction=(0.0, 0.0, -1.0), intensity=1.0),), headlight=0.0)
@@ -66,7 +66,7 @@ def main(conf: TextureConfig, name: str, frames_json: Path, sfm_dir: Path, align
     """Write ``out_dir/scene.yaml`` and its meshes; returns the scene.yaml path (skips if it exists and is
     newer than ``geometry_json``, i.e. made from this geometry)."""
     from reconstruct.align import load_world_model
-    from teacher_drake.scene import SCENE_FILE, Floor, Obstacle, Scene, save_scene
+    from teacher_drake.world.scene import SCENE_FILE, Floor, Obstacle, Scene, save_scene
 
     out_dir = Path(out_dir)
     scene_file = out_dir / SCENE_FILE

@@ -56,7 +56,7 @@ class Footprint:
     """One convex obstacle footprint in W (m) and its height (m)."""
 
     shape: str
-    """'box', 'cylinder' or 'prism' (the teacher_drake.scene.Obstacle shapes)."""
+    """'box', 'cylinder' or 'prism' (the teacher_drake.world.scene.Obstacle shapes)."""
     polygon: np.ndarray
     """(K, 2) convex CCW polygon (for a box its corners, for a disc an inscribed 24-gon)."""
     height: float

@@ -3,7 +3,7 @@
 A room (walls as thin textured boxes, a textured floor, box / cylinder / prism
 obstacles, an ArUco marker on a wall, on the floor or none, shown as a textured
 mesh quad) is written as a scene folder and rendered with
-``teacher_drake.render.SceneRenderer`` along a walk: a loop looking across the
+``teacher_drake.world.render.SceneRenderer`` along a walk: a loop looking across the
 room, an S-walk looking ahead, straight out and back with a turn at the far
 end, or a walk with one full turn on the spot. The truth (scene, X_WC per
 frame, marker size) comes back with the video.
@@ -23,7 +23,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from teacher_drake.scene import Floor, Light, Lighting, Obstacle, Scene, save_scene
+from teacher_drake.world.scene import Floor, Light, Lighting, Obstacle, Scene, save_scene
 
 MARKER_ID = 7
 MARKER_DICT = "DICT_4X4_50"
@@ -232,7 +232,7 @@ def walking_loop(num_frames: int, seed: int = 0, height_m: float = 1.4) -> np.nd
     every frame sees floor, obstacles and the far walls; a little seeded jitter
     in height and aim makes it phone-like.
     """
-    from teacher_drake.render import look_at
+    from teacher_drake.world.render import look_at
 
     rng = np.random.default_rng(seed)
     poses = []
@@ -436,7 +436,7 @@ def render_video(folder: Path, num_frames: int = 48, width: int = 640, height: i
 
 
 def _render(folder: Path, room: RoomSpec, X_WC: np.ndarray, width: int, height: int, fov_y_deg: float, fps: float, reuse: bool, meta: dict) -> SyntheticVideo:
-    from teacher_drake.render import SceneRenderer
+    from teacher_drake.world.render import SceneRenderer
 
     scene_dir = folder / "room"
     scene, objects = build_spec_room(scene_dir, room)

@@ -16,13 +16,13 @@ Shipped students live in ``student_edge/pretrained/{scene}.pt`` and load by the 
 from __future__ import annotations
 
 import os
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 import torch
 
 from student_edge.model import StudentConfig, StudentNet
+from teacher_drake.provenance import package_version
 
 FORMAT = 1
 PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
@@ -39,14 +39,6 @@ META_KEYS = (
     "image_width",
 )
 """Deployment facts every checkpoint's meta carries (besides model_config, package_version, trained, report)."""
-
-
-def package_version() -> str:
-    """The installed dcbf version ('unknown' outside an install)."""
-    try:
-        return metadata.version("dcbf")
-    except metadata.PackageNotFoundError:
-        return "unknown"
 
 
 def dataset_meta_of(dataset_json: dict[str, Any], *, config_hash: str | None = None) -> dict[str, Any]:
@@ -149,7 +141,7 @@ def load_student(spec: str | Path) -> tuple[StudentNet, dict[str, Any]]:
 def default_meta(config: StudentConfig = StudentConfig()) -> dict[str, Any]:
     """Deployment facts of an untrained student (``--untrained``): the default world's stride, period and camera."""
     from teacher_drake.observation import HistoryConfig
-    from teacher_drake.teacher import TeacherConfig
+    from teacher_drake.cbf.teacher import TeacherConfig
 
     history = HistoryConfig()
     return {

@@ -5,7 +5,7 @@ Three filters can be scored on the same held-out states, so a table compares the
 - ``student``: a ``StudentNet``;
 - ``passthrough``: u_safe^ = u (no filter; the baseline any student must beat);
 - ``teacher``: the teacher itself, relabelling each candidate from the dataset's privileged
-  part through ``teacher_drake.teacher.Teacher``. Its errors against the stored labels are
+  part through ``teacher_drake.cbf.teacher.Teacher``. Its errors against the stored labels are
   ~0 only when the teacher config matches the one that labelled the dataset, so this row is
   also a consistency check of the dataset.
 
@@ -46,7 +46,7 @@ class EvalConfig:
 def teacher_of(ds):
     """The ``Teacher`` with the config recorded in the dataset (``dataset.json`` config.teacher)."""
     from teacher_drake.config import from_dict
-    from teacher_drake.teacher import Teacher, TeacherConfig
+    from teacher_drake.cbf.teacher import Teacher, TeacherConfig
 
     recorded = ds.meta.get("config", {}).get("teacher")
     if recorded is None:

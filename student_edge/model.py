@@ -215,7 +215,10 @@ class StudentNet(nn.Module):
         return self.clip_to_box(u_nom + d, speed)
 
     def clip_to_box(self, u: torch.Tensor, speed: torch.Tensor) -> torch.Tensor:
-        """(..., 2) commands clipped to the realisable box at speed (..., 1) m/s (``StudentConfig.control_period_s``)."""
+        """(..., 2) commands clipped to the realisable box at speed (..., 1) m/s (``StudentConfig.control_period_s``).
+
+        The torch mirror of ``teacher_drake.limits.RobotLimits.action_box`` (the graph needs torch ops);
+        tests/student/test_student_model.py holds it to that formula."""
         cfg = self.config
         v = torch.clamp(speed, 0.0, cfg.v_max)
         a_lo = torch.clamp(-v / cfg.control_period_s, min=cfg.a_min)

@@ -63,7 +63,7 @@ def boundary_grids_at(net, teacher, privileged, frames: np.ndarray, speed: float
 
 def boundary_figure_at(net, teacher, obs, u_nom: np.ndarray, out: str | Path, *, title: str = "", grid: int = 121, eps: float = metrics.EPS) -> Path:
     """The boundary figure for a live ``teacher_drake.observation.Observation`` (e.g. a recorded episode step); returns the path."""
-    from teacher_drake.teacher import PrivilegedBatch
+    from teacher_drake.cbf.teacher import PrivilegedBatch
 
     g = boundary_grids_at(net, teacher, PrivilegedBatch.from_observations([obs.privileged]), obs.robot.frames, obs.robot.speed, u_nom, grid, eps)
     return draw_boundary(g, out, title or f"v = {g['speed']:.2f} m/s: admissible where the margin >= 0", nominal_label="u_nom")

@@ -255,7 +255,7 @@ def _load_init(net: StudentNet, student_config: StudentConfig, spec: str) -> str
     """Start ``net`` from the weights of checkpoint ``spec``; returns the file's SHA-256 (the report names the
     weights by it: 'student:SCENE' means another file once a new student ships). ValueError when its
     architecture or box differs."""
-    from teacher_drake.nominal.files import file_sha256
+    from teacher_drake.provenance import file_sha256
 
     path = resolve_spec(spec)
     record = read_checkpoint(path)

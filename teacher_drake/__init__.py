@@ -1,17 +1,10 @@
-"""The privileged teacher (CasADi DP-CBF, exact CBF-QP) and its Drake-hosted world."""
+"""The privileged teacher and its world, in wings (see README "Architecture"):
 
-from __future__ import annotations
-
-import importlib
-from typing import Any
-
-# Exported lazily so that `import teacher_drake` (done by the `dcbf` CLI) does not import CasADi or numba.
-_LAZY = {"Teacher": "teacher_drake.teacher", "TeacherConfig": "teacher_drake.teacher"}
-
-__all__ = sorted(_LAZY)
-
-
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        return getattr(importlib.import_module(_LAZY[name]), name)
-    raise AttributeError(f"module 'teacher_drake' has no attribute {name!r}")
+``cbf`` (the teacher's mathematics) < ``world`` (the Drake-hosted world) < ``nominal`` (navigation
+policies) < ``dataset`` / ``baselines`` (distillation datasets; visual-CBF baselines) < ``evaluation``
+(closed loop, the filter registry, the demo) < ``commands`` / ``cli`` (the ``dcbf`` console script).
+The shared small pieces every wing may import sit at this root: ``config`` (frozen-dataclass loading),
+``seeds`` (trial-seed namespaces), ``progress``, ``provenance`` (file hashes), ``limits`` (the robot's
+bounds and its realisable action box), ``observation`` (what the student sees and what only the teacher
+sees) and ``policy`` (the nominal-policy, safety-filter and filter-source interfaces). The layering is a
+contract that import-linter checks (``[tool.importlinter]`` in pyproject.toml)."""

@@ -35,3 +35,21 @@ class RobotLimits:
     def u_max(self) -> np.ndarray:
         """(2,) upper corner of the command box (a_max m/s^2, omega_max rad/s)."""
         return np.array([self.a_max, self.omega_max])
+
+    def action_box(self, v: np.ndarray, period_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """(..., 2) lower and upper corners of the box of realisable commands at speeds ``v`` (...) m/s.
+
+        A command held for one control period ``period_s`` (s) must keep the clipped speed in
+        [0, v_max]: a in [max(a_min, -v/T), min(a_max, (v_max - v)/T)], omega in [-omega_max, omega_max].
+        The speed is taken clipped to [0, v_max] as the plant clips it, so the box is never empty. This is
+        the one home of the formula: the teacher's QP uses it, the student's graph
+        (``StudentNet.clip_to_box``) mirrors it in torch, and tests hold the mirror to it.
+        """
+        if not period_s > 0.0:
+            raise ValueError(f"control period must be > 0 s, got {period_s}")
+        v = np.clip(np.asarray(v, dtype=np.float64), 0.0, self.v_max)
+        lo = np.broadcast_to(self.u_min, v.shape + (2,)).copy()
+        hi = np.broadcast_to(self.u_max, v.shape + (2,)).copy()
+        lo[..., 0] = np.maximum(self.a_min, -v / period_s)
+        hi[..., 0] = np.minimum(self.a_max, (self.v_max - v) / period_s)
+        return lo, hi

@@ -3,8 +3,8 @@
 - ``safer_splat``: a SAFER-Splat-like second-order CBF-QP over ellipse primitives of the whole map
   (``ellipses``) and the human's true footprint, no velocity.
 - ``nerf_cbf``: a NeRF-CBF-like sampling filter on depth images rendered at predicted states
-  (``teacher_drake.depth_render``) with the human at its true position composited in.
+  (``teacher_drake.world.depth_render``) with the human at its true position composited in.
 
-Both are ``teacher_drake.policy.SafetyFilter``s, built by ``teacher_drake.filters`` as
+Both are ``teacher_drake.policy.SafetyFilter``s, built by ``teacher_drake.evaluation.filters`` as
 ``safer-splat`` and ``nerf-cbf``.
 """

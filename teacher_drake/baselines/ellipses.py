@@ -33,8 +33,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from teacher_drake.scene import Obstacle, Scene
-from teacher_drake.scene_geometry import box_corners, footprint_polygon, polygon_area
+from teacher_drake.world.scene import Obstacle, Scene
+from teacher_drake.world.scene_geometry import box_corners, footprint_polygon, polygon_area
 
 MAX_PIECE_M = 0.4
 """Default longest cell side when cutting a polygon footprint, m."""

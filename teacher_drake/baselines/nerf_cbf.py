@@ -41,9 +41,9 @@ import numpy as np
 from teacher_drake.baselines.inputs import invalid_field
 from teacher_drake.limits import RobotLimits
 from teacher_drake.observation import Observation
-from teacher_drake.robot import integrate
-from teacher_drake.scene import CameraConfig, Scene
-from teacher_drake.teacher import INTERVENE_TOL
+from teacher_drake.world.robot import integrate
+from teacher_drake.world.scene import CameraConfig, Scene
+from teacher_drake.cbf.teacher import INTERVENE_TOL
 
 
 
@@ -146,8 +146,8 @@ class NerfCBFFilter:
     name = "nerf-cbf"
 
     def __init__(self, scene: Scene, camera: CameraConfig, config: NerfCBFConfig = NerfCBFConfig()) -> None:
-        from teacher_drake.depth_render import DepthRenderer
-        from teacher_drake.human_body import HumanBody
+        from teacher_drake.world.depth_render import DepthRenderer
+        from teacher_drake.world.human_body import HumanBody
 
         self.config = config
         self.scene_name = scene.name

@@ -39,9 +39,9 @@ from teacher_drake.baselines.ellipses import MAX_PIECE_M, Ellipses, cover_scene,
 from teacher_drake.baselines.inputs import invalid_field
 from teacher_drake.limits import RobotLimits
 from teacher_drake.observation import Observation
-from teacher_drake.qp import braking_fallback, solve_cbf_qp
-from teacher_drake.scene import Scene
-from teacher_drake.teacher import INTERVENE_TOL
+from teacher_drake.cbf.qp import braking_fallback, solve_cbf_qp
+from teacher_drake.world.scene import Scene
+from teacher_drake.cbf.teacher import INTERVENE_TOL
 
 
 

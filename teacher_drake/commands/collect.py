@@ -41,10 +41,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from teacher_drake.dataset.collect import CollectConfig, collect
+    from teacher_drake.evaluation.filters import REGISTRY
 
     try:
         config = CollectConfig(scene=args.scene, nominals=tuple(args.nominal), rollouts=tuple(args.rollouts), episodes=args.episodes, seed=args.seed, student=args.student)
-        report = collect(config, args.out, workers=args.workers, address=args.address, quiet=args.quiet)
+        report = collect(config, args.out, workers=args.workers, address=args.address, quiet=args.quiet, filters=REGISTRY)
     except ValueError as err:  # bad scene, policy or count, another config in --out: DatasetError and SceneError are ValueErrors
         print(f"dcbf collect: error: {err}", file=sys.stderr)
         return 2

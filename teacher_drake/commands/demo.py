@@ -38,7 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from teacher_drake import demo
+    from teacher_drake.evaluation import demo
 
     try:
         if args.full:

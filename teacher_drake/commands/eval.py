@@ -31,7 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from teacher_drake.evaluation import evaluate, markdown_table, write_json
+    from teacher_drake.evaluation.closed_loop import evaluate, markdown_table, write_json
 
     try:
         results = evaluate(args.scene, args.nominal, args.filter, trials=args.trials, seed=args.seed, num_workers=args.workers, quiet=args.quiet)

@@ -36,11 +36,11 @@ def render_scene_image(path: str | Path, out: Path, pose: tuple[float, float, fl
     import cv2
     import numpy as np
 
-    from teacher_drake.render import SceneRenderer, fov_y_from_x, robot_camera_pose
-    from teacher_drake.scenarios import sample_trial
-    from teacher_drake.scene_check import validate_scene
-    from teacher_drake.topdown import TopDownMap
-    from teacher_drake.video import compose
+    from teacher_drake.world.render import SceneRenderer, fov_y_from_x, robot_camera_pose
+    from teacher_drake.world.scenarios import sample_trial
+    from teacher_drake.world.scene_check import validate_scene
+    from teacher_drake.world.topdown import TopDownMap
+    from teacher_drake.world.video import compose
 
     scene, folder = validate_scene(path)
     goal = None
@@ -64,11 +64,11 @@ def render_scene_image(path: str | Path, out: Path, pose: tuple[float, float, fl
 
 
 def run(args: argparse.Namespace) -> int:
-    from teacher_drake.scene import SceneError
+    from teacher_drake.world.scene import SceneError
 
     try:
         if args.action == "validate":
-            from teacher_drake.scene_check import validate_scene
+            from teacher_drake.world.scene_check import validate_scene
 
             scene, folder = validate_scene(args.path)
             print(f"{folder}: scene {scene.name!r} is valid ({len(scene.obstacles)} obstacles)")
@@ -76,8 +76,8 @@ def run(args: argparse.Namespace) -> int:
             out = render_scene_image(args.path, args.out, tuple(args.pose) if args.pose else None, (args.width, args.height))
             print(f"wrote {out}")
         else:
-            from teacher_drake.builtin_scenes import write_builtin_scenes
-            from teacher_drake.scene import BUILTIN_DIR
+            from teacher_drake.world.builtin_scenes import write_builtin_scenes
+            from teacher_drake.world.scene import BUILTIN_DIR
 
             for file in write_builtin_scenes(args.out or BUILTIN_DIR):
                 print(f"wrote {file}")

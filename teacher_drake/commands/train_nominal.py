@@ -109,14 +109,15 @@ def reproducing_command(record: dict) -> str | None:
 
 def _check_shippable(scene: str) -> None:
     """ValueError unless ``scene`` names a built-in scene (the only ones with shipped policies), checked before training."""
-    from teacher_drake.scene import builtin_scenes
+    from teacher_drake.world.scene import builtin_scenes
 
     if scene not in builtin_scenes():
         raise ValueError(f"--ship: policies are shipped for the built-in scenes only ({', '.join(builtin_scenes())}), not {scene!r}")
 
 
 def _ship(path, args: argparse.Namespace) -> str:
-    from teacher_drake.nominal.files import file_sha256, read_policy_file, ship_policy_file
+    from teacher_drake.nominal.files import read_policy_file, ship_policy_file
+    from teacher_drake.provenance import file_sha256
 
     record = read_policy_file(path)
     if record["scene"] != args.scene:

@@ -35,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
     import json
     from pathlib import Path
 
-    from teacher_drake import barriers, compiled, verification
+    from teacher_drake.cbf import barriers, compiled, verification
 
     if args.samples < 1:
         print(f"dcbf verify-barrier: error: --samples must be >= 1, got {args.samples}", file=sys.stderr)

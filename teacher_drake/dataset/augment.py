@@ -119,7 +119,7 @@ def draw_candidates(
         u_nom: (B, 2) logged commands. G, b: (B, M, 2), (B, M) the states' CBF rows (``Constraints``).
         u_min, u_max: (2,) the action box.
     """
-    from teacher_drake.qp import solve_cbf_qp
+    from teacher_drake.cbf.qp import solve_cbf_qp
 
     n_g, n_u, n_c = config.counts
     n_b = u_nom.shape[0]
@@ -179,7 +179,7 @@ def augment(folder: str | Path, config: AugmentConfig = AugmentConfig(), *, quie
         quiet: no progress bar (one step per block of ``BLOCK_STATES`` states).
     """
     from teacher_drake.config import from_dict
-    from teacher_drake.teacher import Teacher, TeacherConfig
+    from teacher_drake.cbf.teacher import Teacher, TeacherConfig
 
     started = time.perf_counter()
     ds = open_dataset(folder)

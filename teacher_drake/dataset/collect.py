@@ -39,8 +39,9 @@ import numpy as np
 from teacher_drake.config import to_dict
 from teacher_drake.dataset.store import OUTCOMES, ROLLOUTS, DatasetWriter, EpisodeData, open_dataset
 from teacher_drake.observation import HISTORY_LENGTH
+from teacher_drake.policy import FilterSource
 from teacher_drake.progress import progress
-from teacher_drake.world import WorldConfig
+from teacher_drake.world.simulation import WorldConfig
 
 _log = logging.getLogger(__name__)
 
@@ -60,7 +61,7 @@ class CollectConfig:
     seed: int = 0
     """Collection seed K (trial seed 1e6 + K)."""
     world: WorldConfig = field(default_factory=WorldConfig)
-    """World settings (the teacher is ``filters.teacher_config_for`` of this world)."""
+    """World settings (the teacher is ``cbf.teacher.teacher_config_for`` of this world)."""
     student: str | None = None
     """Filter spec executed by ``student`` rollouts (``student``: the shipped one for the scene, or ``onnx:PATH``);
     required by, and only allowed with, the ``student`` rollout type."""
@@ -213,14 +214,22 @@ class _Recorder:
 
 
 class CollectRunner:
-    """Runs collection episodes of one scene; holds its world, teacher and policies (a Ray actor in parallel runs)."""
+    """Runs collection episodes of one scene; holds its world, teacher and policies (a Ray actor in parallel runs).
 
-    def __init__(self, config: CollectConfig) -> None:
-        from teacher_drake.filters import teacher_config_for
-        from teacher_drake.teacher import Teacher
-        from teacher_drake.world import World
+    Args:
+        config: what to collect.
+        filters: builds the student filter of 'student' rollouts from ``config.student`` (required by them).
+    """
 
+    def __init__(self, config: CollectConfig, filters: FilterSource | None = None) -> None:
+        from teacher_drake.cbf.teacher import teacher_config_for
+        from teacher_drake.cbf.teacher import Teacher
+        from teacher_drake.world.simulation import World
+
+        if config.student is not None and filters is None:
+            raise ValueError("'student' rollouts need a filter source (filters=teacher_drake.evaluation.filters.REGISTRY)")
         self.config = config
+        self.filters = filters
         self.world = World(config.scene, config.world)
         self.teacher_config = teacher_config_for(self.world)
         self.teacher = Teacher(self.teacher_config)
@@ -230,9 +239,7 @@ class CollectRunner:
     def student(self):
         """The executed filter of 'student' rollouts (built on first use)."""
         if self._student is None:
-            from teacher_drake.filters import make_filter
-
-            self._student = make_filter(self.config.student, self.world)
+            self._student = self.filters.make(self.config.student, self.world)
         return self._student
 
     def nominal(self, spec: str):
@@ -244,8 +251,8 @@ class CollectRunner:
 
     def run(self, job: tuple[int, str, str]) -> tuple[int, EpisodeData]:
         """One episode: (trial index, its ``EpisodeData``)."""
-        from teacher_drake.episode import run_episode
-        from teacher_drake.scenarios import sample_trial
+        from teacher_drake.world.episode import run_episode
+        from teacher_drake.world.scenarios import sample_trial
         from teacher_drake.seeds import collect_trial_seed
 
         index, nominal, rollout = job
@@ -270,7 +277,7 @@ class CollectRunner:
 
 def dataset_meta(config: CollectConfig, runner: CollectRunner) -> dict[str, Any]:
     """``dataset.json`` contents (less schema version and hash) for ``config`` run by ``runner``."""
-    from teacher_drake.nominal.files import file_sha256
+    from teacher_drake.provenance import file_sha256
     from teacher_drake.nominal.registry import nominal_provenance
 
     world = runner.world
@@ -294,7 +301,7 @@ def dataset_meta(config: CollectConfig, runner: CollectRunner) -> dict[str, Any]
             "teacher": to_dict(tc),
             "world": to_dict(config.world),
             "nominal_files": files,
-            "student_file": student_provenance(config.student, world.scene.name),
+            "student_file": student_provenance(config.student, world.scene.name, runner.filters),
             "scene_sha256": file_sha256(scene_file) if scene_file.is_file() else None,
         },
         "image_height": int(camera.height),
@@ -314,18 +321,13 @@ def dataset_meta(config: CollectConfig, runner: CollectRunner) -> dict[str, Any]
     }
 
 
-def student_provenance(spec: str | None, scene_name: str) -> dict[str, str] | None:
-    """``{file, sha256}`` of the filter file that ``spec`` runs (None without a student)."""
+def student_provenance(spec: str | None, scene_name: str, filters: FilterSource | None) -> dict[str, str] | None:
+    """``{spec, file, sha256}`` of the filter file that ``spec`` runs in ``scene_name`` (None without a student)."""
     if spec is None:
         return None
-    from teacher_drake.nominal.files import file_sha256
+    from teacher_drake.provenance import file_sha256
 
-    if spec == "student":
-        from student_edge.checkpoint import resolve_spec
-
-        path = resolve_spec(f"student:{scene_name}")
-    else:
-        path = Path(spec.partition(":")[2])
+    path = filters.file(spec, scene_name)
     return {"spec": spec, "file": str(path), "sha256": file_sha256(path)}
 
 
@@ -336,6 +338,7 @@ def collect(
     workers: int = 1,
     address: str | None = None,
     quiet: bool = False,
+    filters: FilterSource | None = None,
 ) -> CollectReport:
     """Collect ``config`` into ``out`` (created, or resumed when it holds the same config; another is refused).
 
@@ -345,6 +348,7 @@ def collect(
         workers: parallel episode workers (1: in this process, no Ray).
         address: a Ray cluster address (``ray.init(address=...)``); None starts a local Ray with ``workers`` CPUs.
         quiet: no progress output.
+        filters: builds the student of 'student' rollouts (``teacher_drake.evaluation.filters.REGISTRY``); required by them.
     Raises:
         DatasetError (a ValueError) for a folder of another config; ValueError for a bad scene or policy.
     """
@@ -355,11 +359,9 @@ def collect(
     for spec in config.nominals:  # fail here, not inside a worker
         check_nominal(spec, config.scene)
     started = time.perf_counter()
-    runner = CollectRunner(config)
+    runner = CollectRunner(config, filters)
     if config.student is not None:
-        from teacher_drake.filters import check_filter_for_scene
-
-        check_filter_for_scene(config.student, runner.world.scene.name)
+        filters.check_for_scene(config.student, runner.world.scene.name)
         runner.student()  # the file matches this world (and the shipped student's ONNX is cached before workers start)
     with DatasetWriter.open(out, dataset_meta(config, runner)) as writer:
         all_jobs = config.jobs()
@@ -367,7 +369,7 @@ def collect(
         jobs = all_jobs[done:]
         new_rows, commits, first = 0, 0, (0.0, 0)
         if jobs:
-            stream = _run_local(runner, jobs) if workers == 1 and address is None else _run_ray(config, jobs, workers, address)
+            stream = _run_local(runner, jobs) if workers == 1 and address is None else _run_ray(config, filters, jobs, workers, address)
             desc = f"collect {Path(str(config.scene)).name}" + (f" ({workers} workers)" if workers > 1 else "")
             for index, episode in progress(stream, total=len(jobs), desc=desc, quiet=quiet):
                 expected = all_jobs[writer.committed["episodes"]][0]
@@ -386,7 +388,7 @@ def _run_local(runner: CollectRunner, jobs: list) -> Iterator[tuple[int, Episode
         yield runner.run(job)
 
 
-def _run_ray(config: CollectConfig, jobs: list, workers: int, address: str | None) -> Iterator[tuple[int, EpisodeData]]:
+def _run_ray(config: CollectConfig, filters: FilterSource | None, jobs: list, workers: int, address: str | None) -> Iterator[tuple[int, EpisodeData]]:
     """Episodes in job order (Ray ``ActorPool.map`` keeps the order; at most ``workers`` run at once)."""
     import ray
     from ray.util import ActorPool
@@ -399,7 +401,7 @@ def _run_ray(config: CollectConfig, jobs: list, workers: int, address: str | Non
             ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING)
     try:
         actor = ray.remote(num_cpus=1)(CollectRunner)
-        pool = ActorPool([actor.remote(config) for _ in range(min(workers, len(jobs)))])
+        pool = ActorPool([actor.remote(config, filters) for _ in range(min(workers, len(jobs)))])
         yield from pool.map(lambda a, job: a.run.remote(job), jobs)
     finally:
         if started:

@@ -28,7 +28,7 @@ def parse_overrides(text: str) -> dict[str, float]:
     """'beta=0,gamma=2' -> {'beta': 0.0, 'gamma': 2.0}; ValueError for a malformed entry or an unknown field."""
     from dataclasses import fields
 
-    from teacher_drake.teacher import TeacherConfig
+    from teacher_drake.cbf.teacher import TeacherConfig
 
     known = {f.name for f in fields(TeacherConfig)}
     out: dict[str, float] = {}
@@ -50,7 +50,7 @@ class Relabelled:
         from dataclasses import replace
 
         from teacher_drake.config import from_dict, to_dict
-        from teacher_drake.teacher import Teacher, TeacherConfig
+        from teacher_drake.cbf.teacher import Teacher, TeacherConfig
 
         if not overrides:
             raise ValueError("Relabelled needs at least one teacher override")

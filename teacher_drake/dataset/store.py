@@ -527,7 +527,7 @@ class Dataset:
 
     def privileged(self, rows: Any):
         """``teacher.PrivilegedBatch`` of the first human at ``rows`` (imports the teacher: CasADi, numba; no Drake)."""
-        from teacher_drake.teacher import PrivilegedBatch
+        from teacher_drake.cbf.teacher import PrivilegedBatch
 
         index = self._rows(rows, self.n_transitions)
         bearings = np.asarray(self.meta["ray_bearings"], dtype=np.float64)

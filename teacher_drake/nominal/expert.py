@@ -21,9 +21,9 @@ import numpy as np
 
 from teacher_drake.limits import RobotLimits
 from teacher_drake.nominal.base import speed_tracking_accel
-from teacher_drake.robot import clip_command, wrap_angle
+from teacher_drake.world.robot import clip_command, wrap_angle
 from teacher_drake.nominal.planner import GoalField, GridMap, PlannerConfig
-from teacher_drake.scene import Scene, load_scene
+from teacher_drake.world.scene import Scene, load_scene
 
 _log = logging.getLogger(__name__)
 

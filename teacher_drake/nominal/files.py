@@ -7,7 +7,7 @@ repeated), ``image_shape`` ((H, W) of the camera frames it expects, px) and
 ``weights`` (a torch ``state_dict``), and ``training`` (a plain dict of what
 the run measured, e.g. RL's validation history and the step it kept, ``wall_s`` when
 ``dcbf train-nominal`` trained it, ``package_version``; may be empty). An RL file's
-``weights`` hold the SAC actor and its features extractor (``rl.actor_weights``);
+``weights`` hold the SAC actor and its features extractor (``actor_weights``);
 older RL files with the whole SB3 policy (critics too) load as well.
 
 Shipped policies: ``PRETRAINED_DIR`` (``teacher_drake/nominal/pretrained/``) holds one
@@ -25,11 +25,12 @@ sha256 and the manifest's format is the one this package reads; ``ship_policy_fi
 
 from __future__ import annotations
 
-import hashlib
 import json
 import shutil
 from pathlib import Path
 from typing import Any
+
+from teacher_drake.provenance import file_sha256, package_version
 
 FORMAT = "dcbf-nominal-2"
 """Format 2 added ``training`` and made RL actions speed references. Format-1 IL files still load
@@ -68,16 +69,6 @@ def save_policy_file(
     return path
 
 
-def package_version() -> str:
-    """The installed ``dcbf`` distribution's version ('unknown' when it is not installed, e.g. run from a source tree)."""
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("dcbf")
-    except PackageNotFoundError:
-        return "unknown"
-
-
 def update_training(path: str | Path, **values: Any) -> Path:
     """Add plain ``values`` to the ``training`` entry of the policy file at ``path`` (rewritten in place)."""
     import torch
@@ -86,6 +77,19 @@ def update_training(path: str | Path, **values: Any) -> Path:
     record["training"] = {**record["training"], **values}
     torch.save(record, path)
     return Path(path)
+
+
+ACTOR_PREFIX = "actor."
+"""Keys of the SAC actor (its features extractor included) in the SB3 policy's ``state_dict``."""
+
+
+def actor_weights(state_dict: dict) -> dict:
+    """The part of an SB3 SAC policy's ``state_dict`` the deterministic policy needs: the actor and its features extractor.
+
+    The critics and target critics (about three quarters of the tensors) only serve training;
+    a policy file holds this part alone. Older files with the whole policy load too.
+    """
+    return {key: value for key, value in state_dict.items() if key.startswith(ACTOR_PREFIX)}
 
 
 def read_policy_file(path: str | Path) -> dict[str, Any]:
@@ -106,11 +110,6 @@ def read_policy_file(path: str | Path) -> dict[str, Any]:
             raise ValueError(f"{path}: an RL policy of format {_FORMAT_1}, whose actions were accelerations; retrain it: dcbf train-nominal rl --scene S")
         record = {**record, "format": FORMAT, "training": {}}
     return record
-
-
-def file_sha256(path: str | Path) -> str:
-    """Hex SHA-256 of the file's bytes."""
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def _directory(directory: str | Path | None) -> Path:
@@ -187,14 +186,14 @@ def training_record(record: dict[str, Any], *, wall_s: float | None = None) -> d
 def ship_policy_file(source: str | Path, directory: str | Path | None = None, *, wall_s: float | None = None, command: str | None = None) -> Path:
     """Copy the policy file ``source`` into ``directory`` (default ``PRETRAINED_DIR``) and record it in the manifest.
 
-    An RL file is written with its actor and features extractor only (``rl.actor_weights``). The
+    An RL file is written with its actor and features extractor only (``actor_weights``). The
     entry holds the written file's SHA-256, size, format and ``training_record`` (``wall_s`` as
     there; ``command``: the command line that reproduces the run, when known). Returns the written path.
     ValueError for an unreadable source or one whose scene is not a built-in scene.
     """
     import torch
 
-    from teacher_drake.scene import builtin_scenes
+    from teacher_drake.world.scene import builtin_scenes
 
     record = read_policy_file(source)
     scene = record["scene"]
@@ -203,8 +202,6 @@ def ship_policy_file(source: str | Path, directory: str | Path | None = None, *,
     entry_training = {**training_record(record, wall_s=wall_s), "command": command}
     weights = record["weights"]
     if record["kind"] == "rl":
-        from teacher_drake.nominal.rl import actor_weights
-
         weights = actor_weights(weights)
     folder = _directory(directory)
     folder.mkdir(parents=True, exist_ok=True)

@@ -177,9 +177,9 @@ def _fit(net: BCNet, optimiser: torch.optim.Optimizer, data: _Dataset, config: I
 
 def train_il(scene: str, out: str | Path, config: ILConfig = ILConfig(), *, world_config=None, quiet: bool = False) -> Path:
     """Train an IL policy in ``scene`` (built-in name or scene path) and save it to ``out``; returns the path."""
-    from teacher_drake.episode import run_episode
-    from teacher_drake.scenarios import sample_trials
-    from teacher_drake.world import World, WorldConfig
+    from teacher_drake.world.episode import run_episode
+    from teacher_drake.world.scenarios import sample_trials
+    from teacher_drake.world.simulation import World, WorldConfig
 
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)

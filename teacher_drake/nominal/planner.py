@@ -24,8 +24,8 @@ import numpy as np
 import scipy.sparse
 import scipy.sparse.csgraph
 
-from teacher_drake.scene import Scene
-from teacher_drake.scene_geometry import Footprints
+from teacher_drake.world.scene import Scene
+from teacher_drake.world.scene_geometry import Footprints
 
 # 8-connected neighbourhood (row offset, column offset); the other four are their mirrors.
 _HALF_NEIGHBOURS = ((0, 1), (1, 0), (1, 1), (1, -1))

@@ -20,7 +20,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from teacher_drake.limits import RobotLimits
-from teacher_drake.nominal.files import KINDS, default_path, file_sha256, read_policy_file, shipped_file
+from teacher_drake.nominal.files import KINDS, default_path, read_policy_file, shipped_file
+from teacher_drake.provenance import file_sha256
 
 BUILTIN = ("expert", "forward", "random")
 
@@ -36,7 +37,7 @@ def scene_identity(scene: str | Path) -> tuple[str, bool]:
     directory is that folder, not the built-in lobby. A name that resolves to no scene (a scene's
     name from a trial record, its folder elsewhere) is taken as the name of a scene that is not built in.
     """
-    from teacher_drake.scene import BUILTIN_DIR, SceneError, load_scene
+    from teacher_drake.world.scene import BUILTIN_DIR, SceneError, load_scene
 
     try:
         data, folder = load_scene(scene)
@@ -156,6 +157,6 @@ def _world_identity(world) -> tuple[str | None, bool]:
     """(scene name, built-in?) of the world's scene: built-in when its folder is the package's folder of that name."""
     if world is None:
         return None, False
-    from teacher_drake.scene import BUILTIN_DIR
+    from teacher_drake.world.scene import BUILTIN_DIR
 
     return world.scene.name, Path(world.folder).resolve() == (BUILTIN_DIR / world.scene.name).resolve()

@@ -1,6 +1,6 @@
 """Soft Actor-Critic nominal policy (stable-baselines3) on the world as a Gymnasium environment.
 
-``NavigationEnv`` wraps ``teacher_drake.world.World`` (it passes
+``NavigationEnv`` wraps ``teacher_drake.world.simulation.World`` (it passes
 ``gymnasium.utils.env_checker.check_env``):
 
 - observation: Dict ``image`` uint8 (9, H, W) (the three-frame RGB history,
@@ -64,10 +64,10 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
 from teacher_drake.config import from_dict, to_dict
-from teacher_drake.episode import step_outcome
+from teacher_drake.world.episode import step_outcome
 from teacher_drake.limits import RobotLimits
 from teacher_drake.nominal.base import STATE_FEATURES, frames_chw, speed_tracking_accel, state_features
-from teacher_drake.nominal.files import read_policy_file, save_policy_file
+from teacher_drake.nominal.files import ACTOR_PREFIX, actor_weights, read_policy_file, save_policy_file
 from teacher_drake.nominal.networks import ImageEncoder
 from teacher_drake.nominal.planner import GridMap, PlannerConfig
 from teacher_drake.progress import progress
@@ -183,7 +183,7 @@ class NavigationEnv(gymnasium.Env):
     metadata = {"render_modes": []}
 
     def __init__(self, scene: str, *, world_config=None, reward: RewardConfig = RewardConfig(), hold_physics_steps: int = 4, trial_seed: int = 0):
-        from teacher_drake.world import World, WorldConfig
+        from teacher_drake.world.simulation import World, WorldConfig
 
         self.world = World(scene, world_config if world_config is not None else WorldConfig())
         self.scene = scene
@@ -212,7 +212,7 @@ class NavigationEnv(gymnasium.Env):
         return -self.reward_config.progress_gain * self._field.geodesic_distance(np.asarray(obs.privileged.x[:2]))
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        from teacher_drake.scenarios import sample_trial
+        from teacher_drake.world.scenarios import sample_trial
 
         super().reset(seed=seed)
         if seed is not None:
@@ -276,19 +276,6 @@ def _policy_kwargs(config: RLConfig) -> dict[str, Any]:
     }
 
 
-ACTOR_PREFIX = "actor."
-"""Keys of the SAC actor (its features extractor included) in the SB3 policy's ``state_dict``."""
-
-
-def actor_weights(state_dict: dict) -> dict:
-    """The part of an SB3 SAC policy's ``state_dict`` the deterministic policy needs: the actor and its features extractor.
-
-    The critics and target critics (about three quarters of the tensors) only serve training;
-    a policy file holds this part alone. Older files with the whole policy load too.
-    """
-    return {key: value for key, value in state_dict.items() if key.startswith(ACTOR_PREFIX)}
-
-
 class RLPolicy:
     """A trained SAC actor behind the nominal-policy interface (deterministic mean action).
 
@@ -319,7 +306,7 @@ class RLPolicy:
         """Build from a ``files.read_policy_file`` record; ``source`` names it in errors."""
         from stable_baselines3.sac.policies import MultiInputPolicy
 
-        from teacher_drake.world import WorldConfig
+        from teacher_drake.world.simulation import WorldConfig
 
         if record["kind"] != "rl":
             raise ValueError(f"{source}: a {record['kind']!r} policy, not 'rl'")

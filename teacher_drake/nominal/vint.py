@@ -50,9 +50,9 @@ import numpy as np
 
 from teacher_drake.limits import RobotLimits
 from teacher_drake.nominal.base import speed_tracking_accel
-from teacher_drake.render import SceneRenderer, fov_y_from_x, robot_camera_pose
-from teacher_drake.robot import clip_command, wrap_angle
-from teacher_drake.scene import CameraConfig, Scene, load_scene
+from teacher_drake.world.render import SceneRenderer, fov_y_from_x, robot_camera_pose
+from teacher_drake.world.robot import clip_command, wrap_angle
+from teacher_drake.world.scene import CameraConfig, Scene, load_scene
 
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
 IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)

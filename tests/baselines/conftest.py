@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from teacher_drake.observation import Observation, PrivilegedObservation, RobotObservation
-from teacher_drake.scene import Obstacle, Scene
+from teacher_drake.world.scene import Obstacle, Scene
 
 YARD = Scene(
     name="yard",

@@ -7,8 +7,8 @@ import pytest
 from scipy.spatial import cKDTree
 
 from teacher_drake.baselines.ellipses import MAX_PIECE_M, Ellipses, cover_obstacle, cover_polygon, cover_scene, ellipse_distance, enclosing_ellipse
-from teacher_drake.scene import Obstacle, Scene, builtin_scenes, load_scene
-from teacher_drake.scene_geometry import Footprints, footprint_polygon, points_in_polygon
+from teacher_drake.world.scene import Obstacle, Scene, builtin_scenes, load_scene
+from teacher_drake.world.scene_geometry import Footprints, footprint_polygon, points_in_polygon
 
 EXCESS_BOUND = (np.sqrt(2.0) - 1.0) / 2.0 * MAX_PIECE_M
 """Farthest any cover reaches beyond its footprint, m (module docstring of ``ellipses``)."""

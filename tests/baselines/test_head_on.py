@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from teacher_drake.episode import run_episode
-from teacher_drake.filters import check_filter, make_filter
-from teacher_drake.human import HumanBehavior
-from teacher_drake.scenarios import Trial
-from teacher_drake.world import World, WorldConfig
+from teacher_drake.world.episode import run_episode
+from teacher_drake.evaluation.filters import check_filter, make_filter
+from teacher_drake.world.human import HumanBehavior
+from teacher_drake.world.scenarios import Trial
+from teacher_drake.world.simulation import World, WorldConfig
 
 PARKED = HumanBehavior(kind="crossing", waypoints=((-5.0, 3.5),), start_delay_s=0.0, speed_mps=1.0)
 TRIAL = Trial(scene="yard", seed=0, index=0, start=(-2.0, 0.0, 0.0), goal=(5.0, 0.0), human=PARKED)

@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 
 from teacher_drake.baselines.nerf_cbf import NerfCBFConfig, NerfCBFFilter, depth_barrier, sample_candidates, trial_rng
-from teacher_drake.depth_render import DepthRenderer
-from teacher_drake.drake_scene import DrakeScene
-from teacher_drake.human import HumanBehavior
-from teacher_drake.human_body import HumanBody
+from teacher_drake.world.depth_render import DepthRenderer
+from teacher_drake.world.drake_scene import DrakeScene
+from teacher_drake.world.human import HumanBehavior
+from teacher_drake.world.human_body import HumanBody
 from teacher_drake.policy import SafetyFilter
-from teacher_drake.render import fov_y_from_x, robot_camera_pose
-from teacher_drake.scenarios import Trial
-from teacher_drake.scene import CameraConfig, Floor, Obstacle, Scene
+from teacher_drake.world.render import fov_y_from_x, robot_camera_pose
+from teacher_drake.world.scenarios import Trial
+from teacher_drake.world.scene import CameraConfig, Floor, Obstacle, Scene
 
 CAMERA = CameraConfig()
 WALL = Scene(name="wall", boundary=((-6.0, -6.0), (6.0, -6.0), (6.0, 6.0), (-6.0, 6.0)),

@@ -11,10 +11,10 @@ import pytest
 from teacher_drake.baselines.ellipses import cover_scene
 from teacher_drake.baselines.safer_splat import SaferSplatConfig, SaferSplatFilter, barrier_rows, rows_beyond_range_slack
 from teacher_drake.policy import SafetyFilter
-from teacher_drake.qp import braking_fallback, solve_cbf_qp, solve_cbf_qp_reference
-from teacher_drake.robot import integrate
-from teacher_drake.scene import load_scene
-from teacher_drake.scene_geometry import Footprints
+from teacher_drake.cbf.qp import braking_fallback, solve_cbf_qp, solve_cbf_qp_reference
+from teacher_drake.world.robot import integrate
+from teacher_drake.world.scene import load_scene
+from teacher_drake.world.scene_geometry import Footprints
 
 CFG = SaferSplatConfig()
 

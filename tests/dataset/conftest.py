@@ -6,8 +6,8 @@ import pytest
 from teacher_drake.config import to_dict
 from teacher_drake.dataset.collect import CollectConfig, collect
 from teacher_drake.dataset.store import EpisodeData
-from teacher_drake.teacher import TeacherConfig
-from teacher_drake.world import WorldConfig
+from teacher_drake.cbf.teacher import TeacherConfig
+from teacher_drake.world.simulation import WorldConfig
 
 TINY = CollectConfig(scene="lobby", nominals=("expert", "forward"), episodes=1, seed=3, world=WorldConfig(time_limit_s=2.5))
 """Four 25-step episodes: expert and forward, each as a nominal and a teacher rollout."""

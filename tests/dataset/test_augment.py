@@ -13,10 +13,10 @@ from shapely.geometry import Polygon, box
 from teacher_drake.cli import main
 from teacher_drake.dataset.augment import BLOCK_STATES, KINDS, AugmentConfig, augment, block_streams, box_cuts, draw_candidates
 from teacher_drake.dataset.store import AUG_ARRAYS, DatasetWriter, open_dataset
-from teacher_drake.filters import teacher_config_for
+from teacher_drake.cbf.teacher import teacher_config_for
 from teacher_drake.observation import PrivilegedObservation
-from teacher_drake.teacher import Teacher
-from teacher_drake.world import World
+from teacher_drake.cbf.teacher import Teacher
+from teacher_drake.world.simulation import World
 
 LO, HI = np.array([-2.0, -1.5]), np.array([1.0, 1.5])
 

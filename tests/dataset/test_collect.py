@@ -17,12 +17,12 @@ import zarr
 from teacher_drake.cli import main
 from teacher_drake.dataset.collect import CollectConfig, collect
 from teacher_drake.dataset.store import DatasetError, open_dataset, step_schema
-from teacher_drake.filters import teacher_config_for
+from teacher_drake.cbf.teacher import teacher_config_for
 from teacher_drake.nominal.registry import load_nominal
-from teacher_drake.scenarios import sample_trial
+from teacher_drake.world.scenarios import sample_trial
 from teacher_drake.seeds import EVAL_LIMIT, collect_trial_seed, namespace
-from teacher_drake.teacher import Teacher
-from teacher_drake.world import World, WorldConfig
+from teacher_drake.cbf.teacher import Teacher
+from teacher_drake.world.simulation import World, WorldConfig
 
 
 def test_round_trip_against_an_independent_rerun(tiny_dataset, tiny_config):
@@ -96,7 +96,7 @@ KILL_CONFIG = CollectConfig(scene="lobby", nominals=("forward",), episodes=3, se
 def test_kill_9_then_resume_equals_an_uninterrupted_run(tmp_path):
     killed = tmp_path / "killed"
     code = (
-        "from teacher_drake.dataset.collect import CollectConfig, collect; from teacher_drake.world import WorldConfig; "
+        "from teacher_drake.dataset.collect import CollectConfig, collect; from teacher_drake.world.simulation import WorldConfig; "
         "collect(CollectConfig(scene='lobby', nominals=('forward',), episodes=3, seed=5, world=WorldConfig(time_limit_s=2.0)), "
         f"{str(killed)!r}, quiet=True)"
     )
@@ -166,10 +166,11 @@ STUDENT_CONFIG = CollectConfig(
 
 def test_student_rollouts_execute_the_runtime_and_are_labelled_by_the_teacher(tmp_path):
     from student_edge.runtime import SafetyFilter
-    from student_edge.world_filter import shipped_student_onnx
+    from teacher_drake.evaluation.filters import REGISTRY
+    from teacher_drake.evaluation.onnx_filter import shipped_student_onnx
 
     folder = tmp_path / "dagger"
-    collect(STUDENT_CONFIG, folder, quiet=True)
+    collect(STUDENT_CONFIG, folder, quiet=True, filters=REGISTRY)
     ds = open_dataset(folder)
     assert [(e["nominal"], e["rollout"]) for e in ds.episodes] == [("forward", "nominal"), ("forward", "student")]
     meta = json.loads((folder / "dataset.json").read_text())

@@ -12,7 +12,7 @@ from teacher_drake.dataset.augment import augment
 from teacher_drake.dataset.relabel import Relabelled, parse_overrides
 from teacher_drake.dataset.store import DatasetWriter, open_dataset
 from teacher_drake.observation import PrivilegedObservation
-from teacher_drake.teacher import Teacher, TeacherConfig
+from teacher_drake.cbf.teacher import Teacher, TeacherConfig
 
 
 @pytest.fixture(scope="module")

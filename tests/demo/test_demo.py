@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from teacher_drake.cli import main
-from teacher_drake.demo import TINY, run_full_demo
+from teacher_drake.evaluation.demo import TINY, run_full_demo
 
 SCENE = "lobby"
 
@@ -50,7 +50,7 @@ def test_quick_demo_writes_table_filter_boundary_and_video(full, tmp_path, capsy
 
 
 def test_commands_are_drawn_on_the_view():
-    from teacher_drake.video import draw_commands
+    from teacher_drake.world.video import draw_commands
 
     def orange_centroid_x(omega: float) -> float:
         view = np.zeros((400, 200, 3), np.uint8)

@@ -193,7 +193,7 @@ def test_int8_needs_a_dataset_and_unknown_variants_fail(random_checkpoint, tmp_p
 
 def test_student_scene_spec(exported, random_checkpoint, tmp_path, monkeypatch, capsys):
     """student:SCENE resolves to the shipped checkpoint of that scene (here one saved to tmp_path); an unshipped
-    scene is a clear error. (``test_world_filter`` exports a student:SCENE end to end.)"""
+    scene is a clear error. (``test_onnx_filter`` exports a student:SCENE end to end.)"""
     shipped = tmp_path / "pretrained"
     shipped.mkdir()
     shutil.copy(random_checkpoint, shipped / "tinyscene.pt")

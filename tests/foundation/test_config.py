@@ -58,3 +58,18 @@ def test_missing_and_invalid_files(tmp_path):
     bad.write_text("name: [unclosed")
     with pytest.raises(ConfigError, match="not valid YAML"):
         load_yaml(Outer, bad)
+
+
+def test_realisable_box_hand_values():
+    """RobotLimits.action_box at T = 0.1 s: at rest no braking is realisable, near v_max no speeding up."""
+    import numpy as np
+
+    from teacher_drake.limits import RobotLimits
+
+    lo, hi = RobotLimits().action_box(np.array([0.0, 0.1, 0.5, 0.95, 1.0, 1.3, -0.2]), 0.1)
+    np.testing.assert_allclose(lo[:, 0], [0.0, -1.0, -2.0, -2.0, -2.0, -2.0, 0.0])
+    np.testing.assert_allclose(hi[:, 0], [1.0, 1.0, 1.0, 0.5, 0.0, 0.0, 1.0])
+    np.testing.assert_allclose(lo[:, 1], -1.5)
+    np.testing.assert_allclose(hi[:, 1], 1.5)
+    with pytest.raises(ValueError, match="control period"):
+        RobotLimits().action_box(np.zeros(1), 0.0)

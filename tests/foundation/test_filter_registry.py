@@ -2,8 +2,8 @@
 
 import pytest
 
-from teacher_drake.evaluation import evaluate
-from teacher_drake.filters import check_filter, check_filter_for_scene, make_filter
+from teacher_drake.evaluation.closed_loop import evaluate
+from teacher_drake.evaluation.filters import check_filter, check_filter_for_scene, make_filter
 
 
 def test_unknown_and_incomplete_specs_are_refused():
@@ -24,7 +24,7 @@ def test_missing_files_fail_in_the_caller_not_in_a_worker(tmp_path):
 
 
 def test_teacher_without_margin_differs_only_in_beta():
-    from teacher_drake.world import World, WorldConfig
+    from teacher_drake.world.simulation import World, WorldConfig
 
     lobby_world = World("lobby", WorldConfig(render=False))
     with_margin, without = make_filter("teacher", lobby_world), make_filter("teacher-nomargin", lobby_world)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from teacher_drake.scene import Obstacle, Scene, SceneError, load_scene, save_scene
+from teacher_drake.world.scene import Obstacle, Scene, SceneError, load_scene, save_scene
 
 
 def _scene() -> Scene:

@@ -7,7 +7,7 @@ import torch
 
 from teacher_drake.nominal.il import ILConfig, train_il
 from teacher_drake.nominal.rl import RLConfig, train_rl
-from teacher_drake.world import World, WorldConfig
+from teacher_drake.world.simulation import World, WorldConfig
 
 SCENE = "lobby"
 """The built-in scene the closed-loop tests run in."""

@@ -2,8 +2,8 @@
 
 import pytest
 
-from teacher_drake.evaluation import evaluate
-from teacher_drake.scene import builtin_scenes
+from teacher_drake.evaluation.closed_loop import evaluate
+from teacher_drake.world.scene import builtin_scenes
 
 
 @pytest.mark.expensive

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from teacher_drake.cli import main
-from teacher_drake.evaluation import EvalResult, evaluate, markdown_table, pick_intervention_trial, write_json
+from teacher_drake.evaluation.closed_loop import EvalResult, evaluate, markdown_table, pick_intervention_trial, write_json
 
 SCENE = "lobby"  # the built-in scene of the conftest fixtures
 

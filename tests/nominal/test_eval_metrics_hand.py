@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from teacher_drake.episode import EpisodeResult
-from teacher_drake.evaluation import evaluate, pair_result
-from teacher_drake.human import HumanBehavior
-from teacher_drake.scenarios import Trial
-from teacher_drake.world import WorldConfig
+from teacher_drake.world.episode import EpisodeResult
+from teacher_drake.evaluation.closed_loop import evaluate, pair_result
+from teacher_drake.world.human import HumanBehavior
+from teacher_drake.world.scenarios import Trial
+from teacher_drake.world.simulation import WorldConfig
 
 SCENE = "lobby"  # the built-in scene of the conftest fixtures
 WALKER = HumanBehavior(kind="crossing", waypoints=((0.0, 0.0),), start_delay_s=0.0, speed_mps=1.0)

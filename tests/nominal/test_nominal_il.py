@@ -4,12 +4,12 @@ import numpy as np
 import pytest
 import torch
 
-from teacher_drake.episode import run_episode
+from teacher_drake.world.episode import run_episode
 from teacher_drake.nominal.base import RandomPolicy
 from teacher_drake.nominal.il import ILConfig, ILPolicy, train_il
 from teacher_drake.nominal.rl import RLPolicy
-from teacher_drake.scenarios import sample_trials
-from teacher_drake.world import World, WorldConfig
+from teacher_drake.world.scenarios import sample_trials
+from teacher_drake.world.simulation import World, WorldConfig
 
 SCENE = "lobby"  # the built-in scene of the conftest fixtures
 

@@ -8,8 +8,8 @@ import pytest
 from teacher_drake.limits import RobotLimits
 from teacher_drake.nominal.expert import ExpertPolicy
 from teacher_drake.nominal.planner import GridMap, PlannerConfig, clearance
-from teacher_drake.scene import Obstacle, Scene
-from teacher_drake.scene_geometry import Footprints
+from teacher_drake.world.scene import Obstacle, Scene
+from teacher_drake.world.scene_geometry import Footprints
 
 # A 10 m x 6 m room split by a wall at x = 5 from y = 0 to y = 4: the only way across is the gap 4 < y < 6.
 WALL_SCENE = Scene(

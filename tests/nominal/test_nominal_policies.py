@@ -4,12 +4,12 @@ import numpy as np
 import pytest
 import torch
 
-from teacher_drake.episode import OUTCOMES, run_episode
+from teacher_drake.world.episode import OUTCOMES, run_episode
 from teacher_drake.nominal.files import save_policy_file
 from teacher_drake.nominal.registry import load_nominal
 from teacher_drake.nominal.vint import SceneGoalRenderer, goal_pose
 from teacher_drake.policy import NominalPolicy
-from teacher_drake.scenarios import sample_trial
+from teacher_drake.world.scenarios import sample_trial
 
 SCENE = "lobby"  # the built-in scene of the conftest fixtures
 

@@ -16,8 +16,8 @@ from teacher_drake.nominal.rl import (
     speed_command_to_unit,
     unit_to_speed_command,
 )
-from teacher_drake.scenarios import sample_trial
-from teacher_drake.world import WorldConfig
+from teacher_drake.world.scenarios import sample_trial
+from teacher_drake.world.simulation import WorldConfig
 
 SCENE = "lobby"  # the built-in scene of the conftest fixtures
 

@@ -9,8 +9,8 @@ from teacher_drake.nominal import il as il_module
 from teacher_drake.nominal.files import read_policy_file
 from teacher_drake.nominal.il import ILConfig, ILPolicy, train_il
 from teacher_drake.nominal.rl import NavigationEnv, RLConfig, RLPolicy, train_rl, validate
-from teacher_drake.scenarios import sample_trials
-from teacher_drake.world import WorldConfig
+from teacher_drake.world.scenarios import sample_trials
+from teacher_drake.world.simulation import WorldConfig
 
 SCENE = "lobby"  # the built-in scene of the conftest fixtures
 WORLD = WorldConfig(time_limit_s=3.0)

@@ -10,12 +10,13 @@ import torch
 
 from teacher_drake.cli import main
 from teacher_drake.nominal import files
-from teacher_drake.nominal.files import FORMAT, KINDS, MANIFEST, file_sha256, read_manifest, read_policy_file, save_policy_file, ship_policy_file
+from teacher_drake.provenance import file_sha256
+from teacher_drake.nominal.files import FORMAT, KINDS, MANIFEST, read_manifest, read_policy_file, save_policy_file, ship_policy_file
 from teacher_drake.nominal.il import ILConfig
 from teacher_drake.nominal.registry import load_nominal, nominal_provenance, policy_file
 from teacher_drake.nominal.rl import RLConfig
-from teacher_drake.scenarios import sample_trial
-from teacher_drake.scene import BUILTIN_DIR, builtin_scenes
+from teacher_drake.world.scenarios import sample_trial
+from teacher_drake.world.scene import BUILTIN_DIR, builtin_scenes
 
 SCENE = "lobby"  # the built-in scene of the conftest fixtures
 SMALL_RL = RLConfig(width=8, features=16, net_arch=(32,))
@@ -42,8 +43,8 @@ def _rewrite_manifest(folder, name, **entry):
 @pytest.mark.parametrize("scene", builtin_scenes())
 def test_pretrained_fresh_checkout_evaluates_every_nominal_without_training(scene, tmp_path, monkeypatch):
     """What `dcbf eval --scene S --nominal expert,il,rl,forward --trials 1` runs, with episodes cut at 5 s to stay fast."""
-    from teacher_drake.evaluation import evaluate, write_json
-    from teacher_drake.world import WorldConfig
+    from teacher_drake.evaluation.closed_loop import evaluate, write_json
+    from teacher_drake.world.simulation import WorldConfig
 
     monkeypatch.chdir(tmp_path)  # a fresh checkout: no runs/ folder
     results = evaluate(scene, ["expert", "il", "rl", "forward"], trials=1, num_workers=1, world_config=WorldConfig(time_limit_s=5.0), quiet=True)

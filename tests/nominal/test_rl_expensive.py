@@ -5,8 +5,8 @@ import torch
 
 from teacher_drake.nominal.base import RandomPolicy
 from teacher_drake.nominal.rl import RLConfig, RLPolicy, train_rl
-from teacher_drake.scenarios import sample_trials
-from teacher_drake.world import World, WorldConfig
+from teacher_drake.world.scenarios import sample_trials
+from teacher_drake.world.simulation import World, WorldConfig
 from test_nominal_il import PROGRESS_MARGIN, SCENE, _goal_progress
 
 LEARNABLE = RLConfig(timesteps=4000, validate_every=1000, validation_episodes=8)

@@ -184,9 +184,9 @@ def test_too_few_sharp_frames(tmp_path):
 
 def rendered_walk(scene_name: str, frames: int, size=(320, 240)) -> list[np.ndarray]:
     """BGR frames of a camera sliding sideways (6 cm a frame) through a built-in scene: real parallax."""
-    from teacher_drake.render import SceneRenderer, fov_y_from_x, robot_camera_pose
-    from teacher_drake.scenarios import sample_trial
-    from teacher_drake.scene import load_scene
+    from teacher_drake.world.render import SceneRenderer, fov_y_from_x, robot_camera_pose
+    from teacher_drake.world.scenarios import sample_trial
+    from teacher_drake.world.scene import load_scene
 
     scene, folder = load_scene(scene_name)
     renderer = SceneRenderer(scene, folder)

@@ -13,7 +13,7 @@ from reconstruct.evaluate import compare
 def test_round_trip_meets_every_target(tmp_path, num_frames, seed):
     from reconstruct.pipeline import run
     from reconstruct.synthetic import render_video
-    from teacher_drake.scene_geometry import footprint_polygon
+    from teacher_drake.world.scene_geometry import footprint_polygon
 
     video = render_video(tmp_path, num_frames=num_frames, seed=seed)
     conf = ReconstructConfig(frames=FramesConfig(num_frames=num_frames), scale=ScaleConfig(aruco_size_m=video.marker_size_m))
@@ -76,7 +76,7 @@ def test_family_room_model_meets_the_targets_or_is_refused(tmp_path, seed):
 def test_family_room_footprints(tmp_path, seed):
     """Every obstacle footprint IoU >= 0.5 on family rooms whose model is right (room 0: one-sided obstacles completed
     behind their faces; room 6: obstacles never seen, so the twin is refused instead)."""
-    from teacher_drake.scene_geometry import footprint_polygon
+    from teacher_drake.world.scene_geometry import footprint_polygon
 
     video, report = family_twin(tmp_path, seed)
     truth = {ob.name: footprint_polygon(ob) for ob in video.scene.obstacles if ob.name in video.objects}

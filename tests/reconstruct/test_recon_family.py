@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from reconstruct.synthetic import MARKER_PLACEMENTS, WALK_PATTERNS, RoomSpec, WalkSpec, body_path, family_case, issue_case, walk_poses
-from teacher_drake.scene_geometry import footprint_polygon
+from teacher_drake.world.scene_geometry import footprint_polygon
 
 SEEDS = range(8)
 
@@ -102,7 +102,7 @@ def test_rendered_floor_marker_is_detected_where_it_projects(tmp_path):
 
     from reconstruct.align import detect_marker_corners
     from reconstruct.synthetic import MARKER_DICT, MARKER_ID, build_spec_room
-    from teacher_drake.render import SceneRenderer
+    from teacher_drake.world.render import SceneRenderer
 
     room, walk = family_case(1)
     X = walk_poses(walk, room)

@@ -23,7 +23,7 @@ def test_X_WC_of_a_camera_looking_along_world_x():
 
 def test_X_WC_agrees_with_pycolmap_and_the_world_side_look_at():
     pycolmap = pytest.importorskip("pycolmap")
-    from teacher_drake.render import look_at
+    from teacher_drake.world.render import look_at
 
     X_WC = look_at(np.array([0.5, -1.0, 1.4]), np.array([2.0, 1.0, 0.3]))
     R_CW = X_WC[:3, :3].T

@@ -1,7 +1,7 @@
 """Round trip at CI scale: render a video of a seeded test room, reconstruct it, compare to the truth.
 
 48 frames at 640x480 of a 6 m x 5 m room (three obstacles, textured walls and
-floor, an ArUco marker on a wall), rendered with teacher_drake.render, written
+floor, an ArUco marker on a wall), rendered with teacher_drake.world.render, written
 as MP4 and run through the whole pipeline with default settings except the
 frame count and the marker size.
 """
@@ -32,7 +32,7 @@ def roundtrip(tmp_path_factory):
 
 
 def test_reconstruction_matches_the_truth(roundtrip):
-    from teacher_drake.scene_geometry import footprint_polygon
+    from teacher_drake.world.scene_geometry import footprint_polygon
 
     video, _, report = roundtrip
     truth = {ob.name: footprint_polygon(ob) for ob in video.scene.obstacles if ob.name in video.objects}
@@ -49,8 +49,8 @@ def test_reconstruction_matches_the_truth(roundtrip):
 
 
 def test_output_is_a_valid_scene_with_report_and_map(roundtrip):
-    from teacher_drake.scene import load_scene
-    from teacher_drake.scene_check import validate_scene
+    from teacher_drake.world.scene import load_scene
+    from teacher_drake.world.scene_check import validate_scene
 
     _, twin, report = roundtrip
     scene, folder = load_scene(twin)
@@ -68,8 +68,8 @@ def test_rendered_twin_looks_like_the_room(roundtrip):
     import cv2
 
     from reconstruct.geometry import similarity_from_points
-    from teacher_drake.render import SceneRenderer
-    from teacher_drake.scene import load_scene
+    from teacher_drake.world.render import SceneRenderer
+    from teacher_drake.world.scene import load_scene
 
     video, twin, report = roundtrip
     idx = np.array([c["frame_index"] for c in report["cameras"]])

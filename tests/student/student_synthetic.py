@@ -75,7 +75,7 @@ def write_blob_dataset(
 
     from teacher_drake.config import to_dict
     from teacher_drake.dataset.store import DatasetWriter, EpisodeData
-    from teacher_drake.teacher import TeacherConfig
+    from teacher_drake.cbf.teacher import TeacherConfig
 
     teacher = TeacherConfig(n_rays=N_RAYS)
     meta = {

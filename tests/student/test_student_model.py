@@ -165,3 +165,21 @@ def test_deadzone_zeroes_small_corrections_in_the_deployed_output_only():
     assert torch.allclose(net.act(feats, speed, u_nom, clip=False) - u_nom, torch.tensor([0.02, 0.3]).expand(4, 2), atol=1e-6)
     expect = torch.stack([u_nom[:, 0], torch.clamp(u_nom[:, 1] + 0.3, max=1.5)], 1)
     assert torch.allclose(net(frames, speed, u_nom), expect, atol=1e-6)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    limits=st.tuples(st.floats(-3.0, -0.2), st.floats(0.2, 2.0), st.floats(0.3, 2.0), st.floats(0.3, 2.0), st.floats(0.05, 0.5)),
+    v=st.floats(-0.5, 2.5),
+    u=st.tuples(st.floats(-4.0, 3.0), st.floats(-3.0, 3.0)),
+)
+def test_graph_box_mirrors_the_robot_limits_formula(limits, v, u):
+    """``StudentNet.clip_to_box`` (torch, inside the exported graph) equals clipping to ``RobotLimits.action_box``."""
+    from teacher_drake.limits import RobotLimits
+
+    a_min, a_max, omega_max, v_max, period = limits
+    cfg = StudentConfig(image_height=16, image_width=32, width=8, hidden=32, vis_hidden=16, a_min=a_min, a_max=a_max, omega_max=omega_max, v_max=v_max, control_period_s=period)
+    net = StudentNet(cfg)
+    lo, hi = RobotLimits(a_min=a_min, a_max=a_max, omega_max=omega_max, v_max=v_max).action_box(np.array([v]), period)
+    got = net.clip_to_box(torch.tensor([u], dtype=torch.float64), torch.tensor([[v]], dtype=torch.float64)).numpy()
+    np.testing.assert_allclose(got, np.clip(np.array([u]), lo, hi), rtol=0, atol=1e-12)

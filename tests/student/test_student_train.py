@@ -151,7 +151,7 @@ def test_init_starts_from_a_checkpoint_and_refuses_another_architecture(tmp_path
     assert held(tuned) < 1.5 * base["mse"]
     assert held(fresh) > 5 * held(tuned)
     # the report names the starting weights by their hash (a 'student:SCENE' spec means another file once one ships)
-    from teacher_drake.nominal.files import file_sha256
+    from teacher_drake.provenance import file_sha256
 
     assert load_student(tuned)[1]["report"]["init_sha256"] == file_sha256(student)
     assert load_student(fresh)[1]["report"]["init_sha256"] is None

@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from teacher_drake import verification
-from teacher_drake.barriers import DPCBFParams, dpcbf_terms, human_terms
+from teacher_drake.cbf import verification
+from teacher_drake.cbf.barriers import DPCBFParams, dpcbf_terms, human_terms
 
 P = DPCBFParams()
 
@@ -168,8 +168,8 @@ def test_bad_input_named():
 
 
 def test_without_a_compiler_casadi_evaluates(monkeypatch, tmp_path):
-    from teacher_drake.barriers import dpcbf_function
-    from teacher_drake.compiled import BatchFunction
+    from teacher_drake.cbf.barriers import dpcbf_function
+    from teacher_drake.cbf.compiled import BatchFunction
 
     monkeypatch.setenv("CC", "no-such-compiler")
     monkeypatch.setenv("DCBF_CACHE_DIR", str(tmp_path))

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from teacher_drake.perception import estimate_human, ray_discs
+from teacher_drake.cbf.perception import estimate_human, ray_discs
 
 TRACK = np.array([[0.0, 0.0], [1.0, 0.0], [3.0, 0.0], [6.0, 1.0]])  # t-3D, t-2D, t-D, t
 D = 0.5

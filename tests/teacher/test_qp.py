@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from teacher_drake import verification
-from teacher_drake.qp import braking_fallback, solve_cbf_qp, solve_cbf_qp_indexed, solve_cbf_qp_reference
+from teacher_drake.cbf import verification
+from teacher_drake.cbf.qp import braking_fallback, solve_cbf_qp, solve_cbf_qp_indexed, solve_cbf_qp_reference
 
 LO = np.array([-2.0, -1.5])
 HI = np.array([1.0, 1.5])

@@ -10,14 +10,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from teacher_drake.barriers import dpcbf_terms, human_terms
+from teacher_drake.cbf.barriers import dpcbf_terms, human_terms
 from teacher_drake.config import ConfigError, from_dict
 from teacher_drake.observation import Observation, PrivilegedObservation, RobotObservation
-from teacher_drake.perception import ray_discs
+from teacher_drake.cbf.perception import ray_discs
 from teacher_drake.policy import SafetyFilter
-from teacher_drake.qp import solve_cbf_qp
-from teacher_drake.robot import integrate
-from teacher_drake.teacher import PrivilegedBatch, Teacher, TeacherConfig, TeacherFilter
+from teacher_drake.cbf.qp import solve_cbf_qp
+from teacher_drake.world.robot import integrate
+from teacher_drake.cbf.teacher import PrivilegedBatch, Teacher, TeacherConfig, TeacherFilter
 
 CFG = TeacherConfig()
 TEACHER = Teacher(CFG)
@@ -144,9 +144,8 @@ def test_config_strict_and_validated():
 
 def test_package_import_stays_light():
     code = (
-        "import sys, teacher_drake, teacher_drake.cli; "
-        "assert 'casadi' not in sys.modules and 'numba' not in sys.modules; "
-        "assert teacher_drake.TeacherConfig().n_rays == 32 and teacher_drake.Teacher"
+        "import sys, teacher_drake, teacher_drake.cli; teacher_drake.cli.build_parser(); "
+        "assert 'casadi' not in sys.modules and 'numba' not in sys.modules and 'pydrake' not in sys.modules"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
 
@@ -183,8 +182,8 @@ def test_robot_at_rest_inside_safety_radius_may_not_creep_closer():
 
 def test_default_config_matches_the_default_world():
     """The default teacher accepts the default world's rays (same field of view, ray count and limits)."""
-    from teacher_drake.scene import CameraConfig
-    from teacher_drake.world import WorldConfig
+    from teacher_drake.world.scene import CameraConfig
+    from teacher_drake.world.simulation import WorldConfig
 
     world = WorldConfig()
     assert CFG.fov_rad == pytest.approx(np.deg2rad(CameraConfig().fov_x_deg), abs=1e-12)
@@ -245,9 +244,9 @@ def test_every_feasible_label_is_executed_as_written(v, a, omega, hit, ray):
 
 
 def test_action_box_matches_world():
-    from teacher_drake.filters import teacher_config_for
+    from teacher_drake.cbf.teacher import teacher_config_for
     from teacher_drake.observation import HistoryConfig
-    from teacher_drake.world import World, WorldConfig
+    from teacher_drake.world.simulation import World, WorldConfig
 
     world = World("lobby", WorldConfig(history=HistoryConfig(control_period_s=0.2), render=False))
     cfg = teacher_config_for(world)

@@ -3,7 +3,7 @@ change of both the CLI's verdict and the tests that use it."""
 
 import numpy as np
 
-from teacher_drake import verification
+from teacher_drake.cbf import verification
 
 # What each check is specified to hold to: the measured error of the code times a safety factor.
 SPEC = {

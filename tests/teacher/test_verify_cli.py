@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 
-from teacher_drake import verification
+from teacher_drake.cbf import verification
 from teacher_drake.cli import main
 
 

@@ -6,12 +6,12 @@ import cv2
 import numpy as np
 import pytest
 
-from teacher_drake.builtin_scenes import BUILDERS
+from teacher_drake.world.builtin_scenes import BUILDERS
 from teacher_drake.commands.scene import render_scene_image
-from teacher_drake.render import SceneRenderer, fov_y_from_x, robot_camera_pose
-from teacher_drake.scenarios import sample_trial
-from teacher_drake.scene import BUILTIN_DIR, builtin_scenes, load_scene
-from teacher_drake.scene_check import validate_scene
+from teacher_drake.world.render import SceneRenderer, fov_y_from_x, robot_camera_pose
+from teacher_drake.world.scenarios import sample_trial
+from teacher_drake.world.scene import BUILTIN_DIR, builtin_scenes, load_scene
+from teacher_drake.world.scene_check import validate_scene
 
 
 def test_three_builtin_scenes_ship():

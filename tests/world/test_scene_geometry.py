@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from teacher_drake.drake_scene import DrakeScene
-from teacher_drake.scene import Obstacle, Scene
-from teacher_drake.scene_geometry import Footprints, is_convex_ccw, points_in_polygon
+from teacher_drake.world.drake_scene import DrakeScene
+from teacher_drake.world.scene import Obstacle, Scene
+from teacher_drake.world.scene_geometry import Footprints, is_convex_ccw, points_in_polygon
 
 # A 10 m x 10 m room: a wall 4 m east (its face at x = 3.9), a disc of radius 0.5 at (0, 2),
 # a triangle south-east. The robot sits at the origin.

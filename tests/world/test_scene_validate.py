@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 
 from teacher_drake import cli
-from teacher_drake.scene import Floor, Obstacle, Scene, SceneError, save_scene
-from teacher_drake.scene_check import scene_problems, validate_scene
+from teacher_drake.world.scene import Floor, Obstacle, Scene, SceneError, save_scene
+from teacher_drake.world.scene_check import scene_problems, validate_scene
 
 ROOM = ((0.0, 0.0), (6.0, 0.0), (6.0, 4.0), (0.0, 4.0))
 

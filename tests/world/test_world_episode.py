@@ -8,13 +8,13 @@ import imageio.v2 as imageio
 import numpy as np
 import pytest
 
-from teacher_drake.episode import EpisodeResult, episode_metrics, run_episode
-from teacher_drake.human import HumanBehavior
+from teacher_drake.world.episode import EpisodeResult, episode_metrics, run_episode
+from teacher_drake.world.human import HumanBehavior
 from teacher_drake.policy import NominalPolicy, SafetyFilter
-from teacher_drake.scenarios import Trial
-from teacher_drake.scene import Obstacle, Scene
-from teacher_drake.video import write_episode_video
-from teacher_drake.world import World, WorldConfig
+from teacher_drake.world.scenarios import Trial
+from teacher_drake.world.scene import Obstacle, Scene
+from teacher_drake.world.video import write_episode_video
+from teacher_drake.world.simulation import World, WorldConfig
 
 SCENE = Scene(
     name="yard",
@@ -112,7 +112,7 @@ def test_video_has_one_frame_per_state(world, tmp_path):
 
 def test_meshcat_view_follows_the_episode(world):
     try:
-        from teacher_drake.meshcat_view import MeshcatView, watch_episode
+        from teacher_drake.world.meshcat_view import MeshcatView, watch_episode
 
         view = MeshcatView(SCENE)
     except RuntimeError as err:  # no free port in a sandbox

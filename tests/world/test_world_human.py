@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from teacher_drake.human import HumanBehavior, HumanWalker
-from teacher_drake.scene import Obstacle, Scene
-from teacher_drake.scene_geometry import Footprints
+from teacher_drake.world.human import HumanBehavior, HumanWalker
+from teacher_drake.world.scene import Obstacle, Scene
+from teacher_drake.world.scene_geometry import Footprints
 
 FP = Footprints.from_scene(
     Scene(

@@ -7,11 +7,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from teacher_drake.episode import EpisodeResult, episode_metrics, run_episode, step_outcome
-from teacher_drake.human import HumanBehavior
-from teacher_drake.scenarios import Trial
-from teacher_drake.scene import Obstacle, Scene
-from teacher_drake.world import World, WorldConfig
+from teacher_drake.world.episode import EpisodeResult, episode_metrics, run_episode, step_outcome
+from teacher_drake.world.human import HumanBehavior
+from teacher_drake.world.scenarios import Trial
+from teacher_drake.world.scene import Obstacle, Scene
+from teacher_drake.world.simulation import World, WorldConfig
 
 SCENE = Scene(
     name="yard",

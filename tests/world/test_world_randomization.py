@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from teacher_drake.randomization import DomainRandomization, sample_style
-from teacher_drake.scenarios import sample_trial
-from teacher_drake.world import World, WorldConfig
+from teacher_drake.world.randomization import DomainRandomization, sample_style
+from teacher_drake.world.scenarios import sample_trial
+from teacher_drake.world.simulation import World, WorldConfig
 
 
 def test_off_by_default():

@@ -6,10 +6,10 @@ import cv2
 import numpy as np
 import pytest
 
-from teacher_drake import textures
-from teacher_drake.human_body import HumanBody
-from teacher_drake.render import SceneRenderer, fov_y_from_x, look_at, robot_camera_pose
-from teacher_drake.scene import Floor, Obstacle, Scene, SceneError
+from teacher_drake.world import textures
+from teacher_drake.world.human_body import HumanBody
+from teacher_drake.world.render import SceneRenderer, fov_y_from_x, look_at, robot_camera_pose
+from teacher_drake.world.scene import Floor, Obstacle, Scene, SceneError
 
 BOUNDARY = ((-5.0, -5.0), (5.0, -5.0), (5.0, 5.0), (-5.0, 5.0))
 

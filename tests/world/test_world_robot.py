@@ -7,7 +7,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from teacher_drake.limits import RobotLimits
-from teacher_drake.robot import clip_command, integrate
+from teacher_drake.world.robot import clip_command, integrate
 
 
 def _reference(x0, u, dt, v_max):

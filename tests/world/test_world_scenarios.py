@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from teacher_drake.human import BEHAVIOURS, HumanWalker
-from teacher_drake.scenarios import START_CLEARANCE_M, sample_trial, sample_trials
-from teacher_drake.scene import Obstacle, Scene, SceneError, load_scene
-from teacher_drake.scene_geometry import Footprints
+from teacher_drake.world.human import BEHAVIOURS, HumanWalker
+from teacher_drake.world.scenarios import START_CLEARANCE_M, sample_trial, sample_trials
+from teacher_drake.world.scene import Obstacle, Scene, SceneError, load_scene
+from teacher_drake.world.scene_geometry import Footprints
 
 
 def test_same_scene_seed_index_gives_the_same_trial():

@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from teacher_drake.human import HumanBehavior, HumanWalker
+from teacher_drake.world.human import HumanBehavior, HumanWalker
 from teacher_drake.observation import Observation
-from teacher_drake.scenarios import Trial, sample_trial
-from teacher_drake.scene import Obstacle, Scene, load_scene
-from teacher_drake.scene_geometry import Footprints
-from teacher_drake.world import World, WorldConfig
+from teacher_drake.world.scenarios import Trial, sample_trial
+from teacher_drake.world.scene import Obstacle, Scene, load_scene
+from teacher_drake.world.scene_geometry import Footprints
+from teacher_drake.world.simulation import World, WorldConfig
 
 WALL_FACE_X = 3.92
 SCENE = Scene(

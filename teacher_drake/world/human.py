@@ -21,12 +21,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from teacher_drake.human_body import HumanBody
-from teacher_drake.robot import wrap_angle
-from teacher_drake.scene_geometry import Footprints
+from teacher_drake.world.human_body import HumanBody
+from teacher_drake.world.robot import wrap_angle
+from teacher_drake.world.scene_geometry import Footprints
 
 BEHAVIOURS = ("crossing", "head_on", "overtaking", "standing_start")
-"""Encounter kinds the scenario sampler builds (see ``teacher_drake.scenarios``)."""
+"""Encounter kinds the scenario sampler builds (see ``teacher_drake.world.scenarios``)."""
 
 ACCEL_MAX = 1.0
 """Bound on the human's speed change, m/s^2."""

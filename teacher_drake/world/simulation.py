@@ -22,17 +22,17 @@ from pathlib import Path
 
 import numpy as np
 
-from teacher_drake.drake_scene import DrakeScene, RenderStyle
-from teacher_drake.human import HumanWalker
-from teacher_drake.human_body import HumanBody
+from teacher_drake.world.drake_scene import DrakeScene, RenderStyle
+from teacher_drake.world.human import HumanWalker
+from teacher_drake.world.human_body import HumanBody
 from teacher_drake.limits import RobotLimits
 from teacher_drake.observation import HISTORY_LENGTH, HistoryConfig, Observation, PrivilegedObservation, RobotObservation
-from teacher_drake.randomization import DomainRandomization, sample_style
-from teacher_drake.render import fov_y_from_x, robot_camera_pose
-from teacher_drake.robot import clip_command, integrate, wrap_angle
-from teacher_drake.scene import CameraConfig, Scene, load_scene
-from teacher_drake.scenarios import Trial
-from teacher_drake.scene_geometry import Footprints
+from teacher_drake.world.randomization import DomainRandomization, sample_style
+from teacher_drake.world.render import fov_y_from_x, robot_camera_pose
+from teacher_drake.world.robot import clip_command, integrate, wrap_angle
+from teacher_drake.world.scene import CameraConfig, Scene, load_scene
+from teacher_drake.world.scenarios import Trial
+from teacher_drake.world.scene_geometry import Footprints
 
 
 STOPPED_SPEED_MPS = 0.05

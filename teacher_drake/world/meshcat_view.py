@@ -15,14 +15,14 @@ import numpy as np
 from pydrake.geometry import Box, Cylinder, Meshcat, Rgba, Sphere
 from pydrake.math import RigidTransform
 
-from teacher_drake.drake_scene import planar_pose
-from teacher_drake.episode import EpisodeResult, run_episode
-from teacher_drake.human_body import HumanBody
+from teacher_drake.world.drake_scene import planar_pose
+from teacher_drake.world.episode import EpisodeResult, run_episode
+from teacher_drake.world.human_body import HumanBody
 from teacher_drake.policy import NominalPolicy, SafetyFilter
-from teacher_drake.scene import Scene
-from teacher_drake.scene_geometry import footprint_polygon
-from teacher_drake.scenarios import Trial
-from teacher_drake.world import StepRecord, World
+from teacher_drake.world.scene import Scene
+from teacher_drake.world.scene_geometry import footprint_polygon
+from teacher_drake.world.scenarios import Trial
+from teacher_drake.world.simulation import StepRecord, World
 
 
 class MeshcatView:

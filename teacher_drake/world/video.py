@@ -15,11 +15,11 @@ import cv2
 import imageio.v2 as imageio
 import numpy as np
 
-from teacher_drake.episode import EpisodeResult
+from teacher_drake.world.episode import EpisodeResult
 from teacher_drake.limits import RobotLimits
-from teacher_drake.render import SceneRenderer, fov_y_from_x, robot_camera_pose
-from teacher_drake.scene import CameraConfig, Scene
-from teacher_drake.topdown import TopDownMap
+from teacher_drake.world.render import SceneRenderer, fov_y_from_x, robot_camera_pose
+from teacher_drake.world.scene import CameraConfig, Scene
+from teacher_drake.world.topdown import TopDownMap
 
 _log = logging.getLogger(__name__)
 

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from teacher_drake.filters import check_filter, check_filter_for_scene, make_filter
+from teacher_drake.evaluation.filters import check_filter, check_filter_for_scene, make_filter
 from teacher_drake.progress import progress
 
 _log = logging.getLogger(__name__)
@@ -79,7 +79,7 @@ class TrialRunner:
     """Runs trials of one scene for any (nominal, filter) pair; the policies are built once and reused."""
 
     def __init__(self, scene: str, world_config=None):
-        from teacher_drake.world import World, WorldConfig
+        from teacher_drake.world.simulation import World, WorldConfig
 
         self.scene = scene
         self.world = World(scene, world_config if world_config is not None else WorldConfig())
@@ -100,7 +100,7 @@ class TrialRunner:
 
     def run(self, nominal: str, filter_name: str, trial) -> tuple[str, str, int, Any]:
         """One episode: (nominal, filter, trial index, ``episode.EpisodeResult``), keyed for collecting parallel results."""
-        from teacher_drake.episode import run_episode
+        from teacher_drake.world.episode import run_episode
 
         return nominal, filter_name, trial.index, run_episode(self.world, trial, self.nominal(nominal), self.safety_filter(filter_name))
 
@@ -140,9 +140,9 @@ def evaluate(
     from dataclasses import replace
 
     from teacher_drake.nominal.registry import check_nominal, nominal_provenance
-    from teacher_drake.scenarios import sample_trials
+    from teacher_drake.world.scenarios import sample_trials
     from teacher_drake.seeds import eval_trial_seed
-    from teacher_drake.world import WorldConfig
+    from teacher_drake.world.simulation import WorldConfig
 
     _check_names(nominals, filters)
     if trials < 1:
@@ -182,7 +182,7 @@ def pair_result(scene: str, nominal: str, filter_name: str, seed: int, episodes:
 
     ``time_limit_s``: the episodes' world time limit, s; failed trials count at it in T_s.
     """
-    from teacher_drake.episode import episode_metrics
+    from teacher_drake.world.episode import episode_metrics
 
     metrics = episode_metrics(episodes, time_limit_s)
     summary = {key: float(metrics[key]) for key in METRIC_KEYS}

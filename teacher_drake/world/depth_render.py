@@ -35,9 +35,9 @@ from pydrake.geometry import (
 from pydrake.math import RigidTransform
 from pydrake.systems.sensors import CameraInfo
 
-from teacher_drake.drake_scene import as_rigid_transform, planar_pose, proximity_shape
-from teacher_drake.render import fov_y_from_x, robot_camera_pose
-from teacher_drake.scene import CameraConfig, Scene
+from teacher_drake.world.drake_scene import as_rigid_transform, planar_pose, proximity_shape
+from teacher_drake.world.render import fov_y_from_x, robot_camera_pose
+from teacher_drake.world.scene import CameraConfig, Scene
 
 RENDERER = "vtk_depth"
 _PARKED = RigidTransform([1e4, 1e4, -100.0])

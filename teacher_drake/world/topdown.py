@@ -9,8 +9,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from teacher_drake.scene import Scene
-from teacher_drake.scene_geometry import footprint_polygon
+from teacher_drake.world.scene import Scene
+from teacher_drake.world.scene_geometry import footprint_polygon
 
 BGR = tuple[int, int, int]
 _FREE = (235, 235, 235)

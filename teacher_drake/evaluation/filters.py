@@ -8,7 +8,7 @@ Specs (``dcbf eval --filter``):
 - ``safer-splat``, ``nerf-cbf``: the visual-CBF baselines (``teacher_drake.baselines``), matched to the world's
   scene, camera, limits and control period.
 - ``onnx:PATH``: any file written by ``dcbf export``, run through the robot runtime
-  (``student_edge.runtime.SafetyFilter``, one camera frame per step; ``student_edge.world_filter``);
+  (``student_edge.runtime.SafetyFilter``, one camera frame per step; ``teacher_drake.evaluation.onnx_filter``);
 - ``student``: the shipped student for the scene under evaluation, exported once to a cached ONNX file and
   run through the same runtime.
 
@@ -21,7 +21,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-import numpy as np
+from teacher_drake.cbf.teacher import teacher_config_for
 
 NAMES = ("none", "teacher", "teacher-nomargin", "safer-splat", "nerf-cbf", "student")
 """Specs that are plain names (prefixed specs such as ``onnx:PATH`` are listed in ``PREFIXES``)."""
@@ -29,28 +29,14 @@ PREFIXES: tuple[str, ...] = ("onnx",)
 """Spec prefixes that take an argument after the colon."""
 
 
-def teacher_config_for(world, **overrides):
-    """The ``TeacherConfig`` matched to ``world``: its ray count, its camera's horizontal field of view, its limits
-    (v_max included) and its control period."""
-    from teacher_drake.teacher import TeacherConfig
-
-    return TeacherConfig(
-        n_rays=world.config.n_rays,
-        fov_rad=float(np.deg2rad(world.camera.fov_x_deg)),
-        limits=world.config.limits,
-        control_period_s=world.config.history.control_period_s,
-        **overrides,
-    )
-
-
 def _teacher(world, _arg: str):
-    from teacher_drake.teacher import TeacherFilter
+    from teacher_drake.cbf.teacher import TeacherFilter
 
     return TeacherFilter(teacher_config_for(world))
 
 
 def _teacher_nomargin(world, _arg: str):
-    from teacher_drake.teacher import TeacherFilter
+    from teacher_drake.cbf.teacher import TeacherFilter
 
     teacher = TeacherFilter(teacher_config_for(world, beta=0.0))
     teacher.name = "teacher-nomargin"
@@ -70,13 +56,13 @@ def _nerf_cbf(world, _arg: str):
 
 
 def _onnx(world, arg: str):
-    from student_edge.world_filter import OnnxWorldFilter
+    from teacher_drake.evaluation.onnx_filter import OnnxWorldFilter
 
     return OnnxWorldFilter(arg, world)
 
 
 def _student(world, _arg: str):
-    from student_edge.world_filter import student_filter
+    from teacher_drake.evaluation.onnx_filter import student_filter
 
     return student_filter(world)
 
@@ -132,3 +118,36 @@ def make_filter(spec: str, world):
         return None
     head, arg = _split(spec)
     return _BUILDERS[head](world, arg)
+
+
+def filter_file(spec: str, scene_name: str):
+    """The file the filter ``spec`` runs in ``scene_name``: the shipped student's checkpoint, an ``onnx:`` file, or None."""
+    check_filter(spec)
+    head, arg = _split(spec)
+    if head == "student":
+        from student_edge.checkpoint import resolve_spec
+
+        return resolve_spec(f"student:{scene_name}")
+    if head == "onnx":
+        from pathlib import Path
+
+        return Path(arg)
+    return None
+
+
+class _Registry:
+    """This module's functions as a ``teacher_drake.policy.FilterSource`` (picklable, so Ray workers get it)."""
+
+    def check_for_scene(self, spec: str, scene_name: str) -> None:
+        check_filter_for_scene(spec, scene_name)
+
+    def make(self, spec: str, world):
+        return make_filter(spec, world)
+
+    def file(self, spec: str, scene_name: str):
+        return filter_file(spec, scene_name)
+
+
+REGISTRY = _Registry()
+"""The filter registry as a ``FilterSource``: what collection's student rollouts are handed."""
+

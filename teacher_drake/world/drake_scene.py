@@ -49,10 +49,10 @@ from pydrake.geometry import (
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.sensors import CameraInfo
 
-from teacher_drake.human_body import HumanBody, body_parts
-from teacher_drake.scene import Obstacle, Scene, SceneError
-from teacher_drake.scene_geometry import footprint_polygon
-from teacher_drake.visual_mesh import TexturedMesh, horizontal_tiles, merge, prism, to_mtl, to_obj
+from teacher_drake.world.human_body import HumanBody, body_parts
+from teacher_drake.world.scene import Obstacle, Scene, SceneError
+from teacher_drake.world.scene_geometry import footprint_polygon
+from teacher_drake.world.visual_mesh import TexturedMesh, horizontal_tiles, merge, prism, to_mtl, to_obj
 
 RENDERER = "vtk"
 FLOOR_MARGIN_M = 12.0

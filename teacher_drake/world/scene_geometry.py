@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from teacher_drake.scene import Obstacle, Scene
+from teacher_drake.world.scene import Obstacle, Scene
 
 _CHUNK = 2048
 """Points per vectorised batch (bounds the (points x edges) temporaries)."""

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from teacher_drake.drake_scene import RenderStyle
+from teacher_drake.world.drake_scene import RenderStyle
 
 
 @dataclass(frozen=True)

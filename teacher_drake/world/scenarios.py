@@ -29,11 +29,11 @@ from pathlib import Path
 import numpy as np
 from scipy import ndimage
 
-from teacher_drake.human import BEHAVIOURS, HumanBehavior
-from teacher_drake.human_body import HumanBody
+from teacher_drake.world.human import BEHAVIOURS, HumanBehavior
+from teacher_drake.world.human_body import HumanBody
 from teacher_drake.limits import RobotLimits
-from teacher_drake.scene import Scene, SceneError, load_scene
-from teacher_drake.scene_geometry import Footprints
+from teacher_drake.world.scene import Scene, SceneError, load_scene
+from teacher_drake.world.scene_geometry import Footprints
 
 GRID_RESOLUTION_M = 0.1
 START_CLEARANCE_M = 0.6

@@ -6,7 +6,7 @@
 - ``library``: shelf aisles, reading tables and chairs.
 
 Everything is generated deterministically (fixed seeds), so the shipped files in
-``teacher_drake/scenes/<name>/`` are reproducible with ``dcbf scene build-builtins``.
+``teacher_drake/world/scenes/<name>/`` are reproducible with ``dcbf scene build-builtins``.
 Building a scene is pure; ``write_scene`` is the only function touching files.
 """
 
@@ -18,8 +18,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from teacher_drake import textures as tx
-from teacher_drake.scene import Floor, Light, Lighting, Obstacle, Scene, save_scene
+from teacher_drake.world import textures as tx
+from teacher_drake.world.scene import Floor, Light, Lighting, Obstacle, Scene, save_scene
 
 Textures = dict[str, np.ndarray]
 """PNG file name -> uint8 (S, S, 3) RGB."""

@@ -11,9 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from teacher_drake.drake_scene import DrakeScene, RenderStyle
-from teacher_drake.human_body import HumanBody
-from teacher_drake.scene import Scene
+from teacher_drake.world.drake_scene import DrakeScene, RenderStyle
+from teacher_drake.world.human_body import HumanBody
+from teacher_drake.world.scene import Scene
 
 
 class SceneRenderer:

@@ -44,8 +44,8 @@ from dataclasses import dataclass, fields
 import casadi as ca
 import numpy as np
 
-from teacher_drake import dynamics
-from teacher_drake.compiled import BatchFunction
+from teacher_drake.cbf import dynamics
+from teacher_drake.cbf.compiled import BatchFunction
 
 
 @dataclass(frozen=True)
@@ -235,7 +235,7 @@ def dpcbf_terms(
         v_o: (..., 2) obstacle velocity in W, m/s (zero for static geometry).
         r: (...) combined radius r_robot + r_obstacle, m (> 0).
         params: barrier shape.
-        backend: ``"auto"``, ``"c"`` or ``"casadi"`` (see ``teacher_drake.compiled.BatchFunction``).
+        backend: ``"auto"``, ``"c"`` or ``"casadi"`` (see ``teacher_drake.cbf.compiled.BatchFunction``).
     Leading dimensions broadcast against each other.
     """
     _check_radius(r)

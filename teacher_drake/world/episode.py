@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from teacher_drake.policy import NominalPolicy, SafetyFilter
-from teacher_drake.scenarios import Trial
-from teacher_drake.world import StepRecord, World
+from teacher_drake.world.scenarios import Trial
+from teacher_drake.world.simulation import StepRecord, World
 
 OUTCOMES = ("success", "S", "D", "TO")
 

@@ -17,10 +17,10 @@ from dataclasses import dataclass, field, fields
 import casadi as ca
 import numpy as np
 
-from teacher_drake import dynamics
-from teacher_drake.barriers import DPCBFParams, dpcbf_terms, human_terms
+from teacher_drake.cbf import dynamics
+from teacher_drake.cbf.barriers import DPCBFParams, dpcbf_terms, human_terms
 from teacher_drake.limits import RobotLimits
-from teacher_drake.qp import solve_cbf_qp, solve_cbf_qp_reference
+from teacher_drake.cbf.qp import solve_cbf_qp, solve_cbf_qp_reference
 
 FD_STEP = 1e-4
 """Step of the fourth-order central difference (m, rad, m/s alike)."""
@@ -81,7 +81,7 @@ class Report:
 
 def symbolic_printout(params: DPCBFParams = DPCBFParams()) -> dict[str, str]:
     """CasADi's printout of the DP-CBF h, Lf h and Lg h with named symbols (x_0..x_3 = px, py, psi, v)."""
-    from teacher_drake.barriers import dpcbf_function
+    from teacher_drake.cbf.barriers import dpcbf_function
 
     prm = ca.vertcat(*[ca.SX.sym(f.name) for f in fields(params)])
     x, p_o, v_o, r = ca.SX.sym("x", 4), ca.SX.sym("p_o", 2), ca.SX.sym("v_o", 2), ca.SX.sym("r")

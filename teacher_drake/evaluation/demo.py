@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from teacher_drake.evaluation import EvalResult, evaluate, markdown_table, pick_intervention_trial, write_json
+from teacher_drake.evaluation.closed_loop import EvalResult, evaluate, markdown_table, pick_intervention_trial, write_json
 
 _log = logging.getLogger(__name__)
 
@@ -74,8 +74,8 @@ def run_demo(
     ``trial_<i>_student.mp4`` into ``out``.
     """
     from export.writer import export_student
-    from teacher_drake.scene import load_scene
-    from teacher_drake.video import write_episode_video
+    from teacher_drake.world.scene import load_scene
+    from teacher_drake.world.video import write_episode_video
 
     load_scene(scene)  # a bad scene fails before anything is exported or written
     if trials < 1:
@@ -114,10 +114,10 @@ def run_demo(
 
 def _replay_strongest_intervention(scene: str, nominal: str, filter_file: Path, trial):
     """Rerun ``trial`` with the student recording every step; returns (episode, step of the largest |u_safe - u_nom|)."""
-    from teacher_drake.episode import run_episode
-    from teacher_drake.filters import make_filter
+    from teacher_drake.world.episode import run_episode
+    from teacher_drake.evaluation.filters import make_filter
     from teacher_drake.nominal.registry import load_nominal
-    from teacher_drake.world import World, WorldConfig
+    from teacher_drake.world.simulation import World, WorldConfig
 
     world = World(scene, WorldConfig())
     episode = run_episode(world, trial, load_nominal(nominal, world), make_filter(f"onnx:{filter_file}", world), record=True)
@@ -130,9 +130,9 @@ def _boundary_png(spec: str, scene: str, episode, step: int, out: Path) -> Path:
     """The boundary figure at the observation the student filtered in ``step`` of ``episode``."""
     from student_edge.checkpoint import load_student
     from student_edge.plots import boundary_figure_at
-    from teacher_drake.filters import teacher_config_for
-    from teacher_drake.teacher import Teacher
-    from teacher_drake.world import World, WorldConfig
+    from teacher_drake.cbf.teacher import teacher_config_for
+    from teacher_drake.cbf.teacher import Teacher
+    from teacher_drake.world.simulation import World, WorldConfig
 
     net, _ = load_student(spec)
     teacher = Teacher(teacher_config_for(World(scene, WorldConfig())))
@@ -179,7 +179,7 @@ def run_full_demo(scene: str = "lobby", *, out: str | Path | None = None, scale:
     from student_edge.train import TrainConfig, train
     from teacher_drake.dataset.augment import AugmentConfig, augment
     from teacher_drake.dataset.collect import CollectConfig, collect
-    from teacher_drake.world import WorldConfig
+    from teacher_drake.world.simulation import WorldConfig
 
     folder = Path(out) if out is not None else Path("runs") / "demo" / f"{Path(scene).name}-full"
     folder.mkdir(parents=True, exist_ok=True)

@@ -3,7 +3,7 @@
 The adapter hands ``student_edge.runtime.SafetyFilter`` one camera frame per control step
 (``obs.robot.frames[-1]``, the frame at t) with the step's simulated time as its stamp; the
 runtime builds the t-2D, t-D, t history itself, as on the robot (the test checks it equals
-the world's own ``obs.robot.frames``). Specs (``teacher_drake.filters``):
+the world's own ``obs.robot.frames``). Specs (``teacher_drake.evaluation.filters``):
 
 - ``onnx:PATH``: any file written by ``dcbf export``;
 - ``student``: the shipped student for the scene under evaluation
@@ -51,7 +51,7 @@ class OnnxWorldFilter:
 
     Args:
         path: the ONNX filter file.
-        world: the ``teacher_drake.world.World`` it will run in (checked with ``check_world_match``); None skips the check.
+        world: the ``teacher_drake.world.simulation.World`` it will run in (checked with ``check_world_match``); None skips the check.
         name: the filter's name in results (default ``onnx:PATH``).
         providers: onnxruntime execution providers (default CPU).
     """
@@ -85,7 +85,8 @@ def _cache_dir() -> Path:
 
 def shipped_student_onnx(scene: str) -> Path:
     """The checked ONNX export of the shipped student for ``scene``, exported on first use and cached."""
-    from student_edge.checkpoint import package_version, resolve_spec
+    from student_edge.checkpoint import resolve_spec
+    from teacher_drake.provenance import package_version
 
     spec = f"student:{scene}"
     checkpoint = resolve_spec(spec)  # ValueError naming the shipped scenes when there is none for this one

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from teacher_drake.scene import SHAPES, Scene, SceneError, load_scene
-from teacher_drake.scene_geometry import Footprints, footprint_polygon, is_convex_ccw, polygon_area
+from teacher_drake.world.scene import SHAPES, Scene, SceneError, load_scene
+from teacher_drake.world.scene_geometry import Footprints, footprint_polygon, is_convex_ccw, polygon_area
 
 ROBOT_CLEARANCE_M = 0.35
 """Free space must hold a disc of this radius (robot 0.25 m + margin) somewhere."""

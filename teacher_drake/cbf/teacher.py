@@ -26,11 +26,11 @@ from typing import Any
 
 import numpy as np
 
-from teacher_drake.barriers import DPCBFParams, dpcbf_terms, human_terms
+from teacher_drake.cbf.barriers import DPCBFParams, dpcbf_terms, human_terms
 from teacher_drake.limits import RobotLimits
 from teacher_drake.observation import Observation, PrivilegedObservation
-from teacher_drake.perception import estimate_human, history_ages, ray_discs
-from teacher_drake.qp import braking_fallback, solve_cbf_qp, solve_cbf_qp_indexed
+from teacher_drake.cbf.perception import estimate_human, history_ages, ray_discs
+from teacher_drake.cbf.qp import braking_fallback, solve_cbf_qp, solve_cbf_qp_indexed
 
 ACTIVE_TOL = 1e-9
 """A row is active when G_i u - b_i <= ACTIVE_TOL (1 + |b_i|), m/s^2."""
@@ -90,24 +90,28 @@ class TeacherConfig:
         return self.limits.u_max
 
     def action_box(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(B, 2) lower and upper corners of the box of realisable commands at speeds ``v`` (B,) m/s.
-
-        a in [max(a_min, -v/T), min(a_max, (v_max - v)/T)], omega in [-omega_max, omega_max]; the speed is
-        taken clipped to [0, v_max] as the plant clips it, so the box is never empty.
-        """
-        v = np.clip(np.asarray(v, dtype=np.float64), 0.0, self.limits.v_max)
-        T = self.control_period_s
-        lo = np.broadcast_to(self.u_min, v.shape + (2,)).copy()
-        hi = np.broadcast_to(self.u_max, v.shape + (2,)).copy()
-        lo[..., 0] = np.maximum(self.limits.a_min, -v / T)
-        hi[..., 0] = np.minimum(self.limits.a_max, (self.limits.v_max - v) / T)
-        return lo, hi
+        """(B, 2) lower and upper corners of the box of realisable commands at speeds ``v`` (B,) m/s
+        (``RobotLimits.action_box`` over this config's control period)."""
+        return self.limits.action_box(v, self.control_period_s)
 
     def ray_bearings(self) -> np.ndarray:
         """(n_rays,) bearings relative to the heading, rad, evenly spaced over the field of view (CCW positive)."""
         if self.n_rays == 1:
             return np.zeros(1)
         return np.linspace(-0.5 * self.fov_rad, 0.5 * self.fov_rad, self.n_rays)
+
+
+def teacher_config_for(world, **overrides):
+    """The ``TeacherConfig`` matched to ``world`` (a ``teacher_drake.world.simulation.World``, read by attribute only):
+    its ray count, its camera's horizontal field of view, its limits (v_max included) and its control period;
+    ``overrides`` are further ``TeacherConfig`` fields (e.g. ``beta=0.0``)."""
+    return TeacherConfig(
+        n_rays=world.config.n_rays,
+        fov_rad=float(np.deg2rad(world.camera.fov_x_deg)),
+        limits=world.config.limits,
+        control_period_s=world.config.history.control_period_s,
+        **overrides,
+    )
 
 
 @dataclass(frozen=True)

@@ -11,9 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from teacher_drake import textures
-from teacher_drake.scene_geometry import disc_polygon
-from teacher_drake.visual_mesh import TexturedMesh, merge, prism, uv_sphere
+from teacher_drake.world import textures
+from teacher_drake.world.scene_geometry import disc_polygon
+from teacher_drake.world.visual_mesh import TexturedMesh, merge, prism, uv_sphere
 
 RGB = tuple[float, float, float]
 

@@ -1,0 +1,4 @@
+"""Closed-loop evaluation: the filter registry by spec (``filters``, the one way every caller builds a
+filter), exported ONNX filters run in the world through the robot runtime (``onnx_filter``), the seeded
+closed-loop trials and their metrics (``closed_loop``), and ``dcbf demo`` (``demo``). The top wing below the
+CLI: it may import everything else (students, export, datasets, baselines, nominal policies, the world)."""
