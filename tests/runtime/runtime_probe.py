@@ -26,8 +26,12 @@ SPEC = FilterSpec(
     a_min=-2.0,
     a_max=1.0,
     omega_max=1.5,
+    v_max=1.0,
     fov_deg=110.0,
     max_frame_gap_s=0.15,
+    stamp_tolerance_s=0.05,
+    max_stale_s=0.15,
+    head="mlp",
     dataset_config_hash="probe",
     package_version="test",
     schema_version=SCHEMA_VERSION,
@@ -42,7 +46,10 @@ def probe_expected(history: np.ndarray, speed: float, u_nom) -> np.ndarray:
     return np.clip(u, [SPEC.a_min, -SPEC.omega_max], [SPEC.a_max, SPEC.omega_max])
 
 
-def probe_model(spec: FilterSpec = SPEC, *, weights: np.ndarray = W, frames_type: int = TensorProto.UINT8, metadata: dict | None = None) -> onnx.ModelProto:
+def probe_model(
+    spec: FilterSpec = SPEC, *, weights: np.ndarray = W, frames_type: int = TensorProto.UINT8, metadata: dict | None = None, clip: bool = True
+) -> onnx.ModelProto:
+    """The probe graph; ``clip=False`` leaves out its clip to the action box (so only the runtime's own clip holds it)."""
     h, w = spec.image_height, spec.image_width
     inputs = [
         helper.make_tensor_value_info("frames", frames_type, ["B", 3, h, w, 3]),
@@ -66,9 +73,11 @@ def probe_model(spec: FilterSpec = SPEC, *, weights: np.ndarray = W, frames_type
         helper.make_node("Mul", ["speed", "C"], ["sp"]),
         helper.make_node("Add", ["u_nom", "img"], ["u1"]),
         helper.make_node("Add", ["u1", "sp"], ["u2"]),
-        helper.make_node("Max", ["u2", "lo"], ["u3"]),
-        helper.make_node("Min", ["u3", "hi"], ["u_safe"]),
     ]
+    if clip:
+        nodes += [helper.make_node("Max", ["u2", "lo"], ["u3"]), helper.make_node("Min", ["u3", "hi"], ["u_safe"])]
+    else:
+        nodes += [helper.make_node("Identity", ["u2"], ["u_safe"])]
     graph = helper.make_graph(nodes, "probe", inputs, outputs, inits)
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)])
     model.ir_version = 9

@@ -50,6 +50,10 @@ def test_metadata_errors_name_the_key():
         FilterSpec.from_metadata({**props, "a_min": "nan"})
     with pytest.raises(ValueError, match="schema_version"):
         FilterSpec.from_metadata({**props, "schema_version": "99"})
+    with pytest.raises(ValueError, match="v_max"):
+        FilterSpec.from_metadata({**props, "v_max": "-1.0"})
+    with pytest.raises(ValueError, match="stamp_tolerance_s"):
+        FilterSpec.from_metadata({**props, "stamp_tolerance_s": "0.1"})  # a whole period: two frames could match one target
 
 
 def test_history_and_outputs_match_the_model_on_hand_built_histories(probe_file):
@@ -99,11 +103,16 @@ def test_frames_are_resized_to_the_model_size(probe_file):
     np.testing.assert_array_equal(ua, ub)
 
 
-def test_output_is_clipped_to_the_action_box(probe_file):
-    filt = SafetyFilter(probe_file)
-    for u_nom, expected in [((5.0, 9.0), (SPEC.a_max, SPEC.omega_max)), ((-9.0, -9.0), (SPEC.a_min, -SPEC.omega_max))]:
+@pytest.mark.parametrize("graph_clips", [True, False])
+def test_output_is_clipped_to_the_action_box(write_probe, graph_clips):
+    """The runtime clips by itself: a graph without its own clip (graph_clips=False) still gives commands in the box."""
+    filt = SafetyFilter(write_probe("clip.onnx", clip=graph_clips))
+    for u_nom, expected in [((5.0, 9.0), (SPEC.a_max, SPEC.omega_max)), ((-9.0, -9.0), (SPEC.a_min, -SPEC.omega_max)), ((5.0, -9.0), (SPEC.a_max, -SPEC.omega_max))]:
         filt.reset()
         np.testing.assert_array_equal(filt.step(frame(100), 0.2, u_nom, stamp_s=0.0), expected)
+    filt.reset()
+    inside = filt.step(frame(100), 0.2, (0.1, 0.2), stamp_s=0.0)
+    np.testing.assert_allclose(inside, probe_expected(np.stack([frame(100)] * 3), 0.2, (0.1, 0.2)), atol=1e-5)
 
 
 @pytest.mark.parametrize(
@@ -114,22 +123,64 @@ def test_output_is_clipped_to_the_action_box(probe_file):
         (np.zeros((1, H, Wd, 3), np.uint8), r"\(rows, columns, 3\)"),
         (np.zeros((H, Wd, 3), np.float32), "uint8"),
         (np.zeros((H, Wd, 3), np.uint16), "uint8"),
-        (np.zeros((H, 3 * Wd, 3), np.uint8), "aspect"),
-        ([[[0, 0, 0]]], "numpy uint8 array"),
+        (np.zeros((0, Wd, 3), np.uint8), "uint8"),
+        ([[[0, 0, 0]]], "list"),
+        ("frame.png", "str"),
     ],
 )
-def test_malformed_frames_raise(probe_file, bad, match):
+def test_malformed_frames_brake_and_restart_the_history(probe_file, bad, match):
+    """A frame a driver got wrong is a fail-safe with the reason, never an exception; the history restarts."""
     filt = SafetyFilter(probe_file)
-    with pytest.raises(ValueError, match=match):
-        filt.step(bad, 0.3, (0.0, 0.0), stamp_s=0.0)
+    run(filt, [frame(10), frame(20)])
+    with pytest.warns(FailSafeWarning, match=match):
+        u = filt.step(bad, 0.3, (0.0, 0.0), stamp_s=0.2)
+    np.testing.assert_array_equal(u, SAFE)
+    assert match.strip("\\") in filt.last_fail_safe or "uint8" in filt.last_fail_safe
+    u = filt.step(frame(90), 0.3, (0.0, 0.0), stamp_s=0.3)
+    assert filt.last_fail_safe is None
+    np.testing.assert_array_equal(filt.history(), np.stack([frame(90)] * 3))
 
 
-def test_malformed_commands_raise(probe_file):
+@pytest.mark.parametrize(
+    "speed, u_nom, match",
+    [(0.3, (0.0, 0.0, 0.0), "u_nom must be two numbers"), ([0.3, 0.4], (0.0, 0.0), "speed must be one number"), ("fast", (0.0, 0.0), "speed must be one number"),
+     (0.3, "ab", "u_nom must be two numbers"), (0.3, None, "u_nom must be two numbers")],
+)
+def test_malformed_commands_brake(probe_file, speed, u_nom, match):
     filt = SafetyFilter(probe_file)
-    with pytest.raises(ValueError, match="u_nom"):
-        filt.step(frame(1), 0.3, (0.0, 0.0, 0.0), stamp_s=0.0)
-    with pytest.raises(ValueError, match="speed"):
-        filt.step(frame(1), [0.3, 0.4], (0.0, 0.0), stamp_s=0.0)
+    with pytest.warns(FailSafeWarning, match=match):
+        u = filt.step(frame(1), speed, u_nom, stamp_s=0.0)
+    np.testing.assert_array_equal(u, SAFE)
+    assert match in filt.last_fail_safe
+
+
+def test_errors_inside_the_step_brake(probe_file):
+    """An exception from onnxruntime (or from the runtime itself) gives the fail-safe command, and the loop goes on."""
+    filt = SafetyFilter(probe_file)
+    session = filt.session
+
+    class Broken:
+        def run(self, *args):
+            raise RuntimeError("CUDA error: device lost")
+
+    filt.session = Broken()
+    with pytest.warns(FailSafeWarning, match="error in the filter step.*device lost"):
+        u = filt.step(frame(1), 0.3, (0.1, 0.0), stamp_s=0.0)
+    np.testing.assert_array_equal(u, SAFE)
+    filt.session = session
+    u = filt.step(frame(2), 0.3, (0.1, 0.0), stamp_s=0.1)
+    assert filt.last_fail_safe is None and np.isfinite(u).all()
+
+
+def test_brake_is_the_files_braking_command(probe_file):
+    """``brake`` (for a robot loop's own errors) returns (a_min, 0) of the file and records the reason."""
+    filt = SafetyFilter(probe_file)
+    with pytest.warns(FailSafeWarning, match="odometry timeout"):
+        u = filt.brake("odometry timeout")
+    np.testing.assert_array_equal(u, [SPEC.a_min, 0.0])
+    assert filt.last_fail_safe == "odometry timeout"
+    u[0] = 5.0  # a copy: the caller cannot change the safe action
+    np.testing.assert_array_equal(filt.safe_action, SAFE)
 
 
 @pytest.mark.parametrize(
@@ -161,7 +212,7 @@ def test_missing_frame_brakes_and_restarts_the_history(probe_file):
     np.testing.assert_allclose(u, probe_expected(np.stack([frame(250)] * 3), 0.3, (0.1, 0.0)), atol=1e-5)
 
 
-@pytest.mark.parametrize("gap", [SPEC.max_frame_gap_s + 1e-3, 1.0, 0.0, -0.1, float("nan")])
+@pytest.mark.parametrize("gap", [SPEC.max_frame_gap_s + 1e-3, 1.0, -0.1, float("nan")])
 def test_frame_gap_brakes_and_restarts_the_history(probe_file, gap):
     filt = SafetyFilter(probe_file)
     run(filt, [frame(10 * k) for k in range(5)])
@@ -197,7 +248,7 @@ def test_non_finite_model_output_gives_the_safe_action(write_probe):
 @given(
     st.lists(
         st.tuples(
-            st.sampled_from(["ok", "none", "nan_speed", "inf_u", "gap", "big"]),
+            st.sampled_from(["ok", "none", "nan_speed", "inf_u", "gap", "big", "4:3", "grey", "float", "neg_speed", "fast", "nan_u", "repeat"]),
             st.integers(0, 255),
             st.floats(-5, 5, allow_nan=False),
             st.floats(-5, 5, allow_nan=False),
@@ -221,16 +272,19 @@ def test_any_input_sequence_gives_a_finite_command_in_the_box(steps):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", FailSafeWarning)
             for kind, value, a, w in steps:
-                t += 1.0 if kind == "gap" else SPEC.control_period_s
-                f = None if kind == "none" else frame(value, *((2 * H, 2 * Wd) if kind == "big" else (H, Wd)))
-                speed = float("nan") if kind == "nan_speed" else 0.4
-                u_nom = (a, float("inf")) if kind == "inf_u" else (a, w)
+                if kind != "repeat":
+                    t += 1.0 if kind == "gap" else SPEC.control_period_s
+                size = {"big": (2 * H, 2 * Wd), "4:3": (3 * Wd // 4, Wd)}.get(kind, (H, Wd))
+                f = {"none": None, "grey": np.zeros((H, Wd), np.uint8), "float": np.zeros((H, Wd, 3))}.get(kind, frame(value, *size))
+                speed = {"nan_speed": float("nan"), "neg_speed": -3.0, "fast": 40.0}.get(kind, 0.4)
+                u_nom = {"inf_u": (a, float("inf")), "nan_u": (float("nan"), w)}.get(kind, (a, w))
                 u = filt.step(f, speed, u_nom, stamp_s=t)
                 assert u.shape == (2,) and np.isfinite(u).all()
                 assert SPEC.a_min <= u[0] <= SPEC.a_max and abs(u[1]) <= SPEC.omega_max
-                if kind in ("none", "nan_speed", "inf_u") or (kind == "gap" and stamped):
+                if kind in ("none", "grey", "float", "nan_speed", "neg_speed", "fast", "inf_u", "nan_u") or (kind == "gap" and stamped):
                     np.testing.assert_array_equal(u, SAFE)
-                stamped = kind != "none"  # a missing frame restarts the history and its clock
+                    assert filt.last_fail_safe
+                stamped = kind not in ("none", "grey", "float")  # a missing or malformed frame restarts the history and its clock
 
 
 def test_default_stamps_use_the_monotonic_clock(probe_file):
@@ -243,9 +297,12 @@ def test_default_stamps_use_the_monotonic_clock(probe_file):
 def test_files_that_are_not_filters_are_refused(write_probe, tmp_path):
     with pytest.raises(ValueError, match="uint8"):
         SafetyFilter(write_probe("float_frames.onnx", frames_type=TensorProto.FLOAT))
-    props = {k: v for k, v in SPEC.to_metadata().items() if k != "max_frame_gap_s"}
-    with pytest.raises(ValueError, match="max_frame_gap_s"):
-        SafetyFilter(write_probe("no_gap.onnx", metadata=props))
+    for key in ("max_frame_gap_s", "v_max", "head", "stamp_tolerance_s", "max_stale_s"):
+        props = {k: v for k, v in SPEC.to_metadata().items() if k != key}
+        with pytest.raises(ValueError, match=key):
+            SafetyFilter(write_probe(f"no_{key}.onnx", metadata=props))
+    with pytest.raises(ValueError, match="schema_version 1.*re-export"):
+        SafetyFilter(write_probe("old.onnx", metadata={**SPEC.to_metadata(), "schema_version": "1"}))
     with pytest.raises(ValueError, match="image size"):
         SafetyFilter(write_probe("other_size.onnx", metadata=replace(SPEC, image_width=2 * Wd).to_metadata()))
     with pytest.raises(ValueError, match="no filter file"):
