@@ -17,6 +17,7 @@ Checks, in order (structural problems are collected and raised together):
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -28,6 +29,12 @@ from student_edge.runtime import INPUT_NAMES, OUTPUT_NAMES, FilterSpec, open_ses
 
 PARITY_ATOL = 1e-4
 """Largest |onnxruntime - PyTorch| allowed on any command component of an fp32 export, m/s^2 or rad/s."""
+MAX_FRAME_GAP_PERIODS = 1.5
+"""``max_frame_gap_s`` = this x T: two frames more than 1.5 control periods apart (one dropped frame) brake."""
+STAMP_TOLERANCE_PERIODS = 0.5
+"""``stamp_tolerance_s`` = this x T: a history frame within half a period of t-D or t-2D."""
+MAX_STALE_PERIODS = 1.5
+"""``max_stale_s`` = this x T: one step without a fresh frame is jitter, two are a frozen camera."""
 BOX_TOL = 1e-5
 """Slack on the action box for outputs, m/s^2 or rad/s (fp32 rounding of the clamp bounds)."""
 _ELEM = {"frames": onnx.TensorProto.UINT8, "speed": onnx.TensorProto.FLOAT, "u_nom": onnx.TensorProto.FLOAT, "u_safe": onnx.TensorProto.FLOAT}
@@ -39,6 +46,15 @@ class OnnxCheckError(ValueError):
     def __init__(self, path: Path, problems: list[str]):
         self.problems = problems
         super().__init__(f"{path} is not a valid student filter file:\n  - " + "\n  - ".join(problems))
+
+
+class ParityError(OnnxCheckError):
+    """The file is a well-formed filter but computes something else than its reference beyond ``atol``."""
+
+    def __init__(self, path: Path, problems: list[str], errors: dict[str, float]):
+        self.errors = errors
+        """Largest |file - reference| per input set, m/s^2 or rad/s."""
+        super().__init__(path, problems)
 
 
 @dataclass(frozen=True)
@@ -172,9 +188,18 @@ def _meta_problems(spec: FilterSpec, meta: dict[str, Any], config) -> list[str]:
         "a_max": config.a_max,
         "omega_max": config.omega_max,
     }
+    from export.writer import head_of
+
+    expected["v_max"] = config.v_max
+    expected["head"] = head_of(config)
     for key in ("history_stride", "control_period_s", "fov_deg"):
         if key in meta:
             expected[key] = meta[key]
+    if "control_period_s" in meta:
+        period = float(meta["control_period_s"])
+        expected["max_frame_gap_s"] = MAX_FRAME_GAP_PERIODS * period
+        expected["stamp_tolerance_s"] = STAMP_TOLERANCE_PERIODS * period
+        expected["max_stale_s"] = MAX_STALE_PERIODS * period
     if "trained" in meta:
         expected["trained"] = bool(meta["trained"])
     if meta.get("dataset_config_hash"):
@@ -196,6 +221,7 @@ def check_student_onnx(
     atol: float = PARITY_ATOL,
     samples: int = 64,
     seed: int = 0,
+    parity_on: Sequence[str] | None = None,
 ) -> CheckReport:
     """Validate a student filter file (see the module docstring); raises ``OnnxCheckError`` (a ValueError) on any problem.
 
@@ -208,6 +234,8 @@ def check_student_onnx(
         atol: parity tolerance, m/s^2 or rad/s.
         samples: random states (and at most as many dataset states) compared.
         seed: seed of the random states and of the dataset rows.
+        parity_on: the input sets ('random', 'dataset') held to ``atol`` (default all; the others' errors are
+            only reported). A parity failure raises ``ParityError``.
     """
     path = Path(path)
     if checkpoint is not None and reference is not None:
@@ -278,9 +306,10 @@ def check_student_onnx(
     if reference_fn is not None:
         for name, inputs in input_sets.items():
             errors[name] = float(np.abs(outputs[name].astype(np.float64) - _run_batched(reference_fn, inputs)).max())
-        bad = [f"max |onnxruntime - {against}| = {e:.3g} on {name} inputs exceeds {atol:g}" for name, e in errors.items() if not e <= atol]
+        held = [name for name in errors if parity_on is None or name in parity_on]
+        bad = [f"max |onnxruntime - {against}| = {errors[name]:.3g} on {name} inputs exceeds {atol:g}" for name in held if not errors[name] <= atol]
         if bad:
-            raise OnnxCheckError(path, bad)
+            raise ParityError(path, bad, {name: errors[name] for name in held})
     return CheckReport(
         path=path,
         size_bytes=path.stat().st_size,

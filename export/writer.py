@@ -9,25 +9,28 @@ comes from the checkpoint, plus ``model_config`` (the architecture, JSON) and ``
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
 import warnings
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from export.check import PARITY_ATOL, CheckReport, check_student_onnx, dataset_inputs
+from export.check import MAX_FRAME_GAP_PERIODS, MAX_STALE_PERIODS, PARITY_ATOL, STAMP_TOLERANCE_PERIODS, CheckReport, ParityError, check_student_onnx, dataset_inputs
 from student_edge.runtime import INPUT_NAMES, OUTPUT_NAMES, SCHEMA_VERSION, FilterSpec
 
 OPSET = 18
 """ONNX opset of written files (onnxruntime >= 1.16 runs it)."""
-MAX_FRAME_GAP_PERIODS = 1.5
-"""The runtime brakes when two frames are more than this many control periods apart (a dropped frame)."""
 VARIANTS = ("fp16", "int8")
-VARIANT_ATOL = {"fp16": 1e-2, "int8": 0.3}
-"""Largest |variant - fp32 file| a variant may show on a command component, m/s^2 or rad/s; the measured error is reported."""
+VARIANT_ATOL = {"fp16": 0.005, "int8": 0.02}
+"""Largest |variant - fp32 file| a variant may show on a command component on dataset states (random states without
+a dataset), m/s^2 or rad/s. A variant further off is not written: 0.02 is 1/150 of the action range, small beside the
+corrections the filter makes; the measured error is reported either way."""
+EXPORTER_LOGGERS = ("onnxscript", "onnx_ir")
+"""The exporter's optimiser logs every graph pass at INFO (about 30 lines per file): shown only at DEBUG."""
 CALIBRATION_SAMPLES = 256
 """Dataset states the int8 variant is calibrated on."""
 
@@ -39,14 +42,21 @@ class ExportResult:
     """Files written by ``export_student`` and what the checker established about each."""
 
     reports: dict[str, CheckReport]
-    """'fp32' and each variant -> its check report (``report.path`` is the file)."""
+    """'fp32' and each written variant -> its check report (``report.path`` is the file)."""
+    skipped: dict[str, str] = field(default_factory=dict)
+    """Each variant asked for but not written -> why (its error beyond ``VARIANT_ATOL``)."""
 
     def to_dict(self) -> dict[str, Any]:
-        return {name: r.to_dict() for name, r in self.reports.items()}
+        return {**{name: r.to_dict() for name, r in self.reports.items()}, **({"skipped": dict(self.skipped)} if self.skipped else {})}
 
 
 def filter_spec(meta: dict[str, Any], config) -> FilterSpec:
-    """The file metadata for a student with ``config`` (a ``StudentConfig``) and checkpoint ``meta``."""
+    """The file metadata for a student with ``config`` (a ``StudentConfig``) and checkpoint ``meta``.
+
+    The timing allowances are in control periods T: a frame gap over 1.5 T brakes (one dropped frame), a
+    history frame may be T / 2 from t-D, and 1.5 T without a fresh frame is a stale camera.
+    """
+    period = float(meta["control_period_s"])
     return FilterSpec(
         image_height=config.image_height,
         image_width=config.image_width,
@@ -55,13 +65,37 @@ def filter_spec(meta: dict[str, Any], config) -> FilterSpec:
         a_min=config.a_min,
         a_max=config.a_max,
         omega_max=config.omega_max,
+        v_max=config.v_max,
         fov_deg=float(meta["fov_deg"]),
-        max_frame_gap_s=MAX_FRAME_GAP_PERIODS * float(meta["control_period_s"]),
+        max_frame_gap_s=MAX_FRAME_GAP_PERIODS * period,
+        stamp_tolerance_s=STAMP_TOLERANCE_PERIODS * period,
+        max_stale_s=MAX_STALE_PERIODS * period,
+        head=head_of(config),
         dataset_config_hash=str(meta.get("dataset_config_hash") or "none"),
         package_version=str(meta.get("package_version") or "unknown"),
         schema_version=SCHEMA_VERSION,
         trained=bool(meta.get("trained")),
     )
+
+
+def head_of(config) -> str:
+    """The student's action head: its config's ``head`` where it has one, else 'mlp' (the only head so far)."""
+    return str(getattr(config, "head", None) or "mlp")
+
+
+@contextlib.contextmanager
+def exporter_logs_at_debug() -> Iterator[None]:
+    """While exporting, the optimiser's INFO lines (``EXPORTER_LOGGERS``) show only where DEBUG is enabled for them."""
+    loggers = [logging.getLogger(name) for name in EXPORTER_LOGGERS]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        if not lg.isEnabledFor(logging.DEBUG):
+            lg.setLevel(logging.WARNING)
+    try:
+        yield
+    finally:
+        for lg, level in zip(loggers, levels):
+            lg.setLevel(level)
 
 
 def set_metadata(model, spec: FilterSpec, extra: dict[str, str]) -> None:
@@ -87,7 +121,7 @@ def write_onnx(net, spec: FilterSpec, out: str | Path) -> Path:
     batch = torch.export.Dim("batch")
     # The exporter logs a warning per torchvision operator it cannot register; the student uses none.
     logging.getLogger("torch.onnx._internal.exporter._registration").setLevel(logging.ERROR)
-    with warnings.catch_warnings():  # the exporter's own deprecation and axis-naming notes, not about our model
+    with warnings.catch_warnings(), exporter_logs_at_debug():  # the exporter's own deprecation and axis-naming notes, not about our model
         for category in (FutureWarning, UserWarning, DeprecationWarning):
             warnings.filterwarnings("ignore", category=category, module=r"(torch|onnxscript|copyreg)")
         torch.onnx.export(
@@ -145,10 +179,13 @@ def export_student(
         untrained: export ``default_student(seed)`` (default architecture and camera size, marked untrained).
         seed: weight seed of the untrained student; seed of the checker's random inputs.
         dataset: a dataset folder: real states for the parity checks, and the int8 calibration set.
-        variants: any of 'fp16', 'int8' (int8 needs ``dataset``), each checked against the fp32 file.
+        variants: any of 'fp16', 'int8' (int8 needs ``dataset``), each checked against the fp32 file; one
+            further than ``VARIANT_ATOL`` from it on dataset states (random states without a dataset) is not
+            written (``ExportResult.skipped`` and a warning say why, and an older file at its path is removed,
+            since it belongs to another fp32 file).
         samples: states per parity check.
 
-    Raises ValueError (``OnnxCheckError`` when a file fails its check; nothing is left at its path).
+    Raises ValueError (``OnnxCheckError`` when the fp32 file, or a variant's structure, fails its check; nothing is left at its path).
     """
     from student_edge.checkpoint import default_meta, load_student
     from student_edge.model import default_student
@@ -179,6 +216,8 @@ def export_student(
     _log.info("wrote %s (%d bytes), max |onnxruntime - pytorch| %s", out, reports["fp32"].size_bytes, reports["fp32"].max_abs_err)
     from export import quantise
 
+    skipped: dict[str, str] = {}
+    held_on = ("dataset",) if dataset is not None else ("random",)
     for variant in variants:
         target = variant_path(out, variant)
         if variant == "fp16":
@@ -186,10 +225,19 @@ def export_student(
         else:
             calibration, _ = dataset_inputs(dataset, spec, CALIBRATION_SAMPLES, seed + 1)  # type: ignore[arg-type]
             write = lambda p, c=calibration: quantise.write_int8(out, p, c)
-        reports[variant] = _keep_if_checked(
-            target,
-            write,
-            lambda p, v=variant: check_student_onnx(p, reference=out, dataset=dataset, atol=VARIANT_ATOL[v], samples=samples, seed=seed),
-        )
+        try:
+            reports[variant] = _keep_if_checked(
+                target,
+                write,
+                lambda p, v=variant: check_student_onnx(p, reference=out, dataset=dataset, atol=VARIANT_ATOL[v], samples=samples, seed=seed, parity_on=held_on),
+            )
+        except ParityError as err:
+            stale = target.is_file()
+            target.unlink(missing_ok=True)
+            errs = ", ".join(f"{k} {v:.3g}" for k, v in err.errors.items())
+            skipped[variant] = (f"{target.name} not written: max |{variant} - fp32| on {held_on[0]} states exceeds {VARIANT_ATOL[variant]:g} "
+                                f"(measured: {errs})" + ("; the older file there was removed" if stale else ""))
+            _log.warning("%s", skipped[variant])
+            continue
         _log.info("wrote %s (%d bytes), max |%s - fp32| %s", target, reports[variant].size_bytes, variant, reports[variant].max_abs_err)
-    return ExportResult(reports)
+    return ExportResult(reports, skipped)

@@ -11,7 +11,8 @@ box, field of view, dataset config hash and versions. Every written file passes
 export.check_student_onnx (onnxruntime matches PyTorch to 1e-4 on random states and, with
 --dataset, on dataset states); a file that fails is deleted. Variants go beside the file
 (filter.fp16.onnx, filter.int8.onnx) and are checked against it; int8 is calibrated on
---dataset states. Run it with `python -m student_edge.run --model filter.onnx --video in.mp4`.
+--dataset states. A variant further from the fp32 file than 0.005 (fp16) or 0.02 (int8) on
+dataset states is not written, and the reason is printed. Run it with `python -m student_edge.run --model filter.onnx --video in.mp4`.
 """
 
 from __future__ import annotations
@@ -57,6 +58,8 @@ def run(args: argparse.Namespace) -> int:
         errs = ", ".join(f"{k} {v:.2g}" for k, v in report.max_abs_err.items())
         against = "PyTorch" if report.against == "pytorch" else "the fp32 file"
         print(f"{name}: {report.path} ({report.size_bytes / 1e6:.2f} MB, trained={report.spec.trained}); max |onnxruntime - {against}|: {errs} (tolerance {report.atol:g})")
+    for reason in result.skipped.values():
+        print(reason)
     if args.json:
         with open(args.json, "w") as f:
             json.dump(result.to_dict(), f, indent=2)

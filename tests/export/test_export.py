@@ -16,6 +16,7 @@ from export import OnnxCheckError, check_student_onnx, export_student
 from export.check import dataset_inputs, random_inputs
 from export.writer import VARIANT_ATOL, _keep_if_checked
 from student_edge.checkpoint import load_student
+from conftest import offset_copy
 from student_edge.runtime import METADATA_KEYS, SafetyFilter
 from teacher_drake.cli import main
 from teacher_drake.dataset.store import open_dataset
@@ -76,7 +77,12 @@ def test_file_describes_itself(exported, random_checkpoint, tiny_dataset):
     assert (int(props["image_height"]), int(props["image_width"]), int(props["history_stride"])) == (40, 80, 3)
     assert float(props["control_period_s"]) == 0.1 and float(props["fov_deg"]) == 110.0
     assert (float(props["a_min"]), float(props["a_max"]), float(props["omega_max"])) == (-2.0, 1.0, 1.5)
-    assert props["trained"] == "true" and props["schema_version"] == "1" and props["precision"] == "fp32"
+    assert props["trained"] == "true" and props["schema_version"] == "2" and props["precision"] == "fp32"
+    assert float(props["v_max"]) == 1.0 and props["head"] == "mlp"
+    # timing allowances in control periods T (0.1 s): a gap of 1.5 T (not 1.5 D T), a history frame within T / 2 of
+    # t-D, one step without a fresh frame
+    assert float(props["max_frame_gap_s"]) == pytest.approx(0.15) and float(props["stamp_tolerance_s"]) == pytest.approx(0.05)
+    assert float(props["max_stale_s"]) == pytest.approx(0.15)
     assert json.loads(props["model_config"]) == meta["model_config"]
     assert not list(path.parent.glob("*.data")) and not list(path.parent.glob(".*tmp*"))  # one file, no leftovers
     assert path.stat().st_size < 4e6
@@ -161,26 +167,102 @@ def test_a_failing_file_is_not_left_behind(untrained_file, tmp_path):
     assert out.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["filter.onnx"]
 
 
-def test_variants_are_checked_against_the_fp32_file(exported):
+def test_one_dropped_frame_brakes_the_exported_file(exported):
+    """The exported max_frame_gap_s in use: frames 2 T apart (one dropped) brake; 1.5 T is still accepted."""
+    from student_edge.runtime import FailSafeWarning
+
+    filt = SafetyFilter(exported[0].reports["fp32"].path)
+    frame = np.full((40, 80, 3), 90, np.uint8)
+    filt.step(frame, 0.3, (0.1, 0.0), stamp_s=0.0)
+    filt.step(frame + 1, 0.3, (0.1, 0.0), stamp_s=0.15)
+    assert filt.last_fail_safe is None
+    with pytest.warns(FailSafeWarning, match="frame gap"):
+        filt.step(frame + 2, 0.3, (0.1, 0.0), stamp_s=0.35)
+
+
+@pytest.mark.parametrize(
+    "key, value",
+    [("history_stride", "2"), ("control_period_s", "0.12"), ("fov_deg", "90.0"), ("v_max", "2.0"), ("head", "safe-set"), ("max_frame_gap_s", "0.45"),
+     ("stamp_tolerance_s", "0.02"), ("max_stale_s", "0.5"), ("a_max", "2.0")],
+)
+def test_checker_rejects_metadata_that_disagrees_with_the_checkpoint(exported, random_checkpoint, tmp_path, key, value):
+    """The same graph with one metadata value edited is refused against its checkpoint, naming the key."""
+
+    def edit(model):
+        for p in model.metadata_props:
+            if p.key == key:
+                p.value = value
+
+    bad = _copy_with(exported[0].reports["fp32"].path, tmp_path, "edited.onnx", edit)
+    with pytest.raises(OnnxCheckError, match=f"metadata {key}=.*checkpoint has"):
+        check_student_onnx(bad, random_checkpoint)
+
+
+def test_parity_is_held_to_1e_4(exported, random_checkpoint, tmp_path):
+    """A file 1e-3 from PyTorch on every state is refused against its checkpoint; one 2e-5 away passes."""
+    path = exported[0].reports["fp32"].path
+    with pytest.raises(OnnxCheckError, match=r"exceeds 0\.0001"):
+        check_student_onnx(offset_copy(path, tmp_path / "off.onnx", 1e-3), random_checkpoint)
+    report = check_student_onnx(offset_copy(path, tmp_path / "near.onnx", 2e-5), random_checkpoint)
+    assert 1e-5 < max(report.max_abs_err.values()) <= 1e-4
+
+
+def test_variants_are_checked_against_the_fp32_file(exported, tiny_dataset, tmp_path):
+    """fp16 ships (within 0.005 of fp32 on dataset states); the random student's int8 is about 0.05 off on dataset
+    states, beyond 0.02, so it is not written and the result says why."""
     result, folder = exported
     fp32 = result.reports["fp32"]
-    for name in ("fp16", "int8"):
-        report = result.reports[name]
-        assert report.path == folder / f"filter.{name}.onnx"
-        assert report.against == f"onnx:{fp32.path}" and report.atol == VARIANT_ATOL[name]
-        assert set(report.max_abs_err) == {"random", "dataset"}
-        assert max(report.max_abs_err.values()) <= VARIANT_ATOL[name]
-        props = {p.key: p.value for p in onnx.load(str(report.path)).metadata_props}
-        assert props["precision"] == name and props["dataset_config_hash"] == fp32.spec.dataset_config_hash
-        assert SafetyFilter(report.path).spec == fp32.spec
-        assert report.size_bytes < fp32.size_bytes
-    # the reported error is what the files show
+    report = result.reports["fp16"]
+    assert report.path == folder / "filter.fp16.onnx"
+    assert report.against == f"onnx:{fp32.path}" and report.atol == VARIANT_ATOL["fp16"] == 0.005
+    assert set(report.max_abs_err) == {"random", "dataset"}
+    assert report.max_abs_err["dataset"] <= 0.005
+    props = {p.key: p.value for p in onnx.load(str(report.path)).metadata_props}
+    assert props["precision"] == "fp16" and props["dataset_config_hash"] == fp32.spec.dataset_config_hash
+    assert SafetyFilter(report.path).spec == fp32.spec
+    assert report.size_bytes < fp32.size_bytes
+    # the reported error is what the file shows
     inputs = random_inputs(fp32.spec, 64, seed=0)
     ref = _session(fp32.path).run(["u_safe"], inputs)[0]
-    for name in ("fp16", "int8"):
-        err = np.abs(_session(folder / f"filter.{name}.onnx").run(["u_safe"], inputs)[0] - ref).max()
-        assert err == pytest.approx(result.reports[name].max_abs_err["random"], rel=1e-6)
-    assert result.reports["fp16"].max_abs_err["random"] > 0.0  # really half precision
+    err = np.abs(_session(report.path).run(["u_safe"], inputs)[0] - ref).max()
+    assert err == pytest.approx(report.max_abs_err["random"], rel=1e-6) and err > 0.0  # really half precision
+    assert "int8" not in result.reports and not (folder / "filter.int8.onnx").exists()
+    assert "max |int8 - fp32| on dataset states exceeds 0.02" in result.skipped["int8"]
+    # what the converter writes is still a well-formed filter, just too far off
+    from export import quantise
+    from export.check import dataset_inputs
+
+    calibration, _ = dataset_inputs(tiny_dataset, fp32.spec, 256, seed=1)
+    int8 = quantise.write_int8(fp32.path, tmp_path / "int8.onnx", calibration)
+    measured = check_student_onnx(int8, reference=fp32.path, dataset=tiny_dataset, atol=1.0)
+    assert 0.02 < measured.max_abs_err["dataset"] < 1.0 and SafetyFilter(int8).spec == fp32.spec
+
+
+@pytest.mark.parametrize("int8_off, fp16_off", [(0.05, 0.002), (0.01, 0.008)])
+def test_a_variant_ships_only_within_its_tolerance(random_checkpoint, tiny_dataset, tmp_path, monkeypatch, caplog, int8_off, fp16_off):
+    """Variants that are the fp32 file moved by a known offset: int8 ships within 0.02 (not at 0.05, which the old 0.3
+    let through), fp16 within 0.005 (not at 0.008). One not written is logged with its error, and an older file at its
+    path (from another fp32 file) is removed."""
+    import logging
+
+    from export import quantise
+
+    monkeypatch.setattr(quantise, "write_int8", lambda src, out, calibration: offset_copy(src, out, int8_off))
+    monkeypatch.setattr(quantise, "write_fp16", lambda src, out: offset_copy(src, out, fp16_off))
+    out = tmp_path / "filter.onnx"
+    (tmp_path / "filter.int8.onnx").write_bytes(b"an int8 file of an earlier export")
+    (tmp_path / "filter.fp16.onnx").write_bytes(b"an fp16 file of an earlier export")
+    with caplog.at_level(logging.WARNING, logger="export.writer"):
+        result = export_student(random_checkpoint, out, dataset=tiny_dataset, variants=("fp16", "int8"))
+    for name, off in (("int8", int8_off), ("fp16", fp16_off)):
+        path = tmp_path / f"filter.{name}.onnx"
+        if off <= VARIANT_ATOL[name]:
+            assert result.reports[name].max_abs_err["dataset"] == pytest.approx(off, rel=1e-3) and path.stat().st_size > 1000
+            assert name not in result.skipped
+        else:
+            assert name not in result.reports and not path.exists()
+            assert f"exceeds {VARIANT_ATOL[name]:g}" in result.skipped[name] and "older file there was removed" in result.skipped[name]
+            assert any(result.skipped[name] in r.getMessage() for r in caplog.records)
 
 
 def test_int8_needs_a_dataset_and_unknown_variants_fail(random_checkpoint, tmp_path):
