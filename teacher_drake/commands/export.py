@@ -40,10 +40,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import logging
-
-    for noisy in ("torch.onnx", "onnx_ir", "onnxscript"):  # the exporter logs every graph pass at INFO
-        logging.getLogger(noisy).setLevel(logging.ERROR)
     from export.writer import export_student
 
     if args.untrained == (args.checkpoint is not None):

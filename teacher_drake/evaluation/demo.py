@@ -41,10 +41,18 @@ class DemoReport:
     video_trial: int | None
     """Index of the filmed trial; None when the student never intervened."""
     video_interventions: int
-    """Steps in which the student changed the command in that trial."""
+    """Steps of that trial in which the student moved the command by more than the metrics' eps (``intervention_steps``)."""
     videos: list[Path]
     boundary: Path | None
     """The boundary figure at the filmed trial's strongest intervention (None without one)."""
+
+
+def intervention_steps(episode) -> int:
+    """Steps in which the filter moved the command by more than ``student_edge.metrics.EPS`` (||u_safe - u_nom||), the
+    distillation metrics' threshold; the episode's own flags count any change above float32 rounding, i.e. every step."""
+    from student_edge.metrics import moved
+
+    return int(moved(episode.u_safe, episode.u_nom).sum())
 
 
 def _student_result(result: EvalResult) -> EvalResult:
@@ -103,7 +111,7 @@ def run_demo(
     interventions = 0
     if index is not None:
         position = [t["index"] for t in student_run.per_trial].index(index)
-        interventions = student_run.per_trial[position]["interventions"]
+        interventions = intervention_steps(student_run.episodes[position])
         episode, step = _replay_strongest_intervention(scene, nominal, filter_file, student_run.episodes[position].trial)
         scene_data, scene_folder = load_scene(scene)
         path = folder / f"trial_{index}_student.mp4"

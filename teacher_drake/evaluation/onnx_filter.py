@@ -11,7 +11,8 @@ the world's own ``obs.robot.frames``). Specs (``teacher_drake.evaluation.filters
   (``$DCBF_CACHE_DIR`` or ``~/.cache/dcbf``, keyed by the checkpoint's sha256).
 
 The file must match the world: history stride, control period, horizontal field of view,
-image aspect ratio and action box (a ValueError names the mismatch).
+image aspect ratio, action box and top speed (a ValueError names every mismatch). The
+file's ``head`` is not the world's business: every head has the same inputs and output.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ INTERVENE_TOL = 1e-4
 
 
 def check_world_match(spec: FilterSpec, world, source: str) -> None:
-    """ValueError unless the filter ``spec`` was made for ``world``'s stride, period, camera and limits."""
+    """ValueError unless the filter ``spec`` was made for ``world``'s stride, period, camera and limits (v_max included)."""
     cfg, cam, lim = world.config, world.camera, world.config.limits
     checks = {
         "history_stride": (spec.history_stride, cfg.history.stride_steps),
@@ -39,6 +40,7 @@ def check_world_match(spec: FilterSpec, world, source: str) -> None:
         "a_min": (spec.a_min, lim.a_min),
         "a_max": (spec.a_max, lim.a_max),
         "omega_max": (spec.omega_max, lim.omega_max),
+        "v_max": (spec.v_max, lim.v_max),
         "image aspect (width/height)": (spec.image_width / spec.image_height, cam.width / cam.height),
     }
     bad = [f"{key}: file {f:g}, world {w:g}" for key, (f, w) in checks.items() if abs(f - w) > (ASPECT_TOLERANCE if "aspect" in key else 1e-6) * max(1.0, abs(w))]

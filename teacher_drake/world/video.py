@@ -24,15 +24,31 @@ from teacher_drake.world.topdown import TopDownMap
 _log = logging.getLogger(__name__)
 
 
+CAPTION_FONT, CAPTION_SCALE, CAPTION_ORIGIN, CAPTION_PAD = cv2.FONT_HERSHEY_SIMPLEX, 0.5, (6, 18), 3
+"""The top-left caption: white text, thickness 1, on a dark box ``CAPTION_PAD`` px around it."""
+
+
+def caption_box(caption: str) -> tuple[int, int, int, int]:
+    """(x0, y0, x1, y1) px of the caption's dark box in a composed frame."""
+    (w, h), baseline = cv2.getTextSize(caption, CAPTION_FONT, CAPTION_SCALE, 1)
+    x, y = CAPTION_ORIGIN
+    return x - CAPTION_PAD, y - h - CAPTION_PAD, x + w + CAPTION_PAD, y + baseline + CAPTION_PAD
+
+
 def compose(view: np.ndarray, top: np.ndarray, caption: str = "") -> np.ndarray:
-    """``view`` (H, W, 3) and the map ``top`` side by side at the map's height; even sizes (for H.264)."""
+    """``view`` (H, W, 3) and the map ``top`` side by side at the map's height; even sizes (for H.264).
+
+    The caption is drawn once, white on a dark box: a thick outline under thin text does not work
+    with Hershey fonts, whose glyphs advance wider at thickness 2, so the two copies drift apart.
+    """
     h = top.shape[0]
     w = int(round(view.shape[1] * h / view.shape[0]))
     left = cv2.resize(view, (w, h), interpolation=cv2.INTER_AREA if view.shape[0] > h else cv2.INTER_LINEAR)
     img = np.concatenate([left, top], axis=1)
     if caption:
-        cv2.putText(img, caption, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 2, cv2.LINE_AA)
-        cv2.putText(img, caption, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (20, 20, 20), 1, cv2.LINE_AA)
+        x0, y0, x1, y1 = caption_box(caption)
+        cv2.rectangle(img, (x0, max(y0, 0)), (x1, y1), (20, 20, 20), cv2.FILLED)
+        cv2.putText(img, caption, CAPTION_ORIGIN, CAPTION_FONT, CAPTION_SCALE, (255, 255, 255), 1, cv2.LINE_AA)
     return img[: img.shape[0] // 2 * 2, : img.shape[1] // 2 * 2]
 
 

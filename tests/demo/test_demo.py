@@ -62,3 +62,34 @@ def test_commands_are_drawn_on_the_view():
 
     assert orange_centroid_x(1.5) < 100 - 20  # a left (counter-clockwise) turn leans left
     assert orange_centroid_x(-1.5) > 100 + 20
+
+
+def test_caption_is_drawn_once_on_its_box():
+    """The top-left caption changes only the pixels of its dark box (the old white outline at thickness 2 ran wider than
+    the thin text over it and printed the caption twice, shifted), and the text on it is white."""
+    from teacher_drake.video import caption_box, compose
+
+    view = np.full((120, 240, 3), 150, np.uint8)
+    top = np.full((120, 120, 3), 150, np.uint8)
+    caption = "expert+student t=12.3s v=0.52  success"
+    plain, drawn = compose(view, top), compose(view, top, caption)
+    x0, y0, x1, y1 = caption_box(caption)
+    changed = np.any(drawn != plain, axis=2)
+    outside = changed.copy()
+    outside[max(y0, 0) : y1 + 1, x0 : x1 + 1] = False
+    assert changed.any() and not outside.any()
+    box = drawn[max(y0, 0) : y1 + 1, x0 : x1 + 1]
+    assert (box.max(axis=2) < 40).mean() > 0.6 and (box.min(axis=2) > 200).any()  # dark box, white text
+
+
+def test_intervention_steps_count_moves_beyond_the_metrics_eps():
+    """A student's residual moves every command a little (the flag counted all of them): only moves beyond
+    student_edge.metrics.EPS (0.05) are interventions."""
+    from types import SimpleNamespace
+
+    from teacher_drake.demo import intervention_steps
+
+    u_nom = np.zeros((6, 2))
+    u_safe = u_nom + np.array([[1e-3, 0.0], [0.0, -2e-3], [-0.3, 0.0], [0.04, 0.0], [0.03, 0.03], [0.0, 0.5]])
+    assert intervention_steps(SimpleNamespace(u_nom=u_nom, u_safe=u_safe)) == 2  # -0.3 and 0.5; not 0.04 or |(0.03, 0.03)| = 0.042
+    assert intervention_steps(SimpleNamespace(u_nom=np.zeros((0, 2)), u_safe=np.zeros((0, 2)))) == 0

@@ -293,3 +293,35 @@ def test_cli_argument_errors(tmp_path, capsys):
     assert "--untrained" in capsys.readouterr().err
     assert main(["export", str(tmp_path / "absent.pt"), "--out", str(tmp_path / "f.onnx")]) == 2
     assert "no such student checkpoint" in capsys.readouterr().err
+
+
+def test_exporter_optimiser_logs_only_at_debug(tmp_path, caplog):
+    """The onnxscript / onnx_ir passes log ~30 INFO lines per export (`dcbf demo` printed them): shown at DEBUG only."""
+    import logging
+
+    from export.writer import filter_spec, write_onnx
+    from student_edge.checkpoint import default_meta
+    from student_edge.model import default_student
+
+    net = default_student(0)
+    spec = filter_spec(default_meta(net.config), net.config)
+
+    def exporter_records():
+        return [r for r in caplog.records if r.name.split(".")[0] in ("onnxscript", "onnx_ir") and r.levelno < logging.WARNING]
+
+    loggers = [logging.getLogger(name) for name in ("onnxscript", "onnx_ir")]
+    before = [lg.level for lg in loggers]
+    try:
+        for lg in loggers:
+            lg.setLevel(logging.NOTSET)  # as in a fresh process
+        with caplog.at_level(logging.INFO):
+            write_onnx(net, spec, tmp_path / "info.onnx")
+        assert exporter_records() == []
+        assert [lg.level for lg in loggers] == [logging.NOTSET] * 2  # restored after the export
+        caplog.clear()
+        with caplog.at_level(logging.DEBUG):
+            write_onnx(net, spec, tmp_path / "debug.onnx")
+        assert len(exporter_records()) > 5
+    finally:
+        for lg, level in zip(loggers, before):
+            lg.setLevel(level)

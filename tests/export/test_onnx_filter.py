@@ -64,7 +64,17 @@ def test_adapter_builds_the_world_history_from_one_frame_per_step(world, exporte
 def test_a_file_for_another_world_is_refused(world, untrained_file):
     spec = OnnxWorldFilter(untrained_file).runtime.spec
     check_world_match(spec, world, "ok")
-    for change, key in [({"history_stride": 2}, "history_stride"), ({"fov_deg": 90.0}, "fov_deg"), ({"a_min": -1.0}, "a_min"), ({"image_width": 40}, "aspect")]:
+    changes = [
+        ({"history_stride": 2}, "history_stride"),
+        ({"control_period_s": 0.12}, "control_period_s: file 0.12, world 0.1"),
+        ({"fov_deg": 90.0}, "fov_deg"),
+        ({"a_min": -1.0}, "a_min"),
+        ({"a_max": 2.0}, "a_max"),
+        ({"omega_max": 1.0}, "omega_max"),
+        ({"v_max": 1.5}, "v_max: file 1.5, world 1"),
+        ({"image_width": 40}, "aspect"),
+    ]
+    for change, key in changes:
         with pytest.raises(ValueError, match=key):
             check_world_match(replace(spec, **change), world, "other")
 
