@@ -17,7 +17,7 @@ the graph.
 arrives, it returns a finite command inside the action box.
 
 - Camera geometry (``camera_crop``): a frame of any size is centre-cropped to the model's
-  view and resized to the model size (``cv2.INTER_AREA``). By default the camera's
+  view and resized to the model size (``downscale``: ``cv2.INTER_AREA``, halving first). By default the camera's
   horizontal field of view is taken to be the model's (``fov_deg``), so the crop only cuts
   rows (or columns) to the model's aspect ratio; with ``camera_hfov_deg`` a wider camera
   is cropped to the model's field of view by pinhole geometry (crop width
@@ -266,6 +266,20 @@ def camera_crop(width: int, height: int, spec: FilterSpec, camera_hfov_deg: floa
     return CameraCrop(width, height, (width - w) // 2, (height - h) // 2, w, h, hfov, assumed)
 
 
+def downscale(view: np.ndarray, width: int, height: int) -> np.ndarray:
+    """``view`` resized to ``width`` x ``height`` with ``cv2.INTER_AREA``, halving first while it is at least 4x larger.
+
+    Each halving is a 2x2 box average (OpenCV's fast path; an odd last row or column is dropped), so the
+    result is the area average up to uint8 rounding at each level and a shift of under half a model
+    pixel, at about a quarter of the cost of one INTER_AREA step from a 720p crop (which alone takes
+    longer than the model).
+    """
+    while view.shape[1] >= 4 * width and view.shape[0] >= 4 * height:
+        h2, w2 = view.shape[0] // 2, view.shape[1] // 2
+        view = cv2.resize(view[: 2 * h2, : 2 * w2], (w2, h2), interpolation=cv2.INTER_AREA)
+    return cv2.resize(view, (width, height), interpolation=cv2.INTER_AREA)
+
+
 # ------------------------------------------------------------------------------------------ sessions
 
 
@@ -464,7 +478,7 @@ class SafetyFilter:
         view = crop.apply(rgb)
         if view.shape[:2] == (h, w):
             return view.copy()
-        return cv2.resize(view, (w, h), interpolation=cv2.INTER_AREA)
+        return downscale(view, w, h)
 
     def _admit(self, small: np.ndarray, stamp: float, moving: bool) -> None:
         """Keep ``small`` in the history, skip it, or brake (gap, stamp back in time, stale camera)."""

@@ -275,3 +275,21 @@ def test_speed_far_outside_the_range_brakes(probe_file, speed):
     filt = SafetyFilter(probe_file)
     with pytest.warns(FailSafeWarning, match="outside"):
         np.testing.assert_array_equal(filt.step(frame(80), speed, (0.1, 0.2), stamp_s=0.0), SAFE)
+
+
+def test_downscale_is_the_area_average():
+    """The halving pyramid equals one INTER_AREA step up to uint8 rounding on power-of-two factors, and stays close
+    (a few grey levels: an odd row dropped while halving shifts the view by under half a model pixel) on a 720p crop
+    at a non-integer factor, on a smooth image."""
+    import cv2
+
+    from student_edge.runtime import downscale
+
+    rng = np.random.default_rng(4)
+    noise = rng.integers(0, 256, (640, 1280, 3), dtype=np.uint8)
+    np.testing.assert_allclose(downscale(noise, 80, 40), cv2.resize(noise, (80, 40), interpolation=cv2.INTER_AREA), atol=1)
+    y, x = np.mgrid[0:426, 0:852]
+    smooth = np.stack([128 + 100 * np.sin(x / 37.0), 128 + 100 * np.cos(y / 23.0), (x + y) % 256 * 0 + 90], axis=-1).astype(np.uint8)
+    diff = np.abs(downscale(smooth, 80, 40).astype(int) - cv2.resize(smooth, (80, 40), interpolation=cv2.INTER_AREA))
+    assert diff.mean() < 1.5 and diff.max() <= 8
+    assert downscale(smooth, 80, 40).shape == (40, 80, 3)

@@ -13,7 +13,7 @@ import pytest
 from runtime_probe import SPEC, probe_expected
 
 from student_edge import run as robot
-from student_edge.runtime import SafetyFilter
+from student_edge.runtime import SafetyFilter, downscale
 
 ALLOWED = {"numpy", "onnxruntime", "cv2", "student_edge", "__main__", "_distutils_hack"}
 """Top-level modules the robot side may load besides the standard library (and setuptools' editable-install finder)."""
@@ -151,7 +151,7 @@ def test_4_3_and_16_9_videos_run_with_no_flags(probe_file, tmp_path, w, h):
     assert sum(line.startswith("step ") for line in lines) == 8 and "fail-safes 0" in lines[-1]
     log = json.loads(log_path.read_text())
     y0 = (h - w // 2) // 2
-    small = [cv2.resize(f[y0 : y0 + w // 2], (SPEC.image_width, SPEC.image_height), interpolation=cv2.INTER_AREA) for f in decoded_rgb(video)]
+    small = [downscale(f[y0 : y0 + w // 2], SPEC.image_width, SPEC.image_height) for f in decoded_rgb(video)]
     d = SPEC.history_stride
     for k in range(8):
         hist = np.stack([small[max(0, k - 2 * d)], small[max(0, k - d)], small[k]])
