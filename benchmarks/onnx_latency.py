@@ -9,10 +9,19 @@ dataset is given: the latency is the same, the accuracy figure is then for rando
 pinned to one core with one onnxruntime / torch thread:
 
 - ``step``: ``student_edge.runtime.SafetyFilter.step`` fed camera frames at the model size
-  (history, input copies, clipping included);
+  (time-based history with stamps jittered by up to 5 ms, the stale-pixel check, input copies,
+  clipping included);
 - ``step_resize``: the same with 4x larger camera frames (320x160), so the resize is included;
-- ``session``: ``InferenceSession.run`` on a ready (1, 3, 40, 80, 3) batch;
+- ``step_camera_4_3``: 640x480 frames (a 4:3 webcam), centre-cropped to 640x320 and resized;
+- ``step_camera_hfov``: 1280x720 frames at 120 deg (a ZED 2 at 16:9, ``camera_hfov_deg=120``),
+  cropped to the model's 110 deg by pinhole geometry and resized;
+- ``session``: ``InferenceSession.run`` on a ready (1, 3, 40, 80, 3) batch: the named baseline
+  every ``step`` figure is compared against (``step_overhead_ms``: step p50 - session p50);
 - baseline ``torch_eager``: ``StudentNet.forward`` under ``torch.inference_mode`` on the same batch.
+
+The fp16 and int8 files are written with ``export.quantise`` directly (``dcbf export`` would not
+write a variant beyond ``VARIANT_ATOL``), and their error against fp32 is reported with whether
+``dcbf export`` would ship them.
 
 Budget: the published filter takes 9.2 ms on a Jetson Orin NX; target here p50 of ``step`` <= 1 ms at
 80x40 and a file under 4 MB. ``--providers CUDAExecutionProvider`` times the same on a GPU (needs an
@@ -58,17 +67,18 @@ def time_calls(fn, calls: int, warmup: int) -> dict[str, float]:
     return percentiles(samples)
 
 
-def time_filter(path: Path, camera_frames: np.ndarray, providers, calls: int, warmup: int) -> dict[str, float]:
+def time_filter(path: Path, camera_frames: np.ndarray, providers, calls: int, warmup: int, camera_hfov_deg: float | None = None) -> dict[str, float]:
     from student_edge.runtime import FailSafeWarning, SafetyFilter
 
-    filt = SafetyFilter(path, providers, threads=1)
+    filt = SafetyFilter(path, providers, threads=1, camera_hfov_deg=camera_hfov_deg)
     period = filt.spec.control_period_s
     n = len(camera_frames)
+    jitter = np.random.default_rng(0).uniform(-0.005, 0.005, 997)
     count = [0]
 
     def step(_i: int) -> None:
         k = count[0] = count[0] + 1
-        filt.step(camera_frames[k % n], 0.5, (0.3, 0.1), stamp_s=k * period)
+        filt.step(camera_frames[k % n], 0.5, (0.3, 0.1), stamp_s=k * period + jitter[k % 997])
 
     with warnings.catch_warnings():
         warnings.simplefilter("error", FailSafeWarning)  # a fail-safe would time the wrong path
@@ -116,7 +126,7 @@ def main() -> None:
         logging.getLogger(noisy).setLevel(logging.ERROR)
     torch.set_num_threads(1)
     from export import quantise
-    from export.check import check_student_onnx, random_inputs
+    from export.check import check_student_onnx, dataset_inputs, random_inputs
     from export.writer import CALIBRATION_SAMPLES, VARIANT_ATOL, export_student, variant_path
     from student_edge.checkpoint import PRETRAINED_DIR, load_student
     from student_edge.model import default_student
@@ -131,24 +141,29 @@ def main() -> None:
         args.checkpoint = model_label = f"student:{DEFAULT_SCENE}"
     providers = [p.strip() for p in args.providers.split(",")] if args.providers else None
     fp32 = folder / "filter.onnx"
+    reports = export_student(args.checkpoint, fp32, untrained=args.checkpoint is None, dataset=args.dataset).reports
+    spec = reports["fp32"].spec
     if args.dataset:
-        result = export_student(args.checkpoint, fp32, untrained=args.checkpoint is None, dataset=args.dataset, variants=("fp16", "int8"))
-        reports = result.reports
+        calibration_states, _ = dataset_inputs(args.dataset, spec, CALIBRATION_SAMPLES, 1)
         calibration = "dataset"
     else:
-        reports = export_student(args.checkpoint, fp32, untrained=args.checkpoint is None, variants=("fp16",)).reports
-        spec = reports["fp32"].spec
-        int8 = variant_path(fp32, "int8")
-        quantise.write_int8(fp32, int8, random_inputs(spec, CALIBRATION_SAMPLES, seed=1))
-        reports["int8"] = check_student_onnx(int8, reference=fp32, atol=VARIANT_ATOL["int8"])
+        calibration_states = random_inputs(spec, CALIBRATION_SAMPLES, seed=1)
         calibration = "random states (no --dataset)"
-    spec = reports["fp32"].spec
+    quantise.write_fp16(fp32, variant_path(fp32, "fp16"))
+    quantise.write_int8(fp32, variant_path(fp32, "int8"), calibration_states)
+    held_on = "dataset" if args.dataset else "random"
+    ships = {}
+    for name in ("fp16", "int8"):
+        reports[name] = check_student_onnx(variant_path(fp32, name), reference=fp32, dataset=args.dataset, atol=float("inf"))
+        ships[name] = reports[name].max_abs_err[held_on] <= VARIANT_ATOL[name]
     net = load_student(args.checkpoint)[0] if args.checkpoint else default_student(0)
 
     rng = np.random.default_rng(0)
     h, w = spec.image_height, spec.image_width
     frames_model = rng.integers(0, 256, (16, h, w, 3), dtype=np.uint8)
     frames_camera = rng.integers(0, 256, (16, 4 * h, 4 * w, 3), dtype=np.uint8)
+    frames_4_3 = rng.integers(0, 256, (8, 480, 640, 3), dtype=np.uint8)
+    frames_zed = rng.integers(0, 256, (4, 720, 1280, 3), dtype=np.uint8)
     batch = {"frames": frames_model[None, :3].copy(), "speed": np.float32([[0.5]]), "u_nom": np.float32([[0.3, 0.1]])}
 
     results: dict[str, dict] = {}
@@ -162,10 +177,15 @@ def main() -> None:
             "file_bytes": path.stat().st_size,
             "max_abs_err_vs": reports[name].against,
             "max_abs_err": reports[name].max_abs_err,
+            "dcbf_export_ships_it": ships.get(name, True),
             "session": time_calls(lambda i, s=session: s.run(["u_safe"], batch), calls, warmup),
             "step": time_filter(path, frames_model, providers, calls, warmup),
             "step_resize": time_filter(path, frames_camera, providers, calls, warmup),
+            "step_camera_4_3": time_filter(path, frames_4_3, providers, calls, warmup),
+            "step_camera_hfov": time_filter(path, frames_zed, providers, calls, warmup, camera_hfov_deg=120.0),
         }
+        base = results[name]["session"]["p50_ms"]
+        results[name]["step_overhead_ms"] = {k: results[name][k]["p50_ms"] - base for k in ("step", "step_resize", "step_camera_4_3", "step_camera_hfov")}
     torch_batch = [torch.from_numpy(batch[k]) for k in ("frames", "speed", "u_nom")]
     with torch.inference_mode():
         torch_eager = time_calls(lambda i: net(*torch_batch), calls, warmup)
@@ -186,11 +206,17 @@ def main() -> None:
         scratch.cleanup()
     print(json.dumps(summary, indent=2))
     r = results["fp32"]
+
+    def variant(name: str) -> str:
+        err = results[name]["max_abs_err"][held_on]
+        return f"{name} step {results[name]['step']['p50_ms']:.3f} ms (max err {err:.2g} on {held_on} states{'' if ships[name] else ', not shipped'})"
+
     print(
         f"onnx_latency[{w}x{h}, 1 thread]: SafetyFilter.step fp32 p50 {r['step']['p50_ms']:.3f} ms (p99 {r['step']['p99_ms']:.3f}; "
-        f"with 4x resize {r['step_resize']['p50_ms']:.3f}), bare session {r['session']['p50_ms']:.3f} ms; "
-        f"fp16 step {results['fp16']['step']['p50_ms']:.3f} ms (max err {max(results['fp16']['max_abs_err'].values()):.2g}), "
-        f"int8 step {results['int8']['step']['p50_ms']:.3f} ms (max err {max(results['int8']['max_abs_err'].values()):.2g}); "
+        f"with 4x resize {r['step_resize']['p50_ms']:.3f}; 640x480 crop {r['step_camera_4_3']['p50_ms']:.3f} (p99 {r['step_camera_4_3']['p99_ms']:.3f}); "
+        f"1280x720 at 120 deg crop {r['step_camera_hfov']['p50_ms']:.3f} (p99 {r['step_camera_hfov']['p99_ms']:.3f})), "
+        f"baseline bare session {r['session']['p50_ms']:.3f} ms (step overhead {r['step_overhead_ms']['step']:+.3f} ms); "
+        f"{variant('fp16')}, {variant('int8')}; "
         f"baseline PyTorch eager {torch_eager['p50_ms']:.3f} ms; file {r['file_bytes'] / 1e6:.2f} MB "
         f"(targets: step p50 <= {TARGET_STEP_P50_MS} ms, < 4 MB; published Jetson Orin NX {PUBLISHED_JETSON_MS} ms)"
     )
