@@ -8,7 +8,8 @@ the world's own ``obs.robot.frames``). Specs (``teacher_drake.evaluation.filters
 - ``onnx:PATH``: any file written by ``dcbf export``;
 - ``student``: the shipped student for the scene under evaluation
   (``student_edge/pretrained/{scene}.pt``), exported once to a cached, checked ONNX file
-  (``$DCBF_CACHE_DIR`` or ``~/.cache/dcbf``, keyed by the checkpoint's sha256).
+  (``$DCBF_CACHE_DIR`` or ``~/.cache/dcbf``, keyed by the checkpoint's sha256, the package
+  version and the file format's ``SCHEMA_VERSION``).
 
 The file must match the world: history stride, control period, horizontal field of view,
 image aspect ratio, action box and top speed (a ValueError names every mismatch). The
@@ -24,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from student_edge.runtime import ASPECT_TOLERANCE, FilterSpec, SafetyFilter
+from student_edge.runtime import ASPECT_TOLERANCE, SCHEMA_VERSION, FilterSpec, SafetyFilter
 
 INTERVENE_TOL = 1e-4
 """The filter intervened when max |u_safe - u_nom| exceeds this, m/s^2 or rad/s (above the graph's float32 rounding)."""
@@ -93,7 +94,7 @@ def shipped_student_onnx(scene: str) -> Path:
     spec = f"student:{scene}"
     checkpoint = resolve_spec(spec)  # ValueError naming the shipped scenes when there is none for this one
     digest = hashlib.sha256(checkpoint.read_bytes()).hexdigest()[:16]
-    target = _cache_dir() / f"{scene}-{digest}-{package_version()}.onnx"
+    target = _cache_dir() / f"{scene}-{digest}-{package_version()}-schema{SCHEMA_VERSION}.onnx"  # a file of an older format is not reused
     if not target.is_file():
         from export.writer import export_student
 

@@ -108,6 +108,7 @@ def test_student_spec_exports_the_shipped_student_once(world, random_checkpoint,
     filt = make_filter("student", world)
     assert filt.name == "student"
     (cached,) = (tmp_path / "cache" / "students").glob(f"{SCENE}-*.onnx")
+    assert cached.name.endswith("-schema2.onnx")  # a cached file of an older format (schema 1) is not picked up
     assert filt.runtime.path == cached
     check_student_onnx(cached, f"student:{SCENE}")
     stamp = cached.stat().st_mtime_ns
