@@ -325,3 +325,17 @@ def test_exporter_optimiser_logs_only_at_debug(tmp_path, caplog):
     finally:
         for lg, level in zip(loggers, before):
             lg.setLevel(level)
+
+
+def test_cli_prints_why_a_variant_was_not_written(monkeypatch, capsys, untrained_file):
+    """`dcbf export` prints the reason a variant was left out (export_student's ``skipped``)."""
+    import export.writer as writer
+    from export.writer import ExportResult
+
+    from dataclasses import replace
+
+    report = replace(check_student_onnx(untrained_file), atol=1e-4)
+    reason = "filter.int8.onnx not written: max |int8 - fp32| on dataset states exceeds 0.02 (measured: dataset 0.037)"
+    monkeypatch.setattr(writer, "export_student", lambda *a, **k: ExportResult({"fp32": report}, {"int8": reason}))
+    assert main(["export", "--untrained", "--out", str(untrained_file), "--variants", "int8"]) == 0
+    assert reason in capsys.readouterr().out.splitlines()
