@@ -135,7 +135,7 @@ def test_malformed_frames_brake_and_restart_the_history(probe_file, bad, match):
     with pytest.warns(FailSafeWarning, match=match):
         u = filt.step(bad, 0.3, (0.0, 0.0), stamp_s=0.2)
     np.testing.assert_array_equal(u, SAFE)
-    assert match.strip("\\") in filt.last_fail_safe or "uint8" in filt.last_fail_safe
+    assert filt.last_fail_safe.startswith("camera frame must be a uint8 RGB array (rows, columns, 3)")
     u = filt.step(frame(90), 0.3, (0.0, 0.0), stamp_s=0.3)
     assert filt.last_fail_safe is None
     np.testing.assert_array_equal(filt.history(), np.stack([frame(90)] * 3))
