@@ -238,8 +238,8 @@ def test_variants_are_checked_against_the_fp32_file(exported, tiny_dataset, tmp_
     assert 0.02 < measured.max_abs_err["dataset"] < 1.0 and SafetyFilter(int8).spec == fp32.spec
 
 
-@pytest.mark.parametrize("int8_off, fp16_off", [(0.05, 0.002), (0.01, 0.008)])
-def test_a_variant_ships_only_within_its_tolerance(random_checkpoint, tiny_dataset, tmp_path, monkeypatch, caplog, int8_off, fp16_off):
+@pytest.mark.parametrize("int8_off, fp16_off, ships", [(0.05, 0.002, {"fp16"}), (0.01, 0.008, {"int8"})])
+def test_a_variant_ships_only_within_its_tolerance(random_checkpoint, tiny_dataset, tmp_path, monkeypatch, caplog, int8_off, fp16_off, ships):
     """Variants that are the fp32 file moved by a known offset: int8 ships within 0.02 (not at 0.05, which the old 0.3
     let through), fp16 within 0.005 (not at 0.008). One not written is logged with its error, and an older file at its
     path (from another fp32 file) is removed."""
@@ -256,12 +256,12 @@ def test_a_variant_ships_only_within_its_tolerance(random_checkpoint, tiny_datas
         result = export_student(random_checkpoint, out, dataset=tiny_dataset, variants=("fp16", "int8"))
     for name, off in (("int8", int8_off), ("fp16", fp16_off)):
         path = tmp_path / f"filter.{name}.onnx"
-        if off <= VARIANT_ATOL[name]:
+        if name in ships:
             assert result.reports[name].max_abs_err["dataset"] == pytest.approx(off, rel=1e-3) and path.stat().st_size > 1000
             assert name not in result.skipped
         else:
             assert name not in result.reports and not path.exists()
-            assert f"exceeds {VARIANT_ATOL[name]:g}" in result.skipped[name] and "older file there was removed" in result.skipped[name]
+            assert f"exceeds {dict(int8=0.02, fp16=0.005)[name]:g}" in result.skipped[name] and "older file there was removed" in result.skipped[name]
             assert any(result.skipped[name] in r.getMessage() for r in caplog.records)
 
 
