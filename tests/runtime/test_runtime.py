@@ -244,7 +244,7 @@ def test_non_finite_model_output_gives_the_safe_action(write_probe):
     np.testing.assert_array_equal(u, SAFE)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=150, deadline=None)
 @given(
     st.lists(
         st.tuples(
@@ -284,7 +284,8 @@ def test_any_input_sequence_gives_a_finite_command_in_the_box(steps):
                 if kind in ("none", "grey", "float", "nan_speed", "neg_speed", "fast", "inf_u", "nan_u") or (kind == "gap" and stamped):
                     np.testing.assert_array_equal(u, SAFE)
                     assert filt.last_fail_safe
-                stamped = kind not in ("none", "grey", "float")  # a missing or malformed frame restarts the history and its clock
+                # a missing or malformed frame, or a stale camera, restarts the history (and the gap clock with it)
+                stamped = kind not in ("none", "grey", "float") and not (filt.last_fail_safe or "").startswith("stale")
 
 
 def test_default_stamps_use_the_monotonic_clock(probe_file):
