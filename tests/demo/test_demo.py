@@ -67,7 +67,7 @@ def test_commands_are_drawn_on_the_view():
 def test_caption_is_drawn_once_on_its_box():
     """The top-left caption changes only the pixels of its dark box (the old white outline at thickness 2 ran wider than
     the thin text over it and printed the caption twice, shifted), and the text on it is white."""
-    from teacher_drake.video import caption_box, compose
+    from teacher_drake.world.video import caption_box, compose
 
     view = np.full((120, 240, 3), 150, np.uint8)
     top = np.full((120, 120, 3), 150, np.uint8)
@@ -87,7 +87,7 @@ def test_intervention_steps_count_moves_beyond_the_metrics_eps():
     student_edge.metrics.EPS (0.05) are interventions."""
     from types import SimpleNamespace
 
-    from teacher_drake.demo import intervention_steps
+    from teacher_drake.evaluation.demo import intervention_steps
 
     u_nom = np.zeros((6, 2))
     u_safe = u_nom + np.array([[1e-3, 0.0], [0.0, -2e-3], [-0.3, 0.0], [0.04, 0.0], [0.03, 0.03], [0.0, 0.5]])
