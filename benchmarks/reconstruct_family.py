@@ -1,16 +1,29 @@
-"""``dcbf reconstruct`` over a seeded family of test rooms, next to pycolmap's default SfM options, in one run.
+"""``dcbf reconstruct`` over a seeded family of test rooms: footprints from dense depth (after issue 26) next to the
+landed sparse footprints (before), and optionally next to pycolmap's default SfM options, in one run.
 
 Rooms and walks come from reconstruct.synthetic.family_case (size, texture
 contrast, 2-6 box / cylinder / prism obstacles, marker on the floor, on a wall or
 none, phone height and tilt, walk pattern loop / S-walk / out and back / turn on
 the spot, and 48, 72 or 96 rendered frames over the same walk, of which the
-pipeline keeps 48). Each room is reconstructed twice with the whole pipeline
-(same frames, same align / obstacles / export stages):
+pipeline keeps 48), plus the hard rooms of issue 26 (reconstruct.synthetic.hard_case,
+named ``hard0``-``hard3``: tall and thin obstacles, obstacles near walls, a walk that
+never goes behind anything, the issue's room with a 1.6 m shelf). Each room is
+reconstructed with the whole pipeline per config:
 
-- ``ours``: the default ReconstructConfig;
-- ``defaults`` (the baseline): SfM with pycolmap's own defaults (8192 SIFT
-  features, first octave -1, ``match_sequential`` with its default overlap 10 and
-  quadratic overlap, no extra pairs, ``incremental_mapping`` defaults).
+- ``after``: the default ReconstructConfig (walls and footprints from dense depth fused
+  into an occupied / free / unknown voxel grid, the observed-share gates);
+- ``before`` (the baseline, the landed code path): ``obstacles.source = 'sparse'``, walls and
+  footprints from the SfM points (no dense stage, no observed-share gates). It shares the
+  frames, SfM and align stages with ``after`` (the same config makes the same model);
+- ``defaults``: ``after`` with SfM at pycolmap's own defaults (8192 SIFT features, first
+  octave -1, ``match_sequential`` with its default overlap 10 and quadratic overlap).
+
+Per obstacle: footprint IoU, relative height error, frames (of those kept) that have it in
+view within 6 m, and for ``after`` its observed perimeter share and whether its back was
+inferred; per room: footprints vs true obstacles, walls found (a reconstructed wall within
+0.2 m and 10 deg of a true wall's inner face), and the issue-26 targets: every obstacle taller
+than 0.4 m seen in 10+ frames at IoU >= 0.5, their mean IoU >= 0.75, heights within 10 %,
+every wall found, and no twin accepted with such an obstacle below IoU 0.4.
 
 Per room and config: registered fraction (of kept frames), median camera-centre
 error after the similarity alignment to the truth, focal error, up-axis error,
@@ -23,8 +36,8 @@ issue-15 targets hold (95 % registered, 5 cm, 2 deg, 3 % with a marker, IoU 0.5;
 a refused twin counts as handled when it misses them). A refused twin is then
 rebuilt with ``accept_low_quality`` so its numbers still appear.
 
-    python benchmarks/reconstruct_family.py                 # rooms 0-7
-    python benchmarks/reconstruct_family.py --seeds 0 3 --configs ours
+    python benchmarks/reconstruct_family.py                 # rooms 0-7 and hard0-hard3, before and after
+    python benchmarks/reconstruct_family.py --seeds 0 3 --hard --configs after
     python benchmarks/reconstruct_family.py --keep /tmp/family   # keep videos and twins (reruns reuse them)
 
 Prints one JSON line per room and config as it goes, then the JSON summary and a one-line summary.
@@ -46,19 +59,57 @@ from pathlib import Path
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 
 KEPT_FRAMES = 48
-OBSTACLE_CHECKS = ("unexplained_obstacle_points",)
+OBSTACLE_CHECKS = ("unexplained_obstacle_points", "observed_boundary_share", "observed_obstacle_surface")
 """Quality checks on the obstacle stage, not the SfM model (model_handled ignores them)."""
 TARGETS = {"registered_fraction": 0.95, "center_error_median_m": 0.05, "up_error_deg": 2.0, "scale_error": 0.03, "min_iou": 0.5}
+OBSTACLE_TARGETS = {"min_iou": 0.5, "mean_iou": 0.75, "height_error": 0.10, "accepted_min_iou": 0.4, "min_height_m": 0.4, "min_frames": 10}
+"""Issue 26, over the obstacles taller than min_height_m in view in min_frames+ kept frames."""
+CONFIGS = ("after", "before", "defaults")
 
 
 def configs(num_threads: int) -> dict:
-    """The two SfM settings compared, by name, as whole-pipeline configs (48 kept frames)."""
+    """The settings compared, by name, as whole-pipeline configs (48 kept frames)."""
     from reconstruct.config import FramesConfig, ReconstructConfig, SfmConfig
 
-    ours = ReconstructConfig(frames=FramesConfig(num_frames=KEPT_FRAMES))
-    ours = replace(ours, sfm=replace(ours.sfm, num_threads=num_threads))
+    after = ReconstructConfig(frames=FramesConfig(num_frames=KEPT_FRAMES))
+    after = replace(after, sfm=replace(after.sfm, num_threads=num_threads))
+    before = replace(after, obstacles=replace(after.obstacles, source="sparse"))
     pycolmap_defaults = SfmConfig(max_num_features=8192, first_octave=-1, overlap=10, quadratic_overlap=True, num_threads=num_threads)
-    return {"ours": ours, "defaults": replace(ours, sfm=pycolmap_defaults)}
+    return {"after": after, "before": before, "defaults": replace(after, sfm=pycolmap_defaults)}
+
+
+def frames_in_view(X_WC, footprint, height: float, focal_px: float, max_distance_m: float = 6.0) -> int:
+    """Frames (640 x 480) that have an obstacle's footprint centre at half its height in the image within ``max_distance_m`` (no occlusion test)."""
+    import numpy as np
+
+    centre = np.append(np.mean(footprint, axis=0), 0.5 * height)
+    frames = 0
+    for X in X_WC:
+        p_C = X[:3, :3].T @ (centre - X[:3, 3])
+        if 0.3 < p_C[2] and np.linalg.norm(p_C) < max_distance_m:
+            u, v = focal_px * p_C[:2] / p_C[2]
+            frames += abs(u) < 320 and abs(v) < 240
+    return int(frames)
+
+
+def walls_found(report: dict, boundary, similarity) -> int:
+    """True walls (the sides of the scene boundary, CCW) matched by a reconstructed wall within 0.2 m and 10 deg."""
+    import numpy as np
+
+    s, R, t = similarity
+    boundary = np.asarray(boundary, float)
+    found = 0
+    for a, b in zip(boundary, np.roll(boundary, -1, axis=0)):
+        d = (b - a) / np.linalg.norm(b - a)
+        n = np.array([-d[1], d[0]])
+        for wall in report["walls"]:
+            ends = np.array([wall["p1"] + [0.0], wall["p2"] + [0.0]])
+            e = (s * ends @ R.T + t)[:, :2]
+            w = (e[1] - e[0]) / max(np.linalg.norm(e[1] - e[0]), 1e-9)
+            if abs(w @ d) > np.cos(np.radians(10)) and np.all(np.abs((e - a) @ n) < 0.2):
+                found += 1
+                break
+    return found
 
 
 def seen_close(X_WC, footprint, focal_px: float, max_distance_m: float = 3.0, min_frames: int = 5) -> bool:
@@ -76,24 +127,48 @@ def seen_close(X_WC, footprint, focal_px: float, max_distance_m: float = 3.0, mi
     return frames >= min_frames
 
 
-def evaluate_room(seed: int, root: Path, names: list[str], num_threads: int) -> list[dict]:
-    """Render room ``seed`` (cached under ``root``) and reconstruct it with each named config; one row per config."""
+def kept_frames(room_id: str) -> int:
+    """Frames the pipeline keeps: KEPT_FRAMES, but 120 (of 240) in the issue's room (hard3), as in the issue."""
+    return 120 if room_id == "hard3" else KEPT_FRAMES
+
+
+def room_case(room_id: str):
+    """(RoomSpec, WalkSpec) of a benchmark room: 'N' is family_case(N), 'hardK' is hard_case(K)."""
+    from reconstruct.synthetic import family_case, hard_case
+
+    return hard_case(int(room_id[4:])) if room_id.startswith("hard") else family_case(int(room_id))
+
+
+def evaluate_room(room_id: str, root: Path, names: list[str], num_threads: int) -> list[dict]:
+    """Render room ``room_id`` (cached under ``root``) and reconstruct it with each named config; one row per config."""
+    import shutil
+
+    import numpy as np
+
     from reconstruct.errors import LowQualityError, ReconstructionError
     from reconstruct.evaluate import compare
+    from reconstruct.geometry import similarity_from_points
     from reconstruct.pipeline import run
-    from reconstruct.synthetic import family_case, render_case
+    from reconstruct.synthetic import render_case
     from teacher_drake.world.scene_geometry import footprint_polygon
 
-    room, walk = family_case(seed)
-    folder = root / f"room{seed}"
+    room, walk = room_case(room_id)
+    folder = root / f"room{room_id}"
     video = render_case(folder, room, walk, reuse=True)
     truth = {ob.name: footprint_polygon(ob) for ob in video.scene.obstacles if ob.name in video.objects}
+    heights = {ob.name: ob.height for ob in video.scene.obstacles if ob.name in video.objects}
     rows = []
     for name in names:
         conf = configs(num_threads)[name]
-        conf = replace(conf, scale=replace(conf.scale, aruco_size_m=video.marker_size_m))
+        conf = replace(conf, scale=replace(conf.scale, aruco_size_m=video.marker_size_m), frames=replace(conf.frames, num_frames=kept_frames(room_id)))
         twin = folder / f"twin_{name}"
-        start = time.perf_counter()
+        if name in ("before", "after"):
+            # before and after share the frames, SfM and align stages (same configs): made once, copied.
+            other = folder / f"twin_{'after' if name == 'before' else 'before'}"
+            for stage in ("frames", "sfm", "align"):
+                if (other / "work" / stage).is_dir() and not (twin / "work" / stage).is_dir():
+                    shutil.copytree(other / "work" / stage, twin / "work" / stage)
+        start, cpu = time.perf_counter(), time.process_time()
         refused, error = None, None
         try:
             report_path = run(conf, video.video, twin, quiet=True)
@@ -102,16 +177,20 @@ def evaluate_room(seed: int, root: Path, names: list[str], num_threads: int) -> 
             report_path = run(replace(conf, quality=replace(conf.quality, accept_low_quality=True)), video.video, twin, quiet=True)
         except ReconstructionError as err:
             error, report_path = str(err), None
+        except Exception as err:  # a crash is a result too (the landed code path crashes on some broken models)
+            error, report_path = f"crashed: {type(err).__name__}: {err}", None
         seconds = time.perf_counter() - start
-        row = {"room": seed, "config": name, "pattern": video.meta["pattern"], "marker": video.meta["marker"], "frames_rendered": walk.num_frames,
-               "objects": len(video.objects), "seconds": round(seconds, 1)}
+        row = {"room": room_id, "config": name, "pattern": video.meta["pattern"], "marker": video.meta["marker"], "frames_rendered": walk.num_frames,
+               "objects": len(video.objects), "seconds": round(seconds, 1), "cpu_s": round(time.process_time() - cpu, 1)}
         if report_path is None:
-            row.update(failed=error.splitlines()[0], refused=True, meets_targets=False, handled=True, model_handled=True)
+            row.update(failed=error.splitlines()[0], refused=True, meets_targets=False, handled=True, model_handled=True, obstacles_ok=False, obstacles_handled=True)
             rows.append(row)
             continue
         report = json.loads(report_path.read_text())
         # SfM's own time, from its summary: still right when a rerun with --keep skips the stage.
         row["sfm_s"] = round(sum(json.loads((twin / "work" / "sfm" / "sfm.json").read_text())["timings"].values()), 1)
+        dense_json = twin / "work" / "dense" / "dense.json"
+        row["dense_s"] = round(sum(json.loads(dense_json.read_text())["timings_s"].values()), 1) if name != "before" and dense_json.is_file() else None
         acc = compare(report, video.X_WC, truth)
         f = float(report["sfm"]["camera"]["params"][0])
         row.update(
@@ -130,6 +209,51 @@ def evaluate_room(seed: int, root: Path, names: list[str], num_threads: int) -> 
             refused=refused is not None,
             failed_checks=[c["name"] for c in report["quality"]["checks"] if not c["passed"]],
         )
+        # Issue 26: per obstacle, the best-overlapping footprint's height and observed share.
+        cams = report["cameras"]
+        est = np.array([c["center"] for c in cams])
+        kept_X = video.X_WC[[c["frame_index"] for c in cams]]
+        sim = similarity_from_points(est, kept_X[:, :3, 3])
+        objects = [ob for ob in report["obstacles"] if ob["kind"] == "object"]
+        per = {}
+        for ob_name, poly in truth.items():
+            best, match = 0.0, None
+            for ob in objects:
+                fp = np.asarray(ob["footprint"], float)
+                moved = (sim[0] * np.column_stack([fp, np.zeros(len(fp))]) @ sim[1].T + sim[2])[:, :2]
+                from reconstruct.evaluate import polygon_iou
+
+                iou = polygon_iou(moved, poly)
+                if iou > best:
+                    best, match = iou, ob
+            per[ob_name] = {
+                "iou": round(best, 2),
+                "height_true_m": round(heights[ob_name], 2),
+                "height_error": None if match is None else round(abs(sim[0] * match["height"] / heights[ob_name] - 1.0), 3),
+                "frames_in_view": frames_in_view(kept_X, poly, heights[ob_name], video.focal_px),
+                "observed_share": None if match is None or match.get("observed_share") is None else round(match["observed_share"], 2),
+                "back_inferred": None if match is None else match.get("back_inferred"),
+            }
+        graded = [v for v in per.values() if v["height_true_m"] > OBSTACLE_TARGETS["min_height_m"] and v["frames_in_view"] >= OBSTACLE_TARGETS["min_frames"]]
+        row["obstacles"] = per
+        row["footprints"] = len(objects)
+        row["walls_found"] = walls_found(report, video.scene.boundary, sim)
+        row["walls_reported"] = len(report["walls"])
+        row["mean_iou_graded"] = round(float(np.mean([v["iou"] for v in graded])), 3) if graded else None
+        ob_misses = []
+        if any(v["iou"] < OBSTACLE_TARGETS["min_iou"] for v in graded):
+            ob_misses.append("obstacle_iou")
+        if graded and row["mean_iou_graded"] < OBSTACLE_TARGETS["mean_iou"]:
+            ob_misses.append("mean_iou")
+        if any(v["height_error"] is None or v["height_error"] > OBSTACLE_TARGETS["height_error"] for v in graded):
+            ob_misses.append("heights")
+        if row["walls_found"] < 4:
+            ob_misses.append("walls")
+        row["obstacle_misses"] = ob_misses
+        row["obstacles_ok"] = not ob_misses and not row["refused"]
+        # Handled: the twin meets the obstacle targets, or it is refused; never accepted with an obstacle below IoU 0.4.
+        row["accepted_bad_obstacle"] = (not row["refused"]) and any(v["iou"] < OBSTACLE_TARGETS["accepted_min_iou"] for v in graded)
+        row["obstacles_handled"] = row["obstacles_ok"] or row["refused"]
         misses = [k for k, bar in TARGETS.items()
                   if row.get(k) is not None and not (k == "scale_error" and report["scale"]["source"] != "aruco")
                   and (row[k] < bar if k in ("registered_fraction", "min_iou") else row[k] > bar)]
@@ -149,22 +273,32 @@ def _min_or_none(values: list[float]) -> float | None:
     return round(min(values), 3) if values else None
 
 
+def _obstacle_cell(name: str, v: dict) -> str:
+    height = "-" if v["height_error"] is None else f"{100 * v['height_error']:.0f} %"
+    text = f"{name} {v['iou']:.2f} / {height}"
+    if v.get("observed_share") is not None:
+        text += f" / {100 * v['observed_share']:.0f} %" + ("*" if v["back_inferred"] else "")
+    if not (v["frames_in_view"] >= OBSTACLE_TARGETS["min_frames"] and v["height_true_m"] > OBSTACLE_TARGETS["min_height_m"]):
+        text += " (ungraded)"
+    return text
+
+
 def table(rows: list[dict]) -> str:
-    """The per-room rows as a markdown table (ours next to the defaults)."""
+    """The per-room rows as a markdown table (one line per room and config): the model, then the obstacles."""
 
     def cell(r: dict) -> str:
         if "registered_fraction" not in r:
-            return f"exit 1: {r['failed']}"
+            return f"exit 1: {r['failed']} | | | | |"
         scale = f"{100 * r['scale_error']:.1f} %" if r["scale_source"] == "aruco" else "-"
-        iou = "-" if r["min_iou"] is None else f"{r['min_iou']:.2f}"
-        if r.get("min_iou_seen_close") is not None:
-            iou += f" ({r['min_iou_seen_close']:.2f})"
-        verdict = "refused: " + ", ".join(r["failed_checks"]) if r["refused"] else ("ok" if r["meets_targets"] else "accepted, misses " + ", ".join(r["misses"]))
-        return (f"{100 * r['registered_fraction']:.0f} % / {100 * r['center_error_median_m']:.1f} cm / {100 * r['focal_error']:.1f} % / "
-                f"{r['up_error_deg']:.1f} deg / {scale} / {iou} / {r['sfm_s']:.0f} s / {verdict}")
+        verdict = "refused: " + ", ".join(r["failed_checks"]) if r["refused"] else ("ok" if r["obstacles_ok"] else "accepted, misses " + ", ".join(r["obstacle_misses"]))
+        obs = ", ".join(_obstacle_cell(k, v) for k, v in r["obstacles"].items())
+        mean = "-" if r["mean_iou_graded"] is None else f"{r['mean_iou_graded']:.2f}"
+        return (f"{100 * r['registered_fraction']:.0f} % / {100 * r['center_error_median_m']:.1f} cm / {r['up_error_deg']:.1f} deg / {scale} | "
+                f"{obs} | {mean} | {r['footprints']}/{r['objects']} | {r['walls_found']}/4 ({r['walls_reported']}) | {verdict}")
 
-    lines = ["| room | walk, marker, frames | config | registered / median error / focal / up / scale / min IoU (of those seen within 3 m) / SfM time / verdict |",
-             "|---|---|---|---|"]
+    lines = ["| room | walk, marker, frames | config | registered / median camera error / up / scale | per obstacle: IoU / height error / observed share (* back inferred) "
+             "| mean IoU (graded) | footprints / true | walls found (reported) | verdict |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['room']} | {r['pattern']}, {r['marker']}, {r['frames_rendered']} | {r['config']} | {cell(r)} |")
     return "\n".join(lines)
@@ -172,37 +306,48 @@ def table(rows: list[dict]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--seeds", type=int, nargs="+", default=list(range(8)), help="family rooms (default 0-7)")
-    parser.add_argument("--configs", nargs="+", default=["ours", "defaults"], choices=["ours", "defaults"])
+    parser.add_argument("--seeds", type=int, nargs="*", default=list(range(8)), help="family rooms (default 0-7)")
+    parser.add_argument("--hard", type=int, nargs="*", default=[0, 1, 2, 3], help="hard rooms of issue 26 (reconstruct.synthetic.hard_case; default 0-3)")
+    parser.add_argument("--configs", nargs="+", default=["before", "after"], choices=CONFIGS)
     parser.add_argument("--threads", type=int, default=2, help="pycolmap threads (default 2)")
     parser.add_argument("--keep", type=Path, help="keep videos and twins here (a rerun reuses them) instead of a temporary folder")
     args = parser.parse_args(argv)
 
     start = time.perf_counter()
     rows = []
+    rooms = [str(s) for s in args.seeds] + [f"hard{k}" for k in args.hard]
     with tempfile.TemporaryDirectory() as tmp:
         root = args.keep or Path(tmp)
-        for seed in args.seeds:
-            for row in evaluate_room(seed, root, args.configs, args.threads):
+        for room_id in rooms:
+            for row in evaluate_room(room_id, root, args.configs, args.threads):
                 print(json.dumps(row), flush=True)
                 rows.append(row)
-    summary = {"cores": len(os.sched_getaffinity(0)), "threads": args.threads, "seconds": round(time.perf_counter() - start), "targets": TARGETS}
+    summary = {"cores": len(os.sched_getaffinity(0)), "threads": args.threads, "seconds": round(time.perf_counter() - start), "targets": TARGETS,
+               "obstacle_targets": OBSTACLE_TARGETS}
     for name in args.configs:
         mine = [r for r in rows if r["config"] == name]
+        graded = [v["iou"] for r in mine if "obstacles" in r for v in r["obstacles"].values()
+                  if v["height_true_m"] > OBSTACLE_TARGETS["min_height_m"] and v["frames_in_view"] >= OBSTACLE_TARGETS["min_frames"]]
         summary[name] = {
             "rooms": len(mine),
-            "meet_targets": sum(r["meets_targets"] for r in mine),
+            "obstacles_ok": sum(r["obstacles_ok"] for r in mine),
             "refused": sum(r["refused"] for r in mine),
-            "handled": sum(r["handled"] for r in mine),
-            "wrong_but_accepted": sum(not r["handled"] for r in mine),
+            "accepted_with_obstacle_below_0.4": sum(r.get("accepted_bad_obstacle", False) for r in mine),
+            "graded_obstacles": len(graded),
+            "graded_iou_mean": round(sum(graded) / max(len(graded), 1), 3),
+            "graded_below_0.5": sum(v < 0.5 for v in graded),
+            "walls_found": f"{sum(r.get('walls_found', 0) for r in mine)}/{4 * len(mine)}",
+            "footprints_equal_truth": sum(r.get("footprints") == r["objects"] for r in mine),
             "model_right_or_refused": sum(r["model_handled"] for r in mine),
             "sfm_s": round(sum(r.get("sfm_s", 0.0) for r in mine)),
+            "dense_s": round(sum(r.get("dense_s") or 0.0 for r in mine)),
+            "seconds": round(sum(r["seconds"] for r in mine)),
         }
     print(json.dumps(summary, indent=1))
     print(table(rows))
     print(" | ".join(
-        f"{name}: {s['meet_targets']}/{s['rooms']} rooms meet the targets, {s['refused']} refused, {s['wrong_but_accepted']} wrong but accepted "
-        f"({s['model_right_or_refused']}/{s['rooms']} with the model right or refused), SfM {s['sfm_s']} s"
+        f"{name}: {s['obstacles_ok']}/{s['rooms']} rooms meet the obstacle targets, {s['refused']} refused, {s['accepted_with_obstacle_below_0.4']} accepted with an obstacle "
+        f"below IoU 0.4; graded IoU mean {s['graded_iou_mean']:.2f} ({s['graded_below_0.5']}/{s['graded_obstacles']} below 0.5); walls {s['walls_found']}"
         for name, s in ((n, summary[n]) for n in args.configs)))
     return 0
 

@@ -72,6 +72,65 @@ class ScaleConfig:
 
 
 @dataclass(frozen=True)
+class DenseConfig:
+    """Dense depth per registered frame by a plane sweep over posed neighbours (reconstruct.dense)."""
+
+    max_size_px: int = 320
+    """Depth images are downscaled to this width, px (a 5 cm voxel at 3 m is ~4 px at 320 px and 50 deg)."""
+    num_neighbours: int = 4
+    """Neighbours matched per frame."""
+    best_of: int = 2
+    """Per pixel, the mean of this many best neighbour scores is the matching score (the rest may be occluded)."""
+    min_baseline_m: float = 0.08
+    """Neighbours closer than this to the frame give too little parallax, m."""
+    good_baseline_m: float = 0.5
+    """Neighbours are ranked by shared points times min(1, baseline / this), m."""
+    max_view_angle_deg: float = 35.0
+    """Neighbours looking further away from the frame's direction overlap too little, deg."""
+    num_planes: int = 64
+    """Depth planes, uniform in inverse depth over the frame's range."""
+    min_depth_m: float = 0.3
+    max_depth_m: float = 15.0
+    """Bounds of the swept range (each frame's own range comes from its sparse points), m."""
+    window_px: int = 7
+    """ZNCC window side, px (at the dense resolution)."""
+    min_score: float = 0.6
+    """Lowest matching score (ZNCC) of a kept depth."""
+    min_texture: float = 0.01
+    """Lowest grey-level standard deviation in the window of a kept depth (grey in 0-1)."""
+    min_peak_margin: float = 0.05
+    """The best score must beat the best one off its own peak (+-2 planes) by this much (repetitive texture)."""
+    consistency_rel: float = 0.03
+    """A neighbour confirms a depth when its own depth there agrees within this fraction."""
+    min_consistent: int = 1
+    """Neighbours that must confirm a depth."""
+
+
+@dataclass(frozen=True)
+class FusionConfig:
+    """Fusion of the depth maps into a 3-state voxel grid: occupied / free / unknown (reconstruct.fusion)."""
+
+    voxel_m: float = 0.05
+    """Voxel edge, m."""
+    max_height_m: float = 3.0
+    """Top of the grid, m (the floor is z = 0)."""
+    ray_stride_px: int = 2
+    """Free space is carved along every this-th pixel's ray (in both directions); every pixel adds a hit."""
+    carve_margin_m: float = 0.1
+    carve_margin_rel: float = 0.03
+    """A ray carves free space up to this much short of its depth (plus this fraction of it): depth noise
+    would otherwise carve the surface it hit, m / fraction."""
+    max_range_m: float = 5.0
+    """Depth points farther than this from their camera are far hits: they count for walls (often seen only from
+    across the room) but not for obstacles (a 3 % depth error is 15 cm there); their rays carve free space all the same, m."""
+    min_hits: int = 5
+    """Hits a voxel needs to be occupied."""
+    hit_weight: float = 1.0
+    free_weight: float = 2.0
+    """A voxel with hits is occupied when hits * hit_weight exceeds passes * free_weight (a log-odds vote, as in OctoMap)."""
+
+
+@dataclass(frozen=True)
 class ObstaclesConfig:
     """Obstacle footprints and free space from the metric, gravity-aligned points."""
 
@@ -118,6 +177,26 @@ class ObstaclesConfig:
     with several cm of depth noise, more than ``wall_inlier_m``."""
     max_walls: int = 6
     seed: int = 0
+    source: str = "dense"
+    """'dense': walls and footprints from the fused voxel grid (occupied / free / unknown; reconstruct.fusion);
+    'sparse': from the SfM points (the pipeline before issue 26; no dense stage is run)."""
+    dense_wall_inlier_m: float = 0.04
+    """Wall plane inlier distance on the fused surface points (denser and flatter than the sparse ones), m."""
+    dense_wall_clearance_m: float = 0.15
+    """Fused surface within this in front of a wall is wall, m."""
+    dense_min_height_m: float = 0.12
+    """Occupied voxels whose surface point is lower than this are floor, m."""
+    min_obstacle_voxels: int = 12
+    """A connected set of occupied voxels with fewer voxels is noise."""
+    max_fill_m: float = 0.6
+    """Unknown space behind an observed surface (swept away from its cameras) joins the obstacle up to this deep, m;
+    the sweep stops sooner at the first cell seen free below the obstacle's top (a ray crossed it in a voxel layer
+    wholly below the top). Marked ``back_inferred``."""
+    enclosing_width_m: float = 0.25
+    """Seen faces whose points span at least this in every direction (minimum-area rectangle) enclose the obstacle:
+    the fill behind them stays within their convex hull; a narrower set (one face) is filled up to max_fill_m, m."""
+    wall_height_min_m: float = 2.0
+    """A wall whose top was not seen (the phone tilted down) is exported at least this tall, m (``top_seen`` false)."""
 
 
 @dataclass(frozen=True)
@@ -163,6 +242,10 @@ class QualityConfig:
     """Share of the points 10 cm - 2 m above the floor (not walls) that no footprint explains
     (reconstruct.obstacles.coverage): an obstacle seen but dropped. 0.3-0.4 % on the built-in test room,
     2.1 % on family room 0 (every footprint right), 4-18 % on family rooms 2, 4 and 6 (each misses an obstacle)."""
+    min_observed_boundary_share: float = 0.6
+    """Share of the navigable boundary next to an observed surface (reconstruct.quality.observed_checks; dense footprints only)."""
+    min_observed_obstacle_share: float = 0.5
+    """Lowest observed share of an obstacle's perimeter (perimeter near a wall not counted; dense footprints only)."""
 
 
 @dataclass(frozen=True)
@@ -172,6 +255,8 @@ class ReconstructConfig:
     frames: FramesConfig = field(default_factory=FramesConfig)
     sfm: SfmConfig = field(default_factory=SfmConfig)
     scale: ScaleConfig = field(default_factory=ScaleConfig)
+    dense: DenseConfig = field(default_factory=DenseConfig)
+    fusion: FusionConfig = field(default_factory=FusionConfig)
     obstacles: ObstaclesConfig = field(default_factory=ObstaclesConfig)
     texture: TextureConfig = field(default_factory=TextureConfig)
     quality: QualityConfig = field(default_factory=QualityConfig)

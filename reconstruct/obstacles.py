@@ -28,10 +28,12 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
 from reconstruct.config import ObstaclesConfig
+from reconstruct.errors import ReconstructionError
 
-STAGE_VERSION = 2
+STAGE_VERSION = 3
 """Bumped when the stage's output changes for the same inputs: an older geometry.json is recomputed, not reused
-(version 2: free-space carving, one-sided completion, the ``coverage`` record of the missed-obstacle gate)."""
+(version 2: free-space carving, one-sided completion, the ``coverage`` record of the missed-obstacle gate;
+version 3: footprints from the fused dense depth by default, ``observed`` shares, ``source``)."""
 from reconstruct.geometry import ransac_plane
 
 _log = logging.getLogger(__name__)
@@ -623,24 +625,313 @@ def coverage(obstacle_points: np.ndarray, footprints: list[Footprint], grid: Gri
     }
 
 
-def main(conf: ObstaclesConfig, sfm_dir: Path, align_json: Path, out_dir: Path) -> Path:
-    """Stage: geometry of the SfM model moved into W; returns ``out_dir/geometry.json`` (skips if it and free_space.png exist)."""
-    from reconstruct.align import load_world_model
+def main(conf: ObstaclesConfig, sfm_dir: Path, align_json: Path, out_dir: Path, dense_json: Path | None = None, fusion_conf=None) -> Path:
+    """Stage: geometry of the SfM model moved into W; returns ``out_dir/geometry.json`` (skips if it and free_space.png
+    exist and were made by this stage version and config, and from the same dense depth).
 
+    ``conf.source`` 'dense' needs the dense stage's ``dense_json`` (reconstruct.dense) and a FusionConfig.
+    """
     from dataclasses import asdict
+
+    from reconstruct.align import load_world_model
 
     out_dir = Path(out_dir)
     out_file = out_dir / GEOMETRY_JSON
     made_by = {"stage_version": STAGE_VERSION, "config": json.loads(json.dumps(asdict(conf)))}
+    if conf.source == "dense":
+        if dense_json is None or fusion_conf is None:
+            raise ValueError("obstacles: source 'dense' needs the dense stage's output and a FusionConfig")
+        made_by["fusion"] = asdict(fusion_conf)
+        made_by["dense"] = json.loads(Path(dense_json).read_text())["made_by"]
+    elif conf.source != "sparse":
+        raise ValueError(f"obstacles.source {conf.source!r}: use 'dense' or 'sparse'")
     if out_file.is_file() and (out_dir / FREE_SPACE_PNG).is_file():
         if json.loads(out_file.read_text()).get("made_by") == made_by:
             _log.info("obstacles: %s exists, skipping", out_file)
             return out_file
         _log.info("obstacles: %s was made by another version or config of this stage; recomputing", out_file)
-    data, free = build_geometry(conf, load_world_model(sfm_dir, align_json))
+    world_model = load_world_model(sfm_dir, align_json)
+    if conf.source == "dense":
+        from reconstruct import dense
+
+        data, free = build_geometry_dense(conf, fusion_conf, world_model, dense.load(Path(dense_json).parent / dense.DEPTH_NPZ))
+    else:
+        data, free = build_geometry(conf, world_model)
     data["made_by"] = made_by
     out_dir.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(out_dir / FREE_SPACE_PNG), free.astype(np.uint8) * 255)
     out_file.write_text(json.dumps(data, indent=1))
     _log.info("obstacles: %d walls, %d footprints, free space %.1f m^2", len(data["walls"]), len(data["obstacles"]), data["free_area_m2"])
     return out_file
+
+
+# -- Footprints from the fused voxel grid (source 'dense', issue 26) ---------------------------------------------
+
+
+def _column_any(mask3: np.ndarray) -> np.ndarray:
+    """(rows = y, cols = x) grid mask of the voxel columns (mask3 indexed [x, y, z]) holding any True voxel."""
+    return mask3.any(axis=2).T
+
+
+def sweep_behind(xy: np.ndarray, view: np.ndarray, seen_free: np.ndarray, blocked: np.ndarray, grid: Grid, max_fill_m: float) -> np.ndarray:
+    """Grid mask of the cells swept from surface points (M, 2; m) away from their cameras (``view`` (M, 2), unit),
+    each up to ``max_fill_m`` and stopping before the first ``seen_free`` or ``blocked`` cell (grid masks).
+
+    The space behind an observed face is unknown, not free: an obstacle goes on there for a depth nobody saw.
+    Cameras elsewhere that saw free space there bound it; where none did, ``max_fill_m`` does.
+    """
+    out = np.zeros(grid.shape, bool)
+    seen = np.linalg.norm(view, axis=1) > 0.5
+    xy, view = xy[seen], view[seen]
+    if len(xy) == 0:
+        return out
+    step = 0.5 * grid.cell
+    offsets = np.arange(1, int(max_fill_m / step) + 1) * step
+    samples = xy[:, None, :] + offsets[None, :, None] * view[:, None, :]
+    flat = samples.reshape(-1, 2)
+    r, c = grid.cells(flat)
+    stop = (~_on_grid(grid, flat) | seen_free[r, c] | blocked[r, c]).reshape(samples.shape[:2])
+    reached = np.where(stop.any(axis=1), stop.argmax(axis=1), len(offsets))
+    swept = samples[np.arange(len(offsets))[None, :] < reached[:, None]]
+    if len(swept):
+        out[grid.cells(swept)] = True
+    return out
+
+
+def perimeter_share(polygon: np.ndarray, surface_xy: np.ndarray, walls: list[Wall], within_m: float, wall_gap_m: float = 0.35) -> tuple[float, float]:
+    """Share of a footprint's perimeter (K, 2; m) within ``within_m`` of an observed surface point (M, 2) of the obstacle,
+    and the perimeter counted, m. Perimeter closer than ``wall_gap_m`` to a wall is left out (no one walks behind it)."""
+    from scipy.spatial import cKDTree
+
+    edges = np.roll(polygon, -1, axis=0) - polygon
+    samples = np.vstack([p + np.linspace(0, 1, max(2, int(np.linalg.norm(e) / 0.02)), endpoint=False)[:, None] * e for p, e in zip(polygon, edges)])
+    counted = ~near_walls(samples, walls, wall_gap_m) if walls else np.ones(len(samples), bool)
+    if not counted.any():
+        return 1.0, 0.0
+    spacing = float(np.sum(np.linalg.norm(edges, axis=1))) / len(samples)
+    if len(surface_xy) == 0:
+        return 0.0, float(counted.sum() * spacing)
+    distance = cKDTree(surface_xy).query(samples[counted])[0]
+    return float(np.mean(distance <= within_m)), float(counted.sum() * spacing)
+
+
+def opaque_walls(walls: list[Wall], points: np.ndarray, behind_m: float = 0.3, max_behind: float = 0.1) -> list[Wall]:
+    """The walls with (almost) nothing seen behind them: at most ``max_behind`` times their inliers of the surface
+    points (P, 3; m) lie more than ``behind_m`` behind the plane, along its extent. Dense surfaces give the faces
+    of obstacles lined up in a row enough inliers for a plane; the real wall behind them shows it is no wall."""
+    kept = []
+    for w in walls:
+        p1, p2, n = np.asarray(w.p1), np.asarray(w.p2), np.asarray(w.normal)
+        d = (p2 - p1) / max(np.linalg.norm(p2 - p1), 1e-9)
+        rel = points[:, :2] - p1
+        along = rel @ d
+        behind = (rel @ n < -behind_m) & (along > 0) & (along < np.linalg.norm(p2 - p1))
+        if behind.sum() <= max_behind * w.inliers:
+            kept.append(w)
+    return kept
+
+
+def merge_parallel_walls(walls: list[Wall], within_m: float) -> list[Wall]:
+    """The walls without those parallel to (within 10 deg) and within ``within_m`` of a better-supported one: the
+    second plane RANSAC finds in one wall's surface points thicker than the inlier distance."""
+    kept: list[Wall] = []
+    for w in sorted(walls, key=lambda w: -w.inliers):
+        mid = 0.5 * (np.asarray(w.p1) + np.asarray(w.p2))
+        if any(abs(np.dot(w.normal, k.normal)) > np.cos(np.radians(10)) and abs(np.dot(mid - np.asarray(k.p1), k.normal)) < within_m for k in kept):
+            continue
+        kept.append(w)
+    return kept
+
+
+def build_geometry_dense(conf: ObstaclesConfig, fusion_conf, world_model, depth_frames) -> tuple[dict, np.ndarray]:
+    """Walls, footprints, navigable region and free space from the depth maps fused into an occupied / free / unknown grid.
+
+    Walls: vertical planes (RANSAC) through the occupied voxels' surface points. Obstacles:
+    the other occupied voxels ``dense_min_height_m`` to ``max_height_m`` above the floor,
+    closed by one voxel and labelled in 3-D (26-connected); fragments whose columns touch
+    are one obstacle. Each obstacle's cells are its observed columns, the unknown cells they
+    enclose, and the unknown space swept behind its faces (:func:`sweep_behind`, at most
+    ``max_fill_m``) until a cell is seen free below its top. Fragments whose cells then touch
+    are merged. Its height is the top of its surface points. The report keeps, per obstacle, the share of
+    its perimeter that was observed and whether its back was inferred.
+
+    Args:
+        fusion_conf: reconstruct.config.FusionConfig. depth_frames: reconstruct.dense.DepthFrames (in W).
+    Returns:
+        the geometry.json content (as build_geometry, plus ``observed``) and the free-space mask.
+    """
+    from scipy import ndimage
+
+    from reconstruct import fusion
+
+    points, centers = world_model.points, world_model.centers
+    floor = np.abs(points[:, 2]) < conf.min_height_m
+    if floor.sum() < 10:
+        raise ReconstructionError("obstacles: no sparse points lie on the fitted floor; the model or its floor is wrong "
+                                  "(film slowly with the floor in view)")
+    lo = np.minimum(np.percentile(points[floor, :2], 0.5, axis=0), centers[:, :2].min(axis=0)) - 0.5
+    hi = np.maximum(np.percentile(points[floor, :2], 99.5, axis=0), centers[:, :2].max(axis=0)) + 0.5
+    vgrid = fusion.grid_around(lo, hi, fusion_conf)
+    grid = Grid(vgrid.x0, vgrid.y0, vgrid.voxel, (vgrid.shape[1], vgrid.shape[0]))
+    fused = fusion.fuse(depth_frames, vgrid, fusion_conf)
+    surface, view, ijk = fused.surface_points()
+    zc = vgrid.centers_z()
+
+    above = surface[:, 2] >= conf.dense_min_height_m
+    wall_surface = fused.surface_points(far=True)[0]
+    wall_surface = wall_surface[wall_surface[:, 2] >= conf.dense_min_height_m]
+    walls, _ = find_walls(wall_surface, centers, replace(conf, wall_inlier_m=conf.dense_wall_inlier_m))
+    walls = join_walls(merge_parallel_walls(opaque_walls(walls, wall_surface), 2 * conf.dense_wall_clearance_m))
+    low_camera = float(centers[:, 2].max())
+    walls = [replace(w, height=max(w.height, conf.wall_height_min_m)) if w.height < low_camera else w for w in walls]
+    wall_top_seen = [bool(w.height >= low_camera) for w in walls]
+    is_wall = above & near_walls(surface, walls, conf.dense_wall_clearance_m)
+
+    # Navigable region: observed floor (sparse and dense), the walked path, and columns a ray crossed near the floor.
+    free3 = fused.state == fusion.FREE
+    low = (zc > 0) & (zc < conf.dense_min_height_m + vgrid.voxel)
+    seen_free_floor = _column_any(free3[:, :, low])
+    floor_xy = np.vstack([points[floor, :2], surface[surface[:, 2] < conf.dense_min_height_m, :2]])
+    region = navigable_region(floor_xy, centers[:, :2], walls, grid, seen_free=seen_free_floor)
+    k = 2 * int(round(0.3 / grid.cell)) + 1
+    near_region = cv2.dilate(region.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))).astype(bool)
+
+    band = (surface[:, 2] >= conf.dense_min_height_m) & (surface[:, 2] <= conf.max_height_m) & ~is_wall
+    band &= near_region[ijk[:, 1], ijk[:, 0]]
+    occ3 = np.zeros(vgrid.shape, bool)
+    occ3[tuple(ijk[band].T)] = True
+    closed = ndimage.binary_closing(occ3, structure=np.ones((3, 3, 3), bool)) | occ3
+    labels3, n3 = ndimage.label(closed, structure=np.ones((3, 3, 3), bool))
+    sizes = np.bincount(labels3[occ3], minlength=n3 + 1)
+    keep3 = np.flatnonzero(sizes >= conf.min_obstacle_voxels)
+    keep3 = keep3[keep3 > 0]
+    comp_of_point = np.where(band, labels3[tuple(ijk.T)], 0)
+    kept_point = np.isin(comp_of_point, keep3) & band
+    # One obstacle, one footprint: fragments whose columns touch (or overlap) are merged.
+    columns = np.zeros(grid.shape, np.uint8)
+    columns[ijk[kept_point, 1], ijk[kept_point, 0]] = 1
+    n2, labels2 = cv2.connectedComponents(cv2.dilate(columns, np.ones((3, 3), np.uint8)), connectivity=8)
+    group_of_point = np.where(kept_point, labels2[ijk[:, 1], ijk[:, 0]], 0)
+
+    partial3 = (fused.state == fusion.UNKNOWN)
+    # The fill behind a face stops at a wall (and at the clearance in front of it), and within max_fill_m of the
+    # navigable region (the space behind an obstacle is not navigable: nobody saw its floor).
+    k = 2 * int(round(conf.max_fill_m / grid.cell)) + 1
+    fill_region = cv2.dilate(region.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))).astype(bool)
+    at_walls = near_walls(grid.centers().reshape(-1, 2), walls, conf.dense_wall_clearance_m).reshape(grid.shape) if walls else np.zeros(grid.shape, bool)
+    all_observed = columns.astype(bool)
+    pieces = []
+    for g in range(1, n2):
+        mine = group_of_point == g
+        if mine.sum() < conf.min_obstacle_voxels:
+            continue
+        pts_g = surface[mine]
+        height = float(np.percentile(pts_g[:, 2], 97))
+        observed = np.zeros(grid.shape, np.uint8)
+        observed[ijk[mine, 1], ijk[mine, 0]] = 1
+        observed = cv2.morphologyEx(observed, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)).astype(bool) | observed.astype(bool)
+        # Seen free below the obstacle's top: a ray crossed the column in a voxel layer a voxel or more below its top,
+        # so an obstacle extruded from the floor to that top is not there (above the top, rays to what lies behind
+        # pass; a voxel of margin for rays grazing the top on their way to it).
+        under = (zc >= conf.dense_min_height_m) & (zc + 1.5 * vgrid.voxel <= height)
+        seen_free = _column_any(free3[:, :, under]) & ~observed
+        others = all_observed & ~observed
+        swept = sweep_behind(pts_g[:, :2], view[mine], seen_free, others | ~fill_region | at_walls, grid, conf.max_fill_m) & ~observed
+        pieces.append({"points": mine, "observed": observed, "swept": swept})
+    # Fragments of one obstacle (faces seen apart, an L of two faces) whose cells touch once filled, and whose observed
+    # parts are within 0.25 m, are one obstacle.
+    parent = list(range(len(pieces)))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            i = parent[i]
+        return i
+
+    near_k = np.ones((2 * int(round(0.25 / grid.cell)) + 1,) * 2, np.uint8)
+    for i, a in enumerate(pieces):
+        grown = cv2.dilate((a["observed"] | a["swept"]).astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+        grown_obs = cv2.dilate(a["observed"].astype(np.uint8), near_k).astype(bool)
+        for j in range(i + 1, len(pieces)):
+            b = pieces[j]
+            if (grown & (b["observed"] | b["swept"])).any() and (grown_obs & b["observed"]).any():
+                parent[root(j)] = root(i)
+    footprints, records = [], []
+    for r0 in sorted({root(i) for i in range(len(pieces))}):
+        members = [p for i, p in enumerate(pieces) if root(i) == r0]
+        mine = np.logical_or.reduce([p["points"] for p in members])
+        observed = np.logical_or.reduce([p["observed"] for p in members])
+        enclosed = _fill_holes(observed.astype(np.uint8)).astype(bool) & ~observed
+        swept = np.logical_or.reduce([p["swept"] for p in members]) & ~observed & ~enclosed
+        pts_g = surface[mine]
+        # Faces that enclose an area (two sides of a box, an arc of a drum) bound it: the fill stays within their hull.
+        # A single face bounds nothing; behind it the fill goes up to max_fill_m.
+        # Those cells are enclosed by what was seen; only behind a single face is the back inferred.
+        if len(pts_g) >= 3 and min(cv2.minAreaRect(pts_g[:, :2].astype(np.float32))[1]) >= conf.enclosing_width_m:
+            hull_mask = grid.rasterize(convex_hull(pts_g[:, :2]))
+            enclosed |= swept & cv2.dilate(hull_mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+            swept = np.zeros_like(swept)
+        height = float(np.percentile(pts_g[:, 2], 97))
+        cells = _fill_holes((observed | enclosed | swept).astype(np.uint8)).astype(bool)
+        enclosed |= cells & ~observed & ~swept
+        rows, cols = np.nonzero(swept | enclosed)
+        xy = np.vstack([pts_g[:, :2], grid.centers()[rows, cols]])
+        r, c = grid.cells(xy)
+        # A non-convex blob is cut into convex parts; a part with (almost) no surface point is a piece of the fill the
+        # cut split off, and goes back to the nearest part that was seen.
+        parts = [p for p in split_convex(cells) if p.any()]
+        n_seen = [int(p[r[: len(pts_g)], c[: len(pts_g)]].sum()) for p in parts]
+        seen = [k for k, n in enumerate(n_seen) if n >= max(3, 0.1 * len(pts_g))]
+        if seen:
+            centres = [np.argwhere(parts[k]).mean(axis=0) for k in seen]
+            for k, p in enumerate(parts):
+                if k not in seen:
+                    target = seen[int(np.argmin([np.linalg.norm(np.argwhere(p).mean(axis=0) - q) for q in centres]))]
+                    parts[target] = parts[target] | p
+            parts = [parts[k] for k in seen]
+        for part in parts:
+            in_part = part[r, c]
+            if in_part[: len(pts_g)].sum() < 3 or part.sum() * grid.cell**2 < conf.min_area_m2:
+                continue
+            fit = _fit_part(xy[in_part], pts_g, False, height)
+            if not fit:
+                continue
+            fp = replace(fit[0], height=height)
+            share, counted_m = perimeter_share(fp.polygon, pts_g[:, :2], walls, 1.5 * grid.cell)
+            inferred = float((swept & part).sum() * grid.cell**2)
+            footprints.append(fp)
+            records.append({"observed_share": share, "perimeter_counted_m": counted_m, "back_inferred": bool(inferred > 0.1 * part.sum() * grid.cell**2),
+                            "inferred_area_m2": inferred, "enclosed_area_m2": float((enclosed & part).sum() * grid.cell**2),
+                            "observed_area_m2": float((observed & part).sum() * grid.cell**2), "surface_points": int(in_part[: len(pts_g)].sum()),
+                            "fragments": len(members)})
+    boundary = grid.contour_polygon(region)
+    free = region.copy()
+    for fp in footprints:
+        free &= ~grid.rasterize(fp.polygon)
+    # Observed share of the navigable boundary: boundary cells next to an observed surface (wall or obstacle) rather
+    # than to space nobody saw.
+    surface_cols = np.zeros(grid.shape, np.uint8)
+    seen_xy = np.vstack([surface[above & (surface[:, 2] <= conf.max_height_m), :2], wall_surface[wall_surface[:, 2] <= conf.max_height_m, :2]])
+    surface_cols[grid.cells(seen_xy)] = 1
+    surface_near = cv2.dilate(surface_cols, np.ones((5, 5), np.uint8)).astype(bool)
+    edge = region & ~cv2.erode(region.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    boundary_share = float(surface_near[edge].mean()) if edge.any() else 0.0
+    obstacle_points = surface[band]
+    data = {
+        "walls": [w.__dict__ | {"top_seen": seen} for w, seen in zip(walls, wall_top_seen)],
+        "obstacles": [
+            {"shape": f.shape, "footprint": f.polygon.tolist(), "height": f.height, "center": list(f.center), "size": list(f.size), "yaw": f.yaw, "radius": f.radius,
+             "one_sided": False, **rec}
+            for f, rec in zip(footprints, records)
+        ],
+        "boundary": boundary.tolist(),
+        "grid": {"x0": grid.x0, "y0": grid.y0, "cell_m": grid.cell, "shape": list(grid.shape)},
+        "free_area_m2": float(free.sum() * grid.cell**2),
+        "coverage": coverage(obstacle_points, footprints, grid, conf),
+        "observed": {
+            "boundary_share": boundary_share,
+            "obstacle_shares": [r["observed_share"] for r in records],
+            "voxels": {"occupied": int((fused.state == fusion.OCCUPIED).sum()), "free": int(free3.sum()), "unknown": int(partial3.sum())},
+        },
+        "source": "dense",
+    }
+    return data, free

@@ -3,7 +3,7 @@
 Output folder DIR (a scene folder ``dcbf`` commands accept):
 ``DIR/scene.yaml`` + meshes and textures, ``DIR/reconstruction_report.json``,
 ``DIR/map.png``, and the stage outputs under ``DIR/work/`` (frames, sfm,
-align, geometry). Each stage skips when its output is complete, so a rerun
+align, dense, geometry; no dense with ``obstacles.source = 'sparse'``). Each stage skips when its output is complete, so a rerun
 after a crash or a changed late-stage setting is cheap (delete a stage's
 folder under ``work/`` to redo it and everything after it).
 """
@@ -18,7 +18,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from reconstruct import align, export, frames, obstacles, quality, sfm
+from reconstruct import align, dense, export, frames, obstacles, quality, sfm
 from reconstruct.config import ReconstructConfig
 from reconstruct.geometry import X_WC_from_cam_from_world
 from reconstruct.report import draw_map
@@ -44,11 +44,13 @@ def run(conf: ReconstructConfig, video: Path, out_dir: Path, quiet: bool = False
     def stage(name: str, make) -> tuple[str, object]:
         return name, lambda: paths.__setitem__(name, make())
 
+    use_dense = conf.obstacles.source == "dense"
     stages = (
         stage("frames", lambda: frames.main(conf.frames, video, work / "frames")),
         stage("sfm", lambda: sfm.main(conf.sfm, paths["frames"], work / "sfm")),
         stage("align", lambda: align.main(conf.scale, paths["frames"], work / "sfm", work / "align")),
-        stage("obstacles", lambda: obstacles.main(conf.obstacles, work / "sfm", paths["align"], work / "geometry")),
+        *((stage("dense", lambda: dense.main(conf.dense, paths["frames"], work / "sfm", paths["align"], work / "dense")),) if use_dense else ()),
+        stage("obstacles", lambda: obstacles.main(conf.obstacles, work / "sfm", paths["align"], work / "geometry", paths.get("dense"), conf.fusion)),
         stage("scene", lambda: export.main(conf.texture, conf.scene_name, paths["frames"], work / "sfm", paths["align"], paths["obstacles"], out_dir)),
     )
     timings: dict[str, float] = {}
@@ -57,23 +59,27 @@ def run(conf: ReconstructConfig, video: Path, out_dir: Path, quiet: bool = False
         start = time.perf_counter()
         do()
         timings[name] = time.perf_counter() - start
+        if name == "align":
+            # The model's own checks first: a broken model is refused before the dense stage spends minutes on it.
+            quality_gate(conf, paths["sfm"], paths["align"], None, log=False)
         if name == "obstacles":
             gate = quality_gate(conf, paths["sfm"], paths["align"], paths["obstacles"])
     return write_report(video, paths, align.load_world_model(work / "sfm", paths["align"]), timings, out_dir, gate)
 
 
-def quality_gate(conf: ReconstructConfig, sfm_json: Path, align_json: Path, geometry_json: Path) -> dict:
-    """Run the quality checks on the SfM, align and obstacles outputs (before the textured scene is written);
-    returns the report's ``quality`` section.
+def quality_gate(conf: ReconstructConfig, sfm_json: Path, align_json: Path, geometry_json: Path | None, log: bool = True) -> dict:
+    """Run the quality checks on the SfM, align and (when ``geometry_json`` is given) obstacles outputs, before the
+    textured scene is written; returns the report's ``quality`` section.
 
     Raises reconstruct.errors.LowQualityError (each failed check, its cause and a remedy)
-    unless ``conf.quality.accept_low_quality``; then failures are logged as warnings.
+    unless ``conf.quality.accept_low_quality``; then failures are logged as warnings (when ``log``).
     """
+    geometry = json.loads(Path(geometry_json).read_text()) if geometry_json is not None else None
     all_checks = quality.checks(conf.quality, json.loads(Path(sfm_json).read_text()), json.loads(Path(align_json).read_text()), conf.scale.aruco_size_m > 0,
-                                coverage=json.loads(Path(geometry_json).read_text())["coverage"])
+                                coverage=geometry["coverage"] if geometry else None, geometry=geometry)
     quality.enforce(all_checks, conf.quality.accept_low_quality)
     for c in all_checks:
-        if not c.passed:
+        if log and not c.passed:
             _log.warning("quality: %s = %.3g fails (needs %s %.3g): %s; accepted (--accept-low-quality)", c.name, c.value, c.comparison, c.threshold, c.cause)
     return quality.section(all_checks, conf.quality.accept_low_quality)
 
@@ -102,7 +108,9 @@ def write_report(video: Path, paths: dict[str, Path], world_model, timings: dict
         "quality": quality_section,
         "cameras": camera_poses(world_model),
         "obstacles": [{"name": ob["name"], "kind": ob["kind"], "shape": ob["shape"], "footprint": ob["footprint"], "height": ob["height"],
-                       "one_sided": bool(ob.get("one_sided", False))} for ob in items],
+                       "one_sided": bool(ob.get("one_sided", False)), "observed_share": ob.get("observed_share"), "back_inferred": ob.get("back_inferred"),
+                       "inferred_area_m2": ob.get("inferred_area_m2")} for ob in items],
+        "observed": geometry.get("observed"),
         "walls": geometry["walls"],
         "boundary": geometry["boundary"],
         "free_area_m2": geometry["free_area_m2"],

@@ -55,11 +55,12 @@ def marker_inconsistency(marker: dict, scale: dict) -> float:
     return float("inf") if marker.get("distortion") is None else float(marker["distortion"])
 
 
-def checks(conf: QualityConfig, sfm_info: dict, align_info: dict, marker_requested: bool, coverage: dict | None = None) -> list[Check]:
+def checks(conf: QualityConfig, sfm_info: dict, align_info: dict, marker_requested: bool, coverage: dict | None = None, geometry: dict | None = None) -> list[Check]:
     """All quality checks of one reconstruction (see QualityConfig for each threshold).
 
     ``coverage``: the obstacles stage's ``coverage`` (geometry.json, reconstruct.obstacles.coverage); when given,
-    the missed-obstacle check is added.
+    the missed-obstacle check is added. ``geometry``: the whole geometry.json; when it has an ``observed`` record
+    (footprints from dense depth), the observed-share checks are added (:func:`observed_checks`).
     """
     kept, registered = sfm_info["frames_total"], sfm_info["frames_registered"]
     camera = sfm_info["camera"]
@@ -101,6 +102,35 @@ def checks(conf: QualityConfig, sfm_info: dict, align_info: dict, marker_request
                                  "film slowly with the marker and its surroundings in view from several places; print the marker flat on stiff card"))
     if coverage is not None:
         result.append(unexplained_check(conf, coverage))
+    if geometry is not None and geometry.get("observed") is not None:
+        result += observed_checks(conf, geometry)
+    return result
+
+
+def observed_checks(conf: QualityConfig, geometry: dict) -> list[Check]:
+    """How much of what bounds the free space was seen rather than inferred (geometry.json from dense depth).
+
+    ``observed_boundary_share``: of the navigable region's boundary, the share next to an observed surface (a wall or
+    an obstacle) rather than to space nobody looked at. ``observed_obstacle_surface``: the lowest observed perimeter
+    share of an obstacle (perimeter within 0.35 m of a wall is not counted); the message names that obstacle, where it
+    is and how big, so the remedy can say which one to walk around.
+    """
+    observed = geometry["observed"]
+    share = float(observed["boundary_share"])
+    result = [_check("observed_boundary_share", share, conf.min_observed_boundary_share, ">=",
+                     f"only {100 * share:.0f} % of the navigable boundary lies next to a surface the cameras saw; the rest borders space nobody "
+                     "looked at, so the twin's free space may end where the room does not (or run on where it does)",
+                     "film the whole room: turn to face every wall with the floor at its foot in view, and the corners")]
+    obstacles = [(k, ob) for k, ob in enumerate(geometry["obstacles"]) if ob.get("observed_share") is not None]
+    if obstacles:
+        k, worst = min(obstacles, key=lambda item: item[1]["observed_share"])
+        fp = [tuple(p) for p in worst["footprint"]]
+        xs, ys = [p[0] for p in fp], [p[1] for p in fp]
+        where = f"obstacle_{k} ({max(xs) - min(xs):.2f} x {max(ys) - min(ys):.2f} m, {worst['height']:.2f} m tall, at x {sum(xs) / len(xs):.1f}, y {sum(ys) / len(ys):.1f} m)"
+        inferred = "; its back was inferred" if worst.get("back_inferred") else ""
+        result.append(_check("observed_obstacle_surface", worst["observed_share"], conf.min_observed_obstacle_share, ">=",
+                             f"{where}: only {100 * worst['observed_share']:.0f} % of its perimeter was seen{inferred}, so its footprint is partly a guess",
+                             f"walk around {where.split(' (')[0]} (see map.png), or past it on two sides, keeping it in view from 1-3 m"))
     return result
 
 

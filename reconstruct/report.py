@@ -1,4 +1,9 @@
-"""The top-down map PNG of a reconstruction: points, walls, footprints, camera path, free space (W, m)."""
+"""The top-down map PNG of a reconstruction: points, walls, footprints, camera path, free space (W, m).
+
+Each footprint is labelled with its name (``obstacle_K``, as in scene.yaml and the report), its height and, for
+footprints from dense depth, the share of its perimeter that was seen; a footprint whose back was inferred
+(reconstruct.obstacles.sweep_behind) is hatched with a dashed edge.
+"""
 
 from __future__ import annotations
 
@@ -33,17 +38,29 @@ def draw_map(path: Path, points: np.ndarray, camera_centers: np.ndarray, geometr
     ax.plot(*np.vstack([boundary, boundary[:1]]).T, color="green", lw=1.2, label="navigable boundary")
     for k, wall in enumerate(geometry["walls"]):
         ax.plot([wall["p1"][0], wall["p2"][0]], [wall["p1"][1], wall["p2"][1]], color="black", lw=3, label="walls" if k == 0 else None)
+    inferred_label = True
     for k, ob in enumerate(geometry["obstacles"]):
         fp = np.asarray(ob["footprint"])
-        ax.fill(*fp.T, facecolor="tab:red", edgecolor="darkred", alpha=0.45, label="obstacle footprints" if k == 0 else None)
+        inferred = bool(ob.get("back_inferred"))
+        ax.fill(*fp.T, facecolor="tab:red", edgecolor="darkred", alpha=0.45, hatch="///" if inferred else None, linestyle="--" if inferred else "-",
+                label="obstacle footprints" if k == 0 else None)
+        if inferred and inferred_label:
+            ax.fill([], [], facecolor="tab:red", edgecolor="darkred", alpha=0.45, hatch="///", linestyle="--", label="back inferred (not seen)")
+            inferred_label = False
         c = fp.mean(axis=0)
-        ax.text(c[0], c[1], f"{ob['height']:.2f} m", ha="center", va="center", fontsize=7)
+        text = f"obstacle_{k}\n{ob['height']:.2f} m"
+        if ob.get("observed_share") is not None:
+            text += f", seen {100 * ob['observed_share']:.0f} %"
+        ax.text(c[0], c[1], text, ha="center", va="center", fontsize=6)
     ax.plot(camera_centers[:, 0], camera_centers[:, 1], "-", color="tab:blue", lw=1, label="camera path")
     ax.plot(camera_centers[:1, 0], camera_centers[:1, 1], "o", color="tab:blue")
     ax.set_aspect("equal")
     ax.set_xlabel("x_W, m")
     ax.set_ylabel("y_W, m")
-    ax.set_title(title or "reconstruction, top view")
+    observed = geometry.get("observed")
+    if observed is not None:
+        title = (title or "reconstruction, top view") + f"\nboundary seen {100 * observed['boundary_share']:.0f} %"
+    ax.set_title(title or "reconstruction, top view", fontsize=9)
     ax.legend(loc="upper right", fontsize=7)
     fig.tight_layout()
     path = Path(path)

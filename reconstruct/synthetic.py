@@ -420,6 +420,89 @@ def issue_case() -> tuple[RoomSpec, WalkSpec]:
     return replace(room, objects=tuple(boxes), marker_xy=(float(xy[0]), float(xy[1]))), walk
 
 
+HARD_CASES = ("tall_thin", "near_walls", "never_behind", "issue_shelf")
+"""The hard rooms of issue 26 (:func:`hard_case`), by index."""
+SHELF = dict(shape="box", height=1.6, size=(1.6, 0.45))
+"""The issue's 1.6 m tall, 1.6 x 0.45 m shelf."""
+
+
+def _place(ob: Obstacle, candidates: np.ndarray, path_xy: np.ndarray, placed: list, room: RoomSpec, margin: float = 0.4) -> Obstacle:
+    """``ob`` moved to the first candidate centre (K, 2) where it stays inside the room and clear of the walk and of ``placed``."""
+    from teacher_drake.scene_geometry import footprint_polygon
+
+    for c in candidates:
+        moved = replace(ob, center=(float(c[0]), float(c[1])))
+        poly = footprint_polygon(moved)
+        radius = float(np.max(np.linalg.norm(poly - c, axis=1)))
+        inside = np.all(np.abs(poly[:, 0]) < room.half_x - 0.05) and np.all(np.abs(poly[:, 1]) < room.half_y - 0.05)
+        if inside and _clear_of(np.asarray(c), radius, path_xy, placed, margin):
+            placed.append((np.asarray(c), radius))
+            return moved
+    raise ValueError(f"hard_case: no room for {ob.name}")
+
+
+def hard_case(index: int) -> tuple[RoomSpec, WalkSpec]:
+    """One of the HARD_CASES rooms: what sparse footprints got wrong in issue 26, each in a family room whose walk
+    registers (rooms 8, 4 and 2 of the family; the issue's room), with its obstacles replaced.
+
+    0 tall_thin (family room 8, loop, no marker): the 1.6 m tall 1.6 x 0.45 m shelf, a 0.16 m wide pole, a 1.9 m column, a low wide box;
+    1 near_walls (family room 4, loop): the shelf, a drum, a box and a tall box 0.15-0.25 m from the walls;
+    2 never_behind (family room 2, out and back): the shelf, a box and a drum on one side of the walk, which never
+      passes behind them;
+    3 issue_shelf: the issue's 9 x 6.5 m room (S-walk, 240 frames) with its largest box replaced by the shelf.
+    """
+    name = HARD_CASES[index]
+    rng = np.random.default_rng(26_000 + index)
+    if name == "issue_shelf":
+        room, walk = issue_case()  # its 240-frame S-walk (the pipeline keeps 120 of them, as in the issue)
+    else:
+        room, walk = family_case({"tall_thin": 8, "near_walls": 4, "never_behind": 2}[name])
+    X = walk_poses(walk, room)
+    path = np.vstack([X[:, :2, 3], body_path(walk.pattern, room.half_x, room.half_y, np.linspace(0, 1, 200))[0]])
+    hx, hy = room.half_x, room.half_y
+    placed: list = [(np.asarray(room.marker_xy), room.marker_size_m)] if room.marker == "floor" else []
+    grid = rng.permutation(np.stack(np.meshgrid(np.linspace(-hx + 0.5, hx - 0.5, 25), np.linspace(-hy + 0.5, hy - 0.5, 19)), -1).reshape(-1, 2))
+    if name == "issue_shelf":
+        objects = list(room.objects)
+        big = int(np.argmax([ob.size[0] * ob.size[1] for ob in objects]))
+        placed += [(np.asarray(ob.center), 0.71 * max(ob.size)) for k, ob in enumerate(objects) if k != big]
+        for yaw in (0.0, np.pi / 2, np.pi / 4, -np.pi / 4):
+            try:
+                objects[big] = _place(Obstacle(name="shelf", yaw=yaw, **SHELF), grid, path, placed, room, margin=0.3)
+                break
+            except ValueError:
+                continue
+        return replace(room, objects=tuple(objects)), walk
+    if name == "tall_thin":
+        specs = [Obstacle(name="shelf", yaw=0.3, **SHELF), Obstacle(name="pole", shape="cylinder", height=1.5, radius=0.08),
+                 Obstacle(name="column", shape="box", height=1.9, size=(0.3, 0.3), yaw=0.5),
+                 Obstacle(name="low_box", shape="box", height=0.45, size=(0.9, 0.6), yaw=-0.3)]
+        objects = [_place(ob, grid, path, placed, room) for ob in specs]
+    elif name == "near_walls":
+        # Along each wall, this far from it (gap between the wall and the obstacle's back), m.
+        specs = [(Obstacle(name="shelf", yaw=0.0, **SHELF), "py", 0.2), (Obstacle(name="drum", shape="cylinder", height=1.0, radius=0.3), "px", 0.25),
+                 (Obstacle(name="box", shape="box", height=0.8, size=(0.8, 0.5), yaw=0.0), "ny", 0.2),
+                 (Obstacle(name="tall_box", shape="box", height=1.3, size=(0.5, 0.6), yaw=0.0), "nx", 0.15)]
+        objects = []
+        along = np.linspace(-1, 1, 41)
+        for ob, wall, gap in specs:
+            half = (ob.radius, ob.radius) if ob.shape == "cylinder" else (ob.size[0] / 2, ob.size[1] / 2)
+            if wall in ("py", "ny"):
+                y = (hy - gap - half[1]) * (1 if wall == "py" else -1)
+                cands = np.column_stack([along * (hx - half[0] - 0.1), np.full(len(along), y)])
+            else:
+                x = (hx - gap - half[0]) * (1 if wall == "px" else -1)
+                cands = np.column_stack([np.full(len(along), x), along * (hy - half[1] - 0.1)])
+            objects.append(_place(ob, cands[np.argsort(np.abs(along))[::-1]], path, placed, room, margin=0.3))
+    else:  # never_behind: all beyond the walk on one side (+y), long faces towards it
+        y_walk = float(np.max(X[:, 1, 3]))
+        specs = [Obstacle(name="shelf", yaw=0.0, **SHELF), Obstacle(name="box", shape="box", height=0.9, size=(0.7, 0.5), yaw=0.3),
+                 Obstacle(name="drum", shape="cylinder", height=1.1, radius=0.3)]
+        cands = grid[(grid[:, 1] > y_walk + 0.9) & (grid[:, 1] < y_walk + 1.6)]
+        objects = [_place(ob, cands, path, placed, room) for ob in specs]
+    return replace(room, objects=tuple(objects)), walk
+
+
 def render_case(folder: Path, room: RoomSpec, walk: WalkSpec, width: int = 640, height: int = 480, fov_y_deg: float = 50.0, reuse: bool = False) -> SyntheticVideo:
     """Build ``room`` in ``folder/room``, render ``walk`` and write ``folder/room.mp4`` (one frame per pose, at walk.fps).
 
@@ -450,3 +533,22 @@ def _render(folder: Path, room: RoomSpec, X_WC: np.ndarray, width: int, height: 
         writer.release()
     return SyntheticVideo(video=video, scene_dir=scene_dir, scene=scene, X_WC=X_WC, marker_size_m=room.marker_size_m if room.marker != "none" else 0.0,
                           objects=objects, fov_y_deg=fov_y_deg, width=width, height=height, meta=meta)
+
+
+def render_depth(video: SyntheticVideo, X_WC: np.ndarray, width: int | None = None, height: int | None = None) -> np.ndarray:
+    """True depth (along +z_C, m; inf where nothing is hit) of the rendered room from pose X_WC, by Drake's VTK depth camera.
+
+    The truth for the dense depth stage: the same scene, camera model and field of view as the video.
+    """
+    from pydrake.geometry import ClippingRange, DepthRange, DepthRenderCamera, RenderCameraCore
+    from pydrake.math import RigidTransform
+    from pydrake.systems.sensors import CameraInfo
+
+    from teacher_drake.drake_scene import RENDERER, DrakeScene
+
+    width, height = width or video.width, height or video.height
+    drake = DrakeScene(video.scene, video.scene_dir)
+    core = RenderCameraCore(RENDERER, CameraInfo(width, height, np.radians(video.fov_y_deg)), ClippingRange(0.05, 50.0), RigidTransform())
+    camera = DepthRenderCamera(core, DepthRange(0.06, 49.0))
+    image = drake.query().RenderDepthImage(camera, drake.scene_graph.world_frame_id(), RigidTransform(np.asarray(X_WC)))
+    return np.array(image.data[:, :, 0], dtype=np.float32)

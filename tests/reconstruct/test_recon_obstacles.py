@@ -93,19 +93,20 @@ def test_stage_skips_when_output_exists_from_this_stage_version_and_config(tmp_p
 
     from reconstruct.obstacles import STAGE_VERSION
 
-    made_by = {"stage_version": STAGE_VERSION, "config": json.loads(json.dumps(asdict(ObstaclesConfig())))}
+    conf = ObstaclesConfig(source="sparse")  # the dense source also keys on the dense stage's output (test_dense_stage_reuse)
+    made_by = {"stage_version": STAGE_VERSION, "config": json.loads(json.dumps(asdict(conf)))}
     (tmp_path / "geometry.json").write_text(json.dumps({"made_by": made_by}))
     (tmp_path / "free_space.png").write_bytes(b"")
     # Complete output: the stage returns without reading its (here missing) inputs.
-    assert main(ObstaclesConfig(), tmp_path / "no_sfm", tmp_path / "no_align.json", tmp_path) == tmp_path / "geometry.json"
+    assert main(conf, tmp_path / "no_sfm", tmp_path / "no_align.json", tmp_path) == tmp_path / "geometry.json"
     # Output of an older stage version or another config is recomputed (here: the missing inputs are read and fail).
     for stale in ({}, {"made_by": {**made_by, "stage_version": STAGE_VERSION - 1}}):
         (tmp_path / "geometry.json").write_text(json.dumps(stale))
         with pytest.raises(FileNotFoundError):
-            main(ObstaclesConfig(), tmp_path / "no_sfm", tmp_path / "no_align.json", tmp_path)
+            main(conf, tmp_path / "no_sfm", tmp_path / "no_align.json", tmp_path)
     (tmp_path / "geometry.json").write_text(json.dumps({"made_by": made_by}))
     with pytest.raises(FileNotFoundError):
-        main(ObstaclesConfig(min_area_m2=0.05), tmp_path / "no_sfm", tmp_path / "no_align.json", tmp_path)
+        main(ObstaclesConfig(source="sparse", min_area_m2=0.05), tmp_path / "no_sfm", tmp_path / "no_align.json", tmp_path)
 
 
 def test_fit_footprint_shapes():

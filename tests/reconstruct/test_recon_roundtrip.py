@@ -58,7 +58,7 @@ def test_output_is_a_valid_scene_with_report_and_map(roundtrip):
     assert all(ob.mesh and (folder / ob.mesh).is_file() for ob in scene.obstacles)
     assert scene.floor.mesh and (folder / scene.floor.mesh).is_file()
     assert (twin / "map.png").stat().st_size > 10_000
-    assert set(report["timings_s"]) == {"frames", "sfm", "align", "obstacles", "scene"}
+    assert set(report["timings_s"]) == {"frames", "sfm", "align", "dense", "obstacles", "scene"}
     assert report["sfm"]["mean_reprojection_error_px"] < 1.0
     assert report["frames"]["registered"] == len(report["cameras"])
 
@@ -122,7 +122,11 @@ def test_quality_gates_pass_on_the_good_twin_and_trip_when_its_frames_are_shuffl
     video, twin, report = roundtrip
     quality = report["quality"]
     assert quality["passed"] is True and not quality["accepted_low_quality"]
-    assert {c["name"] for c in quality["checks"]} >= {"min_camera_height_m", "camera_height_spread", "focal_change", "floor_inliers", "marker_inconsistency"}
+    assert {c["name"] for c in quality["checks"]} >= {"min_camera_height_m", "camera_height_spread", "focal_change", "floor_inliers", "marker_inconsistency",
+                                                      "observed_boundary_share", "observed_obstacle_surface"}
+    # The walk loops round the room: every obstacle is seen nearly all round, none has an inferred back.
+    objects = [ob for ob in report["obstacles"] if ob["kind"] == "object"]
+    assert len(objects) == 3 and all(ob["observed_share"] > 0.8 and not ob["back_inferred"] for ob in objects), objects
     assert report["marker"]["pnp_frames"] >= 3 and report["marker"]["pnp_spread"] < 0.01
 
     broken = tmp_path / "broken"

@@ -1,0 +1,104 @@
+"""Dense depth (plane sweep + multi-view consistency) against the synthetic room's rendered depth (Drake's VTK depth camera).
+
+The reference frame and its four neighbours are rendered from true poses of the original test
+room's walking loop at 320 x 240, so the test isolates the dense stage from SfM; the truth is the
+same scene's depth image from the same pose.
+"""
+
+import numpy as np
+import pytest
+
+from reconstruct.config import DenseConfig
+from reconstruct.dense import consistency_filter, pinhole_of, plane_sweep, scaled_K
+
+W, H, FOV_Y_DEG = 320, 240, 50.0
+
+
+def cam_from_world(X_WC):
+    R = X_WC[:3, :3].T
+    return np.hstack([R, (-R @ X_WC[:3, 3])[:, None]])
+
+
+@pytest.fixture(scope="module")
+def views(tmp_path_factory):
+    pytest.importorskip("pydrake")
+    from reconstruct.synthetic import RoomSpec, SyntheticVideo, build_spec_room, render_depth, walking_loop
+    from teacher_drake.render import SceneRenderer
+
+    folder = tmp_path_factory.mktemp("dense") / "room"
+    scene, objects = build_spec_room(folder, RoomSpec(seed=0))
+    poses = walking_loop(48, seed=0)[[8, 9, 10, 11, 12]]
+    renderer = SceneRenderer(scene, folder)
+    grey = [renderer.render(X, W, H, np.radians(FOV_Y_DEG)).astype(np.float32).mean(axis=2) / 255.0 for X in poses]
+    video = SyntheticVideo(video=folder / "none.mp4", scene_dir=folder, scene=scene, X_WC=poses, marker_size_m=0.4, objects=objects, fov_y_deg=FOV_Y_DEG)
+    truth = render_depth(video, poses[2], W, H)
+    f = 0.5 * H / np.tan(0.5 * np.radians(FOV_Y_DEG))
+    K = np.array([[f, 0, (W - 1) / 2], [0, f, (H - 1) / 2], [0, 0, 1.0]])
+    return grey, poses, truth, K
+
+
+def sweep(views, conf=DenseConfig()):
+    grey, poses, _, K = views
+    P = [cam_from_world(X) for X in poses]
+    R_r, t_r = P[2][:, :3], P[2][:, 3]
+    neighbours = []
+    for j in (0, 1, 3, 4):
+        R = P[j][:, :3] @ R_r.T
+        neighbours.append((grey[j], np.column_stack([R, P[j][:, 3] - R @ t_r])))
+    return plane_sweep(grey[2], K, neighbours, (0.5, 9.0), conf)
+
+
+def test_plane_sweep_depth_matches_the_rendered_depth(views):
+    _, _, truth, _ = views
+    depth, score = sweep(views)
+    valid = depth > 0
+    seen = np.isfinite(truth) & (truth < 40)
+    rel = np.abs(depth[valid & seen] - truth[valid & seen]) / truth[valid & seen]
+    # Measured: median 0.5 %, 97 % within 5 %, 75 % of the pixels with a depth.
+    assert np.median(rel) < 0.015
+    assert np.mean(rel < 0.05) > 0.9
+    assert (valid & seen).sum() / seen.sum() > 0.6
+    assert (score[valid] >= DenseConfig().min_score).all()
+
+
+def test_consistency_filter_drops_depths_no_neighbour_confirms(views):
+    """The reference frame's true depth and two neighbours' depth maps made from it: a patch of the reference moved
+    20 % nearer is dropped, the rest is kept."""
+    _, poses, truth, K = views
+    P = np.stack([cam_from_world(poses[k]) for k in (2, 1, 3)])
+    ref = np.where(np.isfinite(truth) & (truth < 40), truth, 0.0).astype(np.float32)
+    depth = np.stack([ref, _depth_from(ref, K, P[0], P[1]), _depth_from(ref, K, P[0], P[2])])
+    depth[0, 100:140, 140:180] *= 0.8
+    kept = consistency_filter(depth, K, P, [np.array([1, 2]), np.array([0, 2]), np.array([0, 1])], DenseConfig())
+    assert (kept[0, 105:135, 145:175] == 0).all()
+    outside = np.ones((H, W), bool)
+    outside[95:145, 135:185] = False
+    assert (kept[0][(ref > 0) & outside] > 0).mean() > 0.8
+
+
+def _depth_from(depth, K, P_from, P_to):
+    """The depth map seen from P_to of the points of ``depth`` (seen from P_from), by forward splatting (nearest wins)."""
+    h, w = depth.shape
+    v, u = np.indices((h, w))
+    ok = depth > 0
+    z = depth[ok]
+    p_C = np.column_stack([(u[ok] - K[0, 2]) / K[0, 0] * z, (v[ok] - K[1, 2]) / K[1, 1] * z, z])
+    p_W = (p_C - P_from[:, 3]) @ P_from[:, :3]
+    q = p_W @ P_to[:, :3].T + P_to[:, 3]
+    uu = np.round(K[0, 0] * q[:, 0] / q[:, 2] + K[0, 2]).astype(int)
+    vv = np.round(K[1, 1] * q[:, 1] / q[:, 2] + K[1, 2]).astype(int)
+    inside = (q[:, 2] > 0) & (uu >= 0) & (uu < w) & (vv >= 0) & (vv < h)
+    out = np.full((h, w), np.inf, np.float32)
+    np.minimum.at(out, (vv[inside], uu[inside]), q[inside, 2].astype(np.float32))
+    return np.where(np.isfinite(out), out, 0.0)
+
+
+def test_pinhole_of_moves_colmaps_pixel_centres_to_opencvs():
+    from types import SimpleNamespace
+
+    camera = SimpleNamespace(params=[500.0, 320.0, 240.0, 0.01], model=SimpleNamespace(name="SIMPLE_RADIAL"))
+    K, dist = pinhole_of(camera, 1.0)
+    assert K[0, 2] == 319.5 and K[1, 2] == 239.5 and dist[0] == 0.01
+    half = scaled_K(K, 0.5)
+    # The centre of the image stays the centre: OpenCV pixel 319.5 of 640 is pixel 159.5 of 320.
+    assert half[0, 2] == pytest.approx(159.5) and half[0, 0] == 250.0

@@ -1,0 +1,183 @@
+"""Fusion into occupied / free / unknown voxels and the footprints, shares and gates built on it (W, m).
+
+Hand-built scenes with exact depth maps: a box on a floor inside four walls, ray cast
+analytically from a few cameras. Seen from one side, its front face is occupied, the space
+between the cameras and the face is free, and behind the face it is unknown. A box lower than
+the cameras shows its top, which bounds its footprint. A box taller than the cameras (a shelf)
+shows only its face: its footprint is completed behind the face only as far as ``max_fill_m``,
+and marked so, and the observed-share gate refuses the twin and names it. Seen from all round,
+the box is closed and the gate passes.
+"""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from reconstruct import fusion
+from reconstruct.config import FusionConfig, ObstaclesConfig, QualityConfig
+from reconstruct.dense import DepthFrames
+from reconstruct.evaluate import polygon_iou
+from reconstruct.obstacles import build_geometry_dense
+from reconstruct.quality import observed_checks
+
+BOX_LO, BOX_HI = np.array([1.8, -0.3, 0.0]), np.array([2.2, 0.3, 0.8])
+ROOM = 4.0
+"""Walls at x, y = +-ROOM, 2.4 m high."""
+W, H, F = 160, 120, 120.0
+K = np.array([[F, 0, (W - 1) / 2], [0, F, (H - 1) / 2], [0, 0, 1.0]])
+
+
+def slab_hit(origin, dirs, lo, hi):
+    """Ray parameter of the first hit of rays (M, 3) from ``origin`` with the box [lo, hi] (inf where missed)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1, t2 = (lo - origin) / dirs, (hi - origin) / dirs
+    near = np.nanmax(np.minimum(t1, t2), axis=1)
+    far = np.nanmin(np.maximum(t1, t2), axis=1)
+    return np.where((far >= near) & (far > 0), np.maximum(near, 0), np.inf)
+
+
+def cast(X_WC, boxes):
+    """Depth (H, W; along +z_C, m) of the floor (z = 0), walls and ``boxes`` [(lo, hi)] seen by a pinhole camera at X_WC."""
+    v, u = np.indices((H, W))
+    rays_C = np.column_stack([(u.ravel() - K[0, 2]) / F, (v.ravel() - K[1, 2]) / F, np.ones(u.size)])
+    dirs = rays_C @ X_WC[:3, :3].T
+    o = X_WC[:3, 3]
+    t = np.full(len(dirs), np.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_floor = np.where(dirs[:, 2] < 0, -o[2] / dirs[:, 2], np.inf)
+        for axis in (0, 1):
+            for side in (-ROOM, ROOM):
+                tw = (side - o[axis]) / dirs[:, axis]
+                z = o[2] + tw * dirs[:, 2]
+                t = np.where((tw > 0) & (z < 2.4) & (z > 0), np.minimum(t, tw), t)
+    t = np.minimum(t, t_floor)
+    for lo, hi in boxes:
+        t = np.minimum(t, slab_hit(o, dirs, lo, hi))
+    return np.where(np.isfinite(t), t, 0.0).reshape(H, W)  # rays_C has z = 1: t is the depth
+
+
+def look(p, target):
+    from teacher_drake.render import look_at
+
+    return look_at(np.asarray(p, float), np.asarray(target, float))
+
+
+def scene(cameras, box_hi=BOX_HI):
+    """DepthFrames of the box room from camera poses X_WC (N, 4, 4), and a sparse model of its floor for the grid bounds."""
+    depth = np.stack([cast(X, [(BOX_LO, box_hi)]) for X in cameras]).astype(np.float32)
+    cam_from_world = np.stack([np.hstack([X[:3, :3].T, (-X[:3, :3].T @ X[:3, 3])[:, None]]) for X in cameras])
+    frames = DepthFrames(tuple(f"f{k}" for k in range(len(cameras))), K, cam_from_world, depth, np.ones_like(depth, np.float16))
+    rng = np.random.default_rng(0)
+    floor = np.column_stack([rng.uniform(-ROOM, ROOM, (2000, 2)), np.zeros(2000)])
+    model = SimpleNamespace(points=floor, centers=np.stack([X[:3, 3] for X in cameras]))
+    return frames, model
+
+
+def one_sided_cameras():
+    """Six cameras on x = 0 (1.4 m high), |y| <= 0.25 m, looking at the box's -x face (never at its sides)."""
+    return np.stack([look([0.0, y, 1.4], [2.0, 0.4 * y, 0.3]) for y in np.linspace(-0.25, 0.25, 6)])
+
+
+def all_round_cameras():
+    a = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+    return np.stack([look([2.0 + 1.6 * np.cos(t), 1.6 * np.sin(t), 1.4], [2.0, 0.0, 0.3]) for t in a])
+
+
+def fused_one_sided(conf=FusionConfig()):
+    frames, model = scene(one_sided_cameras())
+    grid = fusion.grid_around(np.array([-ROOM - 0.5, -ROOM - 0.5]), np.array([ROOM + 0.5, ROOM + 0.5]), conf)
+    return fusion.fuse(frames, grid, conf), grid
+
+
+def state_at(fused, grid, p):
+    ijk, inside = grid.index(np.atleast_2d(p))
+    assert inside.all()
+    return fused.state[tuple(ijk.T)]
+
+
+def test_a_box_seen_from_one_side_has_an_occupied_front_free_space_before_it_and_an_unknown_back():
+    fused, grid = fused_one_sided()
+    y = np.linspace(-0.2, 0.2, 5)
+    front = np.column_stack([np.full(5, BOX_LO[0] + 0.01), y, np.full(5, 0.4)])
+    assert (state_at(fused, grid, front) == fusion.OCCUPIED).all()
+    before = np.column_stack([np.full(5, 1.2), y, np.full(5, 0.4)])
+    assert (state_at(fused, grid, before) == fusion.FREE).all()
+    inside_and_behind = np.column_stack([np.repeat([1.95, 2.1, 2.3], 5), np.tile(y, 3), np.full(15, 0.4)])
+    assert (state_at(fused, grid, inside_and_behind) == fusion.UNKNOWN).all()
+    # Above the box the rays to the far floor carve free space; the near part of its top is occupied (farther back,
+    # the rays that graze the top on their way to the floor beyond outvote its hits in the voxel layer it lies in).
+    assert state_at(fused, grid, [2.0, 0.0, 1.2])[0] == fusion.FREE
+    top = np.column_stack([np.full(3, 1.85), [-0.2, 0.0, 0.2], np.full(3, BOX_HI[2] + 0.01)])
+    assert (state_at(fused, grid, top) == fusion.OCCUPIED).all()
+
+
+def test_hits_keep_their_sub_voxel_position():
+    fused, _ = fused_one_sided()
+    points, view, _ = fused.surface_points()
+    face = (np.abs(points[:, 0] - BOX_LO[0]) < 0.05) & (np.abs(points[:, 1]) < 0.25) & (points[:, 2] > 0.1) & (points[:, 2] < 0.7)
+    assert face.sum() > 20
+    assert np.abs(points[face, 0] - BOX_LO[0]).max() < 0.01
+    assert (view[face, 0] > 0.7).all()  # seen from -x: the cameras looked along +x
+
+
+def test_the_carving_kernel_matches_its_numpy_reference():
+    rng = np.random.default_rng(1)
+    grid = fusion.VoxelGrid(-1.0, -1.0, -0.1, 0.05, (40, 40, 30))
+    start = rng.uniform([-1, -1, 0], [1, 1, 1.4], (300, 3))
+    end = rng.uniform([-1.2, -1.2, -0.2], [1.2, 1.2, 1.6], (300, 3))
+    fast, slow = np.zeros(grid.shape, np.int32), np.zeros(grid.shape, np.int32)
+    fusion._carve(fast, np.array([grid.x0, grid.y0, grid.z0]), start, end, grid.voxel)
+    fusion.carve_reference(slow, grid, start, end)
+    np.testing.assert_array_equal(fast, slow)
+    assert slow.sum() > 1000
+
+
+BOX = np.array([BOX_LO[:2], [BOX_HI[0], BOX_LO[1]], BOX_HI[:2], [BOX_LO[0], BOX_HI[1]]])
+
+
+def test_a_low_box_seen_from_one_side_is_bounded_by_its_top():
+    frames, model = scene(one_sided_cameras())
+    geometry, _ = build_geometry_dense(ObstaclesConfig(), FusionConfig(), model, frames)
+    assert len(geometry["obstacles"]) == 1
+    ob = geometry["obstacles"][0]
+    assert polygon_iou(np.asarray(ob["footprint"]), BOX) > 0.85
+    assert ob["height"] == pytest.approx(BOX_HI[2], abs=0.05)
+    assert not ob["back_inferred"]
+
+
+def test_a_shelf_seen_from_one_side_is_completed_behind_its_face_marked_and_refused_by_the_gate():
+    shelf_hi = np.array([BOX_HI[0], BOX_HI[1], 1.6])
+    frames, model = scene(one_sided_cameras(), shelf_hi)
+    geometry, free = build_geometry_dense(ObstaclesConfig(), FusionConfig(), model, frames)
+    assert len(geometry["walls"]) >= 1  # the far wall (the cameras look along +x)
+    assert len(geometry["obstacles"]) == 1, geometry["obstacles"]
+    ob = geometry["obstacles"][0]
+    fp = np.asarray(ob["footprint"])
+    # The face was seen; the rest was swept into the unseen space behind it, and said so.
+    assert ob["back_inferred"] and ob["inferred_area_m2"] > 0.05
+    assert fp[:, 0].min() > BOX_LO[0] - 0.06 and fp[:, 0].max() >= BOX_HI[0] - 0.05
+    # Nothing saw behind the faces, up to the wall: the fill goes as deep as it may (max_fill_m) and no further,
+    # and covers the shelf (a safe over-approximation).
+    from shapely.geometry import Polygon
+
+    depth = ObstaclesConfig().max_fill_m
+    assert BOX_LO[0] + depth - 0.05 <= fp[:, 0].max() <= BOX_HI[0] + depth + 0.06
+    assert np.abs(fp[:, 1]).max() < BOX_HI[1] + 0.06
+    assert Polygon(fp).intersection(Polygon(BOX)).area > 0.9 * Polygon(BOX).area
+    assert ob["height"] > 1.3  # as high as the cameras saw it (their view ends below 1.4 m there)
+    assert ob["observed_share"] < 0.5
+    checks = {c.name: c for c in observed_checks(QualityConfig(), geometry)}
+    gate = checks["observed_obstacle_surface"]
+    assert not gate.passed and "walk around obstacle_0" in gate.remedy and "back was inferred" in gate.cause
+
+
+def test_a_box_seen_from_all_round_is_closed_observed_and_passes_the_gate():
+    frames, model = scene(all_round_cameras())
+    geometry, _ = build_geometry_dense(ObstaclesConfig(), FusionConfig(), model, frames)
+    assert len(geometry["obstacles"]) == 1
+    ob = geometry["obstacles"][0]
+    assert polygon_iou(np.asarray(ob["footprint"]), BOX) > 0.85
+    assert not ob["back_inferred"] and ob["observed_share"] > 0.9
+    checks = {c.name: c for c in observed_checks(QualityConfig(), geometry)}
+    assert checks["observed_obstacle_surface"].passed
