@@ -171,10 +171,11 @@ def evaluate_room(room_id: str, root: Path, names: list[str], num_threads: int) 
         start, cpu = time.perf_counter(), time.process_time()
         refused, error = None, None
         try:
-            report_path = run(conf, video.video, twin, quiet=True)
-        except LowQualityError as err:
-            refused = str(err)
-            report_path = run(replace(conf, quality=replace(conf.quality, accept_low_quality=True)), video.video, twin, quiet=True)
+            try:
+                report_path = run(conf, video.video, twin, quiet=True)
+            except LowQualityError as err:
+                refused = str(err)
+                report_path = run(replace(conf, quality=replace(conf.quality, accept_low_quality=True)), video.video, twin, quiet=True)
         except ReconstructionError as err:
             error, report_path = str(err), None
         except Exception as err:  # a crash is a result too (the landed code path crashes on some broken models)

@@ -195,6 +195,11 @@ class ObstaclesConfig:
     enclosing_width_m: float = 0.25
     """Seen faces whose points span at least this in every direction (minimum-area rectangle) enclose the obstacle:
     the fill behind them stays within their convex hull; a narrower set (one face) is filled up to max_fill_m, m."""
+    disc_max_rms_m: float = 0.015
+    """An obstacle's side surface within this (rms) of a vertical cylinder is a drum: its footprint is the disc
+    (reconstruct.obstacles.arc_disc), m."""
+    min_disc_span_deg_seen: float = 270.0
+    """A disc whose seen arc is shorter than this is marked ``back_inferred`` (its back came from the shape), deg."""
     wall_height_min_m: float = 2.0
     """A wall whose top was not seen (the phone tilted down) is exported at least this tall, m (``top_seen`` false)."""
 

@@ -1,5 +1,15 @@
-"""Stage 4: walls, obstacle footprints and the navigable region from the metric, gravity-aligned points.
+"""Stage 4: walls, obstacle footprints and the navigable region, from dense depth (default) or from the sparse points.
 
+``source = 'dense'`` (:func:`build_geometry_dense`, issue 26): the dense stage's depth maps
+(reconstruct.dense) are fused into an occupied / free / unknown voxel grid (reconstruct.fusion);
+walls are vertical planes through the occupied surface, obstacles its other occupied voxels
+(labelled in 3-D, fragments merged), each completed only where the unknown space is enclosed by
+what was seen or, behind a single seen face, up to ``max_fill_m`` (marked ``back_inferred``); a
+drum's disc follows from its seen arc (:func:`arc_disc`). Each obstacle records the share of its
+perimeter that was seen, and the geometry the share of the navigable boundary that was seen,
+for the observed-share quality gates.
+
+``source = 'sparse'`` (:func:`build_geometry`, the path before issue 26), from the SfM points.
 All in W: metres, z up, floor at z = 0. Walls are vertical planes (RANSAC)
 with nearly all cameras on one side; their points (and those just in front of
 them) are set aside. Every viewing ray (camera centre to an observed point)
@@ -715,6 +725,42 @@ def perimeter_share(polygon: np.ndarray, surface_xy: np.ndarray, walls: list[Wal
     return float(np.mean(distance <= within_m)), float(counted.sum() * spacing)
 
 
+def arc_disc(points: np.ndarray, conf: ObstaclesConfig) -> tuple[tuple[float, float], float, float] | None:
+    """(centre, radius, arc seen in deg) when the side points (P, 3; m) of one obstacle lie on a vertical cylinder, else None.
+
+    A drum seen from one side shows an arc; its disc follows from the arc (the shape, not a sweep, gives its back).
+    An algebraic circle fit to the points below 90 % of the top (refit without the points far off it); accepted
+    when 70 %+ of them lie within ``disc_max_rms_m`` (rms) of it, its radius is 4 cm-0.8 m (a flat face fits a huge circle) and the arc spans 60 deg+.
+    """
+    if len(points) < 20:
+        return None
+    top = np.percentile(points[:, 2], 97)
+    xy = points[points[:, 2] < 0.9 * top, :2]
+    if len(xy) < 20:
+        return None
+    # Refit twice without the points far off the circle (strays, the edges of neighbouring faces).
+    keep = np.ones(len(xy), bool)
+    for _ in range(3):
+        A = np.column_stack([2 * xy[keep], np.ones(keep.sum())])
+        sol = np.linalg.lstsq(A, (xy[keep] ** 2).sum(axis=1), rcond=None)[0]
+        centre = sol[:2]
+        r2 = sol[2] + centre @ centre
+        if r2 <= 0:
+            return None
+        radius = float(np.sqrt(r2))
+        residual = np.abs(np.linalg.norm(xy - centre, axis=1) - radius)
+        keep = residual <= max(2.5 * np.median(residual), 0.01)
+    if keep.mean() < 0.7:
+        return None
+    xy = xy[keep]
+    rms = float(np.sqrt(np.mean(residual[keep] ** 2)))
+    angles = np.sort(np.degrees(np.arctan2(*(xy - centre).T[::-1])))
+    span = 360.0 - float(np.max(np.diff(np.append(angles, angles[0] + 360.0))))
+    if rms > conf.disc_max_rms_m or not 0.04 <= radius <= 0.8 or span < 60.0:
+        return None
+    return (float(centre[0]), float(centre[1])), radius, span
+
+
 def opaque_walls(walls: list[Wall], points: np.ndarray, behind_m: float = 0.3, max_behind: float = 0.1) -> list[Wall]:
     """The walls with (almost) nothing seen behind them: at most ``max_behind`` times their inliers of the surface
     points (P, 3; m) lie more than ``behind_m`` behind the plane, along its extent. Dense surfaces give the faces
@@ -863,6 +909,20 @@ def build_geometry_dense(conf: ObstaclesConfig, fusion_conf, world_model, depth_
         enclosed = _fill_holes(observed.astype(np.uint8)).astype(bool) & ~observed
         swept = np.logical_or.reduce([p["swept"] for p in members]) & ~observed & ~enclosed
         pts_g = surface[mine]
+        disc = arc_disc(pts_g, conf)
+        if disc is not None:
+            (cx, cy), radius, span = disc
+            t = np.arange(24) * 2 * np.pi / 24
+            fp = Footprint("cylinder", np.column_stack([cx + radius * np.cos(t), cy + radius * np.sin(t)]), float(np.percentile(pts_g[:, 2], 97)),
+                           center=(cx, cy), radius=radius)
+            share, counted_m = perimeter_share(fp.polygon, pts_g[:, :2], walls, 1.5 * grid.cell)
+            footprints.append(fp)
+            area = np.pi * radius**2
+            records.append({"observed_share": share, "perimeter_counted_m": counted_m, "back_inferred": bool(span < conf.min_disc_span_deg_seen),
+                            "inferred_area_m2": float(area * max(0.0, 1 - span / 360.0)), "enclosed_area_m2": 0.0,
+                            "observed_area_m2": float(observed.sum() * grid.cell**2), "surface_points": int(len(pts_g)), "fragments": len(members),
+                            "arc_seen_deg": span})
+            continue
         # Faces that enclose an area (two sides of a box, an arc of a drum) bound it: the fill stays within their hull.
         # A single face bounds nothing; behind it the fill goes up to max_fill_m.
         # Those cells are enclosed by what was seen; only behind a single face is the back inferred.

@@ -112,6 +112,19 @@ def test_a_box_seen_from_one_side_has_an_occupied_front_free_space_before_it_and
     assert (state_at(fused, grid, top) == fusion.OCCUPIED).all()
 
 
+def test_classify_votes_hits_against_passes():
+    """Per voxel by hand (min_hits 5, a pass weighs free_weight / hit_weight = 2 hits): passes only -> free; a few hits
+    and no pass -> unknown (seen, not enough to say); many hits -> occupied; many hits that rays kept crossing (a
+    floater, or a fattened edge other views see through) -> free; nothing -> unknown."""
+    conf = FusionConfig()
+    assert (conf.min_hits, conf.free_weight / conf.hit_weight) == (5, 2.0)
+    fused = fusion.empty(fusion.VoxelGrid(0.0, 0.0, 0.0, 0.05, (5, 1, 1)))
+    fused.hits[:, 0, 0] = [0, 2, 10, 10, 0]
+    fused.passes[:, 0, 0] = [3, 0, 4, 40, 0]
+    state = fusion.classify(fused, conf)[:, 0, 0]
+    assert state.tolist() == [fusion.FREE, fusion.UNKNOWN, fusion.OCCUPIED, fusion.FREE, fusion.UNKNOWN]
+
+
 def test_hits_keep_their_sub_voxel_position():
     fused, _ = fused_one_sided()
     points, view, _ = fused.surface_points()
@@ -181,3 +194,36 @@ def test_a_box_seen_from_all_round_is_closed_observed_and_passes_the_gate():
     assert not ob["back_inferred"] and ob["observed_share"] > 0.9
     checks = {c.name: c for c in observed_checks(QualityConfig(), geometry)}
     assert checks["observed_obstacle_surface"].passed
+
+
+def test_the_observed_share_gates_name_the_worst_obstacle_and_trip_at_their_thresholds():
+    conf = QualityConfig()
+    square = [[0, 0], [1, 0], [1, 0.5], [0, 0.5]]
+    shelf = [[3, 1], [4.6, 1], [4.6, 1.45], [3, 1.45]]
+    geometry = {"observed": {"boundary_share": 0.9},
+                "obstacles": [{"footprint": square, "height": 0.8, "observed_share": 0.9, "back_inferred": False},
+                              {"footprint": shelf, "height": 1.6, "observed_share": 0.3, "back_inferred": True}]}
+    checks = {c.name: c for c in observed_checks(conf, geometry)}
+    assert checks["observed_boundary_share"].passed
+    gate = checks["observed_obstacle_surface"]
+    assert not gate.passed and gate.value == 0.3
+    assert "obstacle_1 (1.60 x 0.45 m, 1.60 m tall" in gate.cause and gate.remedy.startswith("walk around obstacle_1")
+    geometry["obstacles"][1]["observed_share"] = conf.min_observed_obstacle_share
+    geometry["observed"]["boundary_share"] = conf.min_observed_boundary_share - 0.01
+    checks = {c.name: c for c in observed_checks(conf, geometry)}
+    assert checks["observed_obstacle_surface"].passed and not checks["observed_boundary_share"].passed
+
+
+def test_a_drum_seen_along_an_arc_gives_its_disc_and_faces_give_none():
+    from reconstruct.obstacles import arc_disc
+
+    rng = np.random.default_rng(2)
+    a = rng.uniform(np.pi / 2, 3 * np.pi / 2, 400)  # the half facing -x
+    z = rng.uniform(0.1, 1.0, 400)
+    drum = np.column_stack([1.0 + 0.3 * np.cos(a), 0.5 + 0.3 * np.sin(a), z]) + rng.normal(0, 0.005, (400, 3)) * [1, 1, 0]
+    (cx, cy), r, span = arc_disc(drum, ObstaclesConfig())
+    assert (cx, cy, r) == (pytest.approx(1.0, abs=0.01), pytest.approx(0.5, abs=0.01), pytest.approx(0.3, abs=0.01))
+    assert 170 < span < 186
+    face = np.column_stack([np.full(400, 1.0), rng.uniform(-0.3, 0.3, 400), z]) + rng.normal(0, 0.005, (400, 3)) * [1, 1, 0]
+    corner = np.vstack([face[:200], np.column_stack([rng.uniform(1.0, 1.5, 200), np.full(200, -0.3), z[:200]])])
+    assert arc_disc(face, ObstaclesConfig()) is None and arc_disc(corner, ObstaclesConfig()) is None
