@@ -254,6 +254,8 @@ def evaluate_room(room_id: str, root: Path, names: list[str], num_threads: int) 
         row["obstacles_ok"] = not ob_misses and not row["refused"]
         # Handled: the twin meets the obstacle targets, or it is refused; never accepted with an obstacle below IoU 0.4.
         row["accepted_bad_obstacle"] = (not row["refused"]) and any(v["iou"] < OBSTACLE_TARGETS["accepted_min_iou"] for v in graded)
+        # The same over every obstacle, seen or not (an accepted twin with an obstacle missing is wrong all the same).
+        row["accepted_any_bad_obstacle"] = (not row["refused"]) and any(v["iou"] < OBSTACLE_TARGETS["accepted_min_iou"] for v in per.values())
         row["obstacles_handled"] = row["obstacles_ok"] or row["refused"]
         misses = [k for k, bar in TARGETS.items()
                   if row.get(k) is not None and not (k == "scale_error" and report["scale"]["source"] != "aruco")
@@ -334,6 +336,7 @@ def main(argv: list[str] | None = None) -> int:
             "obstacles_ok": sum(r["obstacles_ok"] for r in mine),
             "refused": sum(r["refused"] for r in mine),
             "accepted_with_obstacle_below_0.4": sum(r.get("accepted_bad_obstacle", False) for r in mine),
+            "accepted_with_any_obstacle_below_0.4": sum(r.get("accepted_any_bad_obstacle", False) for r in mine),
             "graded_obstacles": len(graded),
             "graded_iou_mean": round(sum(graded) / max(len(graded), 1), 3),
             "graded_below_0.5": sum(v < 0.5 for v in graded),

@@ -251,6 +251,8 @@ class QualityConfig:
     """Share of the navigable boundary next to an observed surface (reconstruct.quality.observed_checks; dense footprints only)."""
     min_observed_obstacle_share: float = 0.5
     """Lowest observed share of an obstacle's perimeter (perimeter near a wall not counted; dense footprints only)."""
+    max_obstacle_tops_unseen: int = 0
+    """Obstacles whose top was never in view (their height is only the highest part seen; dense footprints only)."""
 
 
 @dataclass(frozen=True)

@@ -72,7 +72,7 @@ class DepthFrames:
         return (p_C - t) @ R, np.column_stack([u, v]).astype(float)
 
 
-def pinhole_of(camera, scale: float) -> tuple[np.ndarray, np.ndarray]:
+def pinhole_of(camera) -> tuple[np.ndarray, np.ndarray]:
     """OpenCV intrinsics K (3, 3) at the original size and distortion coefficients of a pycolmap camera.
 
     COLMAP puts the centre of the top-left pixel at (0.5, 0.5), OpenCV at (0, 0); its
@@ -249,7 +249,7 @@ def compute(conf: DenseConfig, world_model, image_dir: Path) -> tuple[DepthFrame
     """Depth maps of every registered frame of ``world_model`` (a SparseModel in W) from the images in ``image_dir``;
     returns them and a summary (timings, kept fraction)."""
     start = time.perf_counter()
-    K_full, dist = pinhole_of(world_model.camera, 1.0)
+    K_full, dist = pinhole_of(world_model.camera)
     width = int(world_model.camera.width)
     scale = min(1.0, conf.max_size_px / width)
     images = []

@@ -725,6 +725,17 @@ def perimeter_share(polygon: np.ndarray, surface_xy: np.ndarray, walls: list[Wal
     return float(np.mean(distance <= within_m)), float(counted.sum() * spacing)
 
 
+def _top_seen(columns: np.ndarray, height: float, free3: np.ndarray, zc: np.ndarray, voxel: float) -> bool:
+    """Whether an obstacle's top was seen: over its columns (grid mask), most voxels one to three layers above its
+    height are free (rays passed over the top to what lies behind). A top above every view leaves them unknown, and
+    the height is then only the highest part seen (a lower bound)."""
+    layers = (zc > height + 0.5 * voxel) & (zc < height + 3.5 * voxel)
+    if not layers.any() or not columns.any():
+        return False
+    above = free3[:, :, layers].transpose(1, 0, 2)[columns]
+    return bool(above.mean() > 0.5)
+
+
 def arc_disc(points: np.ndarray, conf: ObstaclesConfig) -> tuple[tuple[float, float], float, float] | None:
     """(centre, radius, arc seen in deg) when the side points (P, 3; m) of one obstacle lie on a vertical cylinder, else None.
 
@@ -909,6 +920,7 @@ def build_geometry_dense(conf: ObstaclesConfig, fusion_conf, world_model, depth_
         enclosed = _fill_holes(observed.astype(np.uint8)).astype(bool) & ~observed
         swept = np.logical_or.reduce([p["swept"] for p in members]) & ~observed & ~enclosed
         pts_g = surface[mine]
+        top_seen = _top_seen(observed, float(np.percentile(pts_g[:, 2], 97)), free3, zc, vgrid.voxel)
         disc = arc_disc(pts_g, conf)
         if disc is not None:
             (cx, cy), radius, span = disc
@@ -921,7 +933,7 @@ def build_geometry_dense(conf: ObstaclesConfig, fusion_conf, world_model, depth_
             records.append({"observed_share": share, "perimeter_counted_m": counted_m, "back_inferred": bool(span < conf.min_disc_span_deg_seen),
                             "inferred_area_m2": float(area * max(0.0, 1 - span / 360.0)), "enclosed_area_m2": 0.0,
                             "observed_area_m2": float(observed.sum() * grid.cell**2), "surface_points": int(len(pts_g)), "fragments": len(members),
-                            "arc_seen_deg": span})
+                            "arc_seen_deg": span, "top_seen": top_seen})
             continue
         # Faces that enclose an area (two sides of a box, an arc of a drum) bound it: the fill stays within their hull.
         # A single face bounds nothing; behind it the fill goes up to max_fill_m.
@@ -962,7 +974,7 @@ def build_geometry_dense(conf: ObstaclesConfig, fusion_conf, world_model, depth_
             records.append({"observed_share": share, "perimeter_counted_m": counted_m, "back_inferred": bool(inferred > 0.1 * part.sum() * grid.cell**2),
                             "inferred_area_m2": inferred, "enclosed_area_m2": float((enclosed & part).sum() * grid.cell**2),
                             "observed_area_m2": float((observed & part).sum() * grid.cell**2), "surface_points": int(in_part[: len(pts_g)].sum()),
-                            "fragments": len(members)})
+                            "fragments": len(members), "top_seen": top_seen})
     boundary = grid.contour_polygon(region)
     free = region.copy()
     for fp in footprints:

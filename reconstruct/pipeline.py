@@ -109,7 +109,7 @@ def write_report(video: Path, paths: dict[str, Path], world_model, timings: dict
         "cameras": camera_poses(world_model),
         "obstacles": [{"name": ob["name"], "kind": ob["kind"], "shape": ob["shape"], "footprint": ob["footprint"], "height": ob["height"],
                        "one_sided": bool(ob.get("one_sided", False)), "observed_share": ob.get("observed_share"), "back_inferred": ob.get("back_inferred"),
-                       "inferred_area_m2": ob.get("inferred_area_m2")} for ob in items],
+                       "inferred_area_m2": ob.get("inferred_area_m2"), "top_seen": ob.get("top_seen")} for ob in items],
         "observed": geometry.get("observed"),
         "walls": geometry["walls"],
         "boundary": geometry["boundary"],

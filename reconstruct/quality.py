@@ -113,7 +113,8 @@ def observed_checks(conf: QualityConfig, geometry: dict) -> list[Check]:
     ``observed_boundary_share``: of the navigable region's boundary, the share next to an observed surface (a wall or
     an obstacle) rather than to space nobody looked at. ``observed_obstacle_surface``: the lowest observed perimeter
     share of an obstacle (perimeter within 0.35 m of a wall is not counted); the message names that obstacle, where it
-    is and how big, so the remedy can say which one to walk around.
+    is and how big, so the remedy can say which one to walk around. ``obstacle_tops_unseen``: obstacles whose top was
+    never in view (their height is a lower bound).
     """
     observed = geometry["observed"]
     share = float(observed["boundary_share"])
@@ -131,6 +132,11 @@ def observed_checks(conf: QualityConfig, geometry: dict) -> list[Check]:
         result.append(_check("observed_obstacle_surface", worst["observed_share"], conf.min_observed_obstacle_share, ">=",
                              f"{where}: only {100 * worst['observed_share']:.0f} % of its perimeter was seen{inferred}, so its footprint is partly a guess",
                              f"walk around {where.split(' (')[0]} (see map.png), or past it on two sides, keeping it in view from 1-3 m"))
+        unseen = [k for k, ob in obstacles if ob.get("top_seen") is False]
+        names = ", ".join(f"obstacle_{k} (seen up to {geometry['obstacles'][k]['height']:.2f} m)" for k in unseen)
+        result.append(_check("obstacle_tops_unseen", len(unseen), conf.max_obstacle_tops_unseen, "<=",
+                             f"the top of {names} was never in view: its height is only the highest part seen",
+                             "film tall obstacles from 2-3 m away with the phone level, so their tops are in the frame"))
     return result
 
 

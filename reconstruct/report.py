@@ -49,6 +49,8 @@ def draw_map(path: Path, points: np.ndarray, camera_centers: np.ndarray, geometr
             inferred_label = False
         c = fp.mean(axis=0)
         text = f"obstacle_{k}\n{ob['height']:.2f} m"
+        if ob.get("top_seen") is False:
+            text = text.replace(" m", "+ m (top unseen)", 1)
         if ob.get("observed_share") is not None:
             text += f", seen {100 * ob['observed_share']:.0f} %"
         ax.text(c[0], c[1], text, ha="center", va="center", fontsize=6)

@@ -97,8 +97,25 @@ def test_pinhole_of_moves_colmaps_pixel_centres_to_opencvs():
     from types import SimpleNamespace
 
     camera = SimpleNamespace(params=[500.0, 320.0, 240.0, 0.01], model=SimpleNamespace(name="SIMPLE_RADIAL"))
-    K, dist = pinhole_of(camera, 1.0)
+    K, dist = pinhole_of(camera)
     assert K[0, 2] == 319.5 and K[1, 2] == 239.5 and dist[0] == 0.01
     half = scaled_K(K, 0.5)
     # The centre of the image stays the centre: OpenCV pixel 319.5 of 640 is pixel 159.5 of 320.
     assert half[0, 2] == pytest.approx(159.5) and half[0, 0] == 250.0
+
+
+def test_dense_stage_is_reused_only_when_this_stage_version_and_config_made_it(tmp_path):
+    import json
+    from dataclasses import asdict
+
+    from reconstruct.dense import DENSE_JSON, DEPTH_NPZ, STAGE_VERSION, main
+
+    made_by = {"stage_version": STAGE_VERSION, "config": json.loads(json.dumps(asdict(DenseConfig())))}
+    (tmp_path / DENSE_JSON).write_text(json.dumps({"made_by": made_by}))
+    (tmp_path / DEPTH_NPZ).write_bytes(b"")
+    # Complete output: returned without reading the (here missing) inputs.
+    assert main(DenseConfig(), tmp_path / "f.json", tmp_path / "no_sfm", tmp_path / "no_align.json", tmp_path) == tmp_path / DENSE_JSON
+    for stale, conf in (({**made_by, "stage_version": STAGE_VERSION - 1}, DenseConfig()), (made_by, DenseConfig(num_planes=32))):
+        (tmp_path / DENSE_JSON).write_text(json.dumps({"made_by": stale}))
+        with pytest.raises(FileNotFoundError):
+            main(conf, tmp_path / "f.json", tmp_path / "no_sfm", tmp_path / "no_align.json", tmp_path)

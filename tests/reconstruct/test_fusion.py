@@ -156,7 +156,7 @@ def test_a_low_box_seen_from_one_side_is_bounded_by_its_top():
     ob = geometry["obstacles"][0]
     assert polygon_iou(np.asarray(ob["footprint"]), BOX) > 0.85
     assert ob["height"] == pytest.approx(BOX_HI[2], abs=0.05)
-    assert not ob["back_inferred"]
+    assert not ob["back_inferred"] and ob["top_seen"]
 
 
 def test_a_shelf_seen_from_one_side_is_completed_behind_its_face_marked_and_refused_by_the_gate():
@@ -183,6 +183,8 @@ def test_a_shelf_seen_from_one_side_is_completed_behind_its_face_marked_and_refu
     checks = {c.name: c for c in observed_checks(QualityConfig(), geometry)}
     gate = checks["observed_obstacle_surface"]
     assert not gate.passed and "walk around obstacle_0" in gate.remedy and "back was inferred" in gate.cause
+    # Its top was above every view: the height is a lower bound, and the twin says so.
+    assert not ob["top_seen"] and not checks["obstacle_tops_unseen"].passed and "obstacle_0 (seen up to" in checks["obstacle_tops_unseen"].cause
 
 
 def test_a_box_seen_from_all_round_is_closed_observed_and_passes_the_gate():
@@ -193,7 +195,7 @@ def test_a_box_seen_from_all_round_is_closed_observed_and_passes_the_gate():
     assert polygon_iou(np.asarray(ob["footprint"]), BOX) > 0.85
     assert not ob["back_inferred"] and ob["observed_share"] > 0.9
     checks = {c.name: c for c in observed_checks(QualityConfig(), geometry)}
-    assert checks["observed_obstacle_surface"].passed
+    assert checks["observed_obstacle_surface"].passed and checks["obstacle_tops_unseen"].passed and ob["top_seen"]
 
 
 def test_the_observed_share_gates_name_the_worst_obstacle_and_trip_at_their_thresholds():
