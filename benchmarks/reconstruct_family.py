@@ -7,7 +7,7 @@ none, phone height and tilt, walk pattern loop / S-walk / out and back / turn on
 the spot, and 48, 72 or 96 rendered frames over the same walk, of which the
 pipeline keeps 48), plus the hard rooms of issue 26 (reconstruct.synthetic.hard_case,
 named ``hard0``-``hard3``: tall and thin obstacles, obstacles near walls, a walk that
-never goes behind anything, the issue's room with a 1.6 m shelf). Each room is
+never goes behind anything, the issue's own room at 240 frames, 120 kept). Each room is
 reconstructed with the whole pipeline per config:
 
 - ``after``: the default ReconstructConfig (walls and footprints from dense depth fused
