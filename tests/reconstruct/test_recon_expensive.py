@@ -28,8 +28,8 @@ def test_round_trip_meets_every_target(tmp_path, num_frames, seed):
 
 
 def family_twin(tmp_path, seed, obstacle_gate=True):
-    """Reconstruct family room ``seed`` with the default settings (without the missed-obstacle gate unless
-    ``obstacle_gate``); returns (video, report) or (video, the error)."""
+    """Reconstruct family room ``seed`` with the default settings (without the obstacle stage's gates: missed
+    obstacles, observed shares, unseen tops, unless ``obstacle_gate``); returns (video, report) or (video, the error)."""
     from reconstruct.config import QualityConfig
     from reconstruct.errors import ReconstructionError
     from reconstruct.pipeline import run
@@ -38,7 +38,8 @@ def family_twin(tmp_path, seed, obstacle_gate=True):
     room, walk = family_case(seed)
     video = render_case(tmp_path, room, walk)
     conf = ReconstructConfig(frames=FramesConfig(num_frames=48), scale=ScaleConfig(aruco_size_m=video.marker_size_m),
-                             quality=QualityConfig() if obstacle_gate else QualityConfig(max_unexplained_obstacle_points=1.0))
+                             quality=QualityConfig() if obstacle_gate else QualityConfig(max_unexplained_obstacle_points=1.0, min_observed_boundary_share=0.0,
+                                                                                         min_observed_obstacle_share=0.0, max_obstacle_tops_unseen=10**6))
     try:
         return video, json.loads(run(conf, video.video, tmp_path / "twin", quiet=True).read_text())
     except ReconstructionError as err:
@@ -50,7 +51,7 @@ def family_twin(tmp_path, seed, obstacle_gate=True):
 def test_family_room_model_meets_the_targets_or_is_refused(tmp_path, seed):
     """Issue 15's bar for the model on every room of the family: 95 % registered, median camera error < 5 cm,
     up axis < 2 deg, scale < 3 % with a marker; or a non-zero exit (a ReconstructionError) naming the cause.
-    The missed-obstacle gate is off here: it judges the obstacle stage, not the model."""
+    The obstacle stage's gates are off here: they judge the obstacles, not the model."""
     from reconstruct.errors import LowQualityError, ReconstructionError
 
     video, report = family_twin(tmp_path, seed, obstacle_gate=False)
@@ -71,12 +72,11 @@ def test_family_room_model_meets_the_targets_or_is_refused(tmp_path, seed):
 
 @pytest.mark.expensive
 @pytest.mark.parametrize("seed", [0, pytest.param(6, marks=pytest.mark.xfail(
-    reason="three of room 6's obstacles are never in view long enough to triangulate (0-2 points each); "
-           "the missed-obstacle gate refuses the twin", strict=True))])
+    reason="three of room 6's obstacles are in view in 0-3 frames; the observed-share gates refuse the twin", strict=True))])
 def test_family_room_footprints(tmp_path, seed):
-    """Every obstacle footprint IoU >= 0.5 on family rooms whose model is right (room 0: one-sided obstacles completed
-    behind their faces; room 6: obstacles never seen, so the twin is refused instead)."""
-    from teacher_drake.world.scene_geometry import footprint_polygon
+    """Every obstacle footprint IoU >= 0.5 on family rooms whose model is right (room 0, from dense depth: 0.66-0.96;
+    room 6: obstacles hardly seen, so the twin is refused instead)."""
+    from teacher_drake.scene_geometry import footprint_polygon
 
     video, report = family_twin(tmp_path, seed)
     truth = {ob.name: footprint_polygon(ob) for ob in video.scene.obstacles if ob.name in video.objects}
