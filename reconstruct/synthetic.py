@@ -428,7 +428,7 @@ SHELF = dict(shape="box", height=1.6, size=(1.6, 0.45))
 
 def _place(ob: Obstacle, candidates: np.ndarray, path_xy: np.ndarray, placed: list, room: RoomSpec, margin: float = 0.4) -> Obstacle:
     """``ob`` moved to the first candidate centre (K, 2) where it stays inside the room and clear of the walk and of ``placed``."""
-    from teacher_drake.scene_geometry import footprint_polygon
+    from teacher_drake.world.scene_geometry import footprint_polygon
 
     for c in candidates:
         moved = replace(ob, center=(float(c[0]), float(c[1])))
@@ -533,7 +533,7 @@ def render_depth(video: SyntheticVideo, X_WC: np.ndarray, width: int | None = No
     from pydrake.math import RigidTransform
     from pydrake.systems.sensors import CameraInfo
 
-    from teacher_drake.drake_scene import RENDERER, DrakeScene
+    from teacher_drake.world.drake_scene import RENDERER, DrakeScene
 
     width, height = width or video.width, height or video.height
     drake = DrakeScene(video.scene, video.scene_dir)

@@ -23,7 +23,7 @@ def cam_from_world(X_WC):
 def views(tmp_path_factory):
     pytest.importorskip("pydrake")
     from reconstruct.synthetic import RoomSpec, SyntheticVideo, build_spec_room, render_depth, walking_loop
-    from teacher_drake.render import SceneRenderer
+    from teacher_drake.world.render import SceneRenderer
 
     folder = tmp_path_factory.mktemp("dense") / "room"
     scene, objects = build_spec_room(folder, RoomSpec(seed=0))

@@ -58,7 +58,7 @@ def cast(X_WC, boxes):
 
 
 def look(p, target):
-    from teacher_drake.render import look_at
+    from teacher_drake.world.render import look_at
 
     return look_at(np.asarray(p, float), np.asarray(target, float))
 

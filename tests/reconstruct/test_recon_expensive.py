@@ -76,7 +76,7 @@ def test_family_room_model_meets_the_targets_or_is_refused(tmp_path, seed):
 def test_family_room_footprints(tmp_path, seed):
     """Every obstacle footprint IoU >= 0.5 on family rooms whose model is right (room 0, from dense depth: 0.66-0.96;
     room 6: obstacles hardly seen, so the twin is refused instead)."""
-    from teacher_drake.scene_geometry import footprint_polygon
+    from teacher_drake.world.scene_geometry import footprint_polygon
 
     video, report = family_twin(tmp_path, seed)
     truth = {ob.name: footprint_polygon(ob) for ob in video.scene.obstacles if ob.name in video.objects}
