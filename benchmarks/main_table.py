@@ -13,8 +13,13 @@ adds a ViNT-style nominal policy.
   python benchmarks/main_table.py                        # 10 trials per cell, seed 0
   python benchmarks/main_table.py --trials 100 --baselines
 
-Writes OUT/main_table.json (one object per cell, as `dcbf eval --json`), OUT/main_table.md
-and prints the JSON summary and a one-line verdict.
+Every rate carries its 95 % Wilson interval (``teacher_drake.evaluation.metrics``): per cell as in
+`dcbf eval`, and for each filter's mean over the cells from the pooled trials (every cell has the
+same trial count, so the mean rate is the pooled rate). At 100 trials per cell the interval of a
+cell is about +-9 points, of a mean over 9 cells about +-3.
+
+Writes OUT/main_table.json (one object per cell, as `dcbf eval --json`), OUT/main_table.md (the
+per-cell table, then the means) and prints the JSON summary and a one-line verdict.
 """
 
 from __future__ import annotations
@@ -29,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from teacher_drake.evaluation.closed_loop import EvalResult, evaluate, markdown_table, write_json
+from teacher_drake.evaluation.metrics import format_rate, wilson_interval
 
 SCENES = ("outside", "lobby", "library")
 
@@ -39,8 +45,9 @@ def summarise(results: list[EvalResult]) -> dict:
     for r in results:
         by_filter.setdefault(r.filter, []).append(r)
     means = {f: {k: float(np.mean([r.metrics[k] for r in rs])) for k in ("SR", "CFR", "margin_m", "D")} for f, rs in by_filter.items()}
+    pooled = {f: pooled_intervals(rs) for f, rs in by_filter.items()}
     cell = {(r.scene, r.nominal, r.filter): r.metrics for r in results}
-    out: dict = {"mean": means, "cells": len({(r.scene, r.nominal) for r in results})}
+    out: dict = {"mean": means, "mean_ci95": pooled, "cells": len({(r.scene, r.nominal) for r in results})}
     if "teacher" in means and "none" in means:
         out["teacher_not_above_none"] = [
             f"{s}/{n}" for (s, n, f) in cell if f == "teacher" and not (cell[(s, n, "teacher")]["CFR"] > cell[(s, n, "none")]["CFR"])
@@ -53,6 +60,21 @@ def summarise(results: list[EvalResult]) -> dict:
             f"{s}/{n}" for (s, n, f) in cell if f == "student" and not (cell[(s, n, "student")]["CFR"] > cell[(s, n, "none")]["CFR"])
         ]
     return out
+
+
+def pooled_intervals(results: list[EvalResult]) -> dict[str, list[float]]:
+    """95 % Wilson interval of SR, CFR and D over all trials of ``results`` pooled (fractions)."""
+    n = sum(r.trials for r in results)
+    return {k: list(wilson_interval(sum(round(r.metrics[k] * r.trials) for r in results), n)) for k in ("SR", "CFR", "D")}
+
+
+def means_table(summary: dict) -> str:
+    """Mean rates per filter over the cells with their pooled 95 % Wilson interval, percent."""
+    lines = ["| filter | mean SR (%) | mean CFR (%) | mean m (m) | mean D (%) |", "|---|---:|---:|---:|---:|"]
+    for f, m in summary["mean"].items():
+        ci = summary["mean_ci95"][f]
+        lines.append(f"| {f} | {format_rate(m['SR'], ci['SR'])} | {format_rate(m['CFR'], ci['CFR'])} | {m['margin_m']:.2f} | {format_rate(m['D'], ci['D'])} |")
+    return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -78,15 +100,20 @@ def main(argv: list[str] | None = None) -> int:
         results += evaluate(scene, nominals, filters, trials=args.trials, seed=args.seed, num_workers=args.workers, quiet=args.quiet)
     wall = time.perf_counter() - start
     write_json(results, out / "main_table.json")
-    table = markdown_table(results)
+    # Episodes dominate the wall time, so it scales with the trial count (start-up, a few seconds per scene, aside).
+    summary = {"trials": args.trials, "seed": args.seed, "wall_s": wall, "projected_wall_s_100_trials": wall * 100 / args.trials, **summarise(results)}
+    table = markdown_table(results) + "\n\n" + means_table(summary)
     (out / "main_table.md").write_text(table + "\n")
     print(table, file=sys.stderr)
-    summary = {"trials": args.trials, "seed": args.seed, "wall_s": wall, **summarise(results)}
     print(json.dumps(summary, indent=2))
     m = summary["mean"]
-    line = " | ".join(f"{f}: SR {100 * v['SR']:.1f} CFR {100 * v['CFR']:.1f}" for f, v in m.items())
+    ci = summary["mean_ci95"]
+    line = " | ".join(
+        f"{f}: SR {100 * v['SR']:.1f} [{100 * ci[f]['SR'][0]:.1f}, {100 * ci[f]['SR'][1]:.1f}] CFR {100 * v['CFR']:.1f} [{100 * ci[f]['CFR'][0]:.1f}, {100 * ci[f]['CFR'][1]:.1f}]"
+        for f, v in m.items()
+    )
     gap = f"; student gap SR {summary['student_gap_SR_points']:.1f} / CFR {summary['student_gap_CFR_points']:.1f} points (published 2.8 / 5.4)" if "student_gap_SR_points" in summary else ""
-    print(f"main table, {summary['cells']} cells x {args.trials} trials in {wall:.0f} s: {line}{gap}")
+    print(f"main table, {summary['cells']} cells x {args.trials} trials in {wall:.0f} s (100 trials: ~{summary['projected_wall_s_100_trials'] / 3600:.1f} h): {line}{gap}")
     return 0
 
 

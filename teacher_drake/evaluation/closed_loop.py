@@ -11,7 +11,9 @@ surface-to-surface distance to any obstacle per trial, failed trials counted as
 0, averaged, m), T_s (mean time to goal with failed trials at the world's time
 limit ``WorldConfig.time_limit_s``, 50 s by default, s) and the failure shares
 S (static collision), D (human collision), TO (timeout). Rates are fractions
-in [0, 1]; the markdown table shows percent.
+in [0, 1]; the markdown table shows percent. Every rate (SR, CFR, S, D, TO) carries its 95 %
+Wilson interval (``metrics.wilson_interval``): ``ci95`` in the JSON, ``[lower, upper]`` beside
+the value in the table.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from teacher_drake.evaluation.filters import check_filter, check_filter_for_scene, make_filter
+from teacher_drake.evaluation.metrics import RATE_KEYS, format_rate, rate_intervals
 from teacher_drake.progress import progress
 
 _log = logging.getLogger(__name__)
@@ -53,10 +56,17 @@ class EvalResult:
     nominal_file: dict[str, str] | None = None
     """Which policy file the nominal ran (``nominal.registry.nominal_provenance``: file, sha256, source); None for expert, forward, random."""
 
+    @property
+    def intervals(self) -> dict[str, tuple[float, float]]:
+        """95 % Wilson interval (lower, upper) of each rate in ``metrics`` (``metrics.RATE_KEYS``), fractions."""
+        return rate_intervals(self.metrics, self.trials) if self.trials > 0 else {}
+
     def to_json(self) -> dict[str, Any]:
-        """The JSON object: scene, nominal, nominal_file, filter, trials, seed, the metrics at top level, per_trial."""
+        """The JSON object: scene, nominal, nominal_file, filter, trials, seed, the metrics at top level,
+        ``ci95`` (rate -> [lower, upper], the 95 % Wilson interval), per_trial."""
         head = {"scene": self.scene, "nominal": self.nominal, "nominal_file": self.nominal_file, "filter": self.filter, "trials": self.trials, "seed": self.seed}
-        return {**head, **self.metrics, "per_trial": self.per_trial}
+        ci95 = {key: list(bounds) for key, bounds in self.intervals.items()}
+        return {**head, **self.metrics, "ci95": ci95, "per_trial": self.per_trial}
 
 
 def trial_summary(result) -> dict[str, Any]:
@@ -207,17 +217,16 @@ def _run_ray(scene: str, world_config, jobs: list, workers: int, quiet: bool) ->
 
 
 def markdown_table(results: Sequence[EvalResult]) -> str:
-    """The published table's layout: one row per (nominal, filter); rates in percent, m in metres, T in seconds."""
+    """The published table's layout: one row per (nominal, filter); rates in percent with their 95 % Wilson
+    interval in brackets, m in metres, T in seconds."""
     lines = [
         "| Scene | Nominal | Filter | Trials | SR (%) | CFR (%) | m (m) | T (s) | S (%) | D (%) | TO (%) |",
         "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in results:
-        m = r.metrics
-        lines.append(
-            f"| {r.scene} | {r.nominal} | {r.filter} | {r.trials} | {100 * m['SR']:.1f} | {100 * m['CFR']:.1f} | {m['margin_m']:.2f} | {m['T_s']:.1f} "
-            f"| {100 * m['S']:.1f} | {100 * m['D']:.1f} | {100 * m['TO']:.1f} |"
-        )
+        m, ci = r.metrics, r.intervals
+        sr, cfr, s, d, to = (format_rate(m[key], ci[key]) for key in RATE_KEYS)
+        lines.append(f"| {r.scene} | {r.nominal} | {r.filter} | {r.trials} | {sr} | {cfr} | {m['margin_m']:.2f} | {m['T_s']:.1f} | {s} | {d} | {to} |")
     return "\n".join(lines)
 
 

@@ -10,7 +10,7 @@ from teacher_drake.evaluation.closed_loop import EvalResult, evaluate, markdown_
 
 SCENE = "lobby"  # the built-in scene of the conftest fixtures
 
-KEYS = {"scene", "nominal", "filter", "trials", "seed", "SR", "CFR", "margin_m", "T_s", "S", "D", "TO", "per_trial"}
+KEYS = {"scene", "nominal", "filter", "trials", "seed", "SR", "CFR", "margin_m", "T_s", "S", "D", "TO", "ci95", "per_trial"}
 
 
 @pytest.fixture(scope="module")
@@ -61,7 +61,7 @@ def test_eval_markdown_table_shows_percent_like_the_paper():
     header, rule, row = table.splitlines()
     assert header.startswith("| Scene | Nominal | Filter | Trials | SR (%) | CFR (%) | m (m) | T (s)")
     assert rule.count("|") == header.count("|")
-    assert row == "| lobby | expert | teacher | 8 | 50.0 | 75.0 | 0.12 | 31.2 | 12.5 | 12.5 | 25.0 |"
+    assert row == "| lobby | expert | teacher | 8 | 50.0 [21.5, 78.5] | 75.0 [40.9, 92.9] | 0.12 | 31.2 | 12.5 [2.2, 47.1] | 12.5 [2.2, 47.1] | 25.0 [7.1, 59.1] |"
 
 
 def test_eval_pick_intervention_trial_prefers_an_avoided_human_collision():
