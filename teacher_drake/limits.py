@@ -6,6 +6,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+STOPPED_SPEED_MPS = 0.05
+"""Below this speed the robot is at rest, m/s: to the human, who steers around a standing robot, and to
+collection, which ends a rollout once the robot has stood this still for ``CollectConfig.rest_stop_s``."""
+
 
 @dataclass(frozen=True)
 class RobotLimits:

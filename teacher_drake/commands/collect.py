@@ -7,6 +7,8 @@ the teacher's answer as a counterfactual label, 'teacher' rollouts execute the t
 Every step logs the RGB frame (once), the history index (t-2D, t-D, t), v, u_nom, the label,
 feasibility, intervention, the human-visibility label and the privileged state for relabelling.
 
+A rollout whose robot has stood still for --rest-stop seconds (default 3) ends there (outcome at_rest).
+
 Crash safe: a killed run keeps every finished episode; the same command resumes it and ends with
 exactly the dataset an uninterrupted run writes. Another config in the same --out is refused.
 
@@ -33,6 +35,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--episodes", type=int, required=True, help="episodes per (nominal, rollout) pair")
     parser.add_argument("--seed", type=int, default=0, help="collection seed K: trial seed 1e6 + K, disjoint from evaluation (default 0)")
     parser.add_argument("--out", required=True, help="dataset folder (created, or resumed when it holds the same config)")
+    parser.add_argument("--rest-stop", type=float, default=3.0, help="end a rollout once the robot has been at rest this long, s (outcome at_rest; 0 = never, run to the time limit; default 3)")
     parser.add_argument("--workers", type=int, default=1, help="parallel episode workers through Ray (default 1 = this process, no Ray)")
     parser.add_argument("--address", default=None, help="Ray cluster address (e.g. ray://head:10001 or auto); default a local Ray")
     parser.add_argument("--json", default=None, help="also write the final report here as JSON")
@@ -44,7 +47,8 @@ def run(args: argparse.Namespace) -> int:
     from teacher_drake.evaluation.filters import REGISTRY
 
     try:
-        config = CollectConfig(scene=args.scene, nominals=tuple(args.nominal), rollouts=tuple(args.rollouts), episodes=args.episodes, seed=args.seed, student=args.student)
+        config = CollectConfig(scene=args.scene, nominals=tuple(args.nominal), rollouts=tuple(args.rollouts), episodes=args.episodes, seed=args.seed, student=args.student,
+                               rest_stop_s=args.rest_stop if args.rest_stop != 0 else None)
         report = collect(config, args.out, workers=args.workers, address=args.address, quiet=args.quiet, filters=REGISTRY)
     except ValueError as err:  # bad scene, policy or count, another config in --out: DatasetError and SceneError are ValueErrors
         print(f"dcbf collect: error: {err}", file=sys.stderr)

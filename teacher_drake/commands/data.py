@@ -4,8 +4,9 @@
   dcbf data show runs/data/lobby --out sheet.png --samples 12
 
 info's JSON: episodes, transitions, samples (after augmentation; equals feasible transitions
-before it), feasible, infeasible, intervention_rate, visible_rate (fractions), augmented,
-outcomes and per_source (one object per (nominal, rollout) with episodes, transitions, outcomes).
+before it), feasible, infeasible, intervention_rate, visible_rate, at_rest_rate (share of steps with
+the robot at rest; fractions), augmented, outcomes (at_rest: collection ended the rollout standing) and
+per_source (one object per (nominal, rollout) with episodes, transitions, outcomes, at_rest_rate).
 """
 
 from __future__ import annotations

@@ -8,6 +8,11 @@ through the robot runtime) so the teacher labels the states the student itself d
 (DAgger-style: the cure for a student that drifts off the teacher's state distribution). Every step is logged, infeasible ones included (so histories stay whole) but
 flagged; they are no training samples.
 
+Standing still. A rollout whose robot has been at rest (speed below ``limits.STOPPED_SPEED_MPS``)
+for ``CollectConfig.rest_stop_s`` (3 s by default) ends there, outcome 'at_rest' (a store outcome,
+never an evaluation one): a teacher that stops in front of a wall would otherwise log the same
+standing, mostly infeasible state until the time limit. Evaluation episodes run unchanged.
+
 Trials. Collection seed K draws trial seed ``seeds.collect_trial_seed(K)`` = 1e6 + K, a
 namespace evaluation (seeds < 1e6) and nominal-policy training (>= 2e6) never use. Every
 episode gets its own trial: job j = e * S + s (episode e of source s, S sources) runs trial
@@ -38,6 +43,7 @@ import numpy as np
 
 from teacher_drake.config import to_dict
 from teacher_drake.dataset.store import OUTCOMES, ROLLOUTS, DatasetWriter, EpisodeData, open_dataset
+from teacher_drake.limits import STOPPED_SPEED_MPS
 from teacher_drake.observation import HISTORY_LENGTH
 from teacher_drake.policy import FilterSource
 from teacher_drake.progress import progress
@@ -65,6 +71,9 @@ class CollectConfig:
     student: str | None = None
     """Filter spec executed by ``student`` rollouts (``student``: the shipped one for the scene, or ``onnx:PATH``);
     required by, and only allowed with, the ``student`` rollout type."""
+    rest_stop_s: float | None = 3.0
+    """End a rollout once the robot has been at rest (speed < ``limits.STOPPED_SPEED_MPS``) for this long, s;
+    its outcome is 'at_rest'. None runs every rollout to the world's own ending (goal, collision, time limit)."""
 
     def __post_init__(self) -> None:
         if not self.nominals:
@@ -84,6 +93,8 @@ class CollectConfig:
             )
         if self.student is not None and not (self.student == "student" or self.student.startswith("onnx:")):
             raise ValueError(f"CollectConfig.student must be 'student' or 'onnx:PATH', got {self.student!r}")
+        if self.rest_stop_s is not None and not self.rest_stop_s > 0.0:
+            raise ValueError(f"CollectConfig.rest_stop_s must be > 0 s (or None: never end at rest), got {self.rest_stop_s}")
         from teacher_drake.seeds import collect_trial_seed
 
         collect_trial_seed(self.seed)  # ValueError outside the collection namespace
@@ -213,6 +224,26 @@ class _Recorder:
         return {key: np.asarray(values) for key, values in self.log.items()}
 
 
+class AtRest:
+    """``run_episode``'s ``stop_when`` for collection: 'at_rest' once the robot has stood still for ``rest_s``.
+
+    Counts consecutive control steps that end with the speed below ``STOPPED_SPEED_MPS``; ends the
+    episode at the ``ceil(rest_s / period_s)``-th. A fresh instance per episode.
+
+    Args:
+        rest_s: time at rest that ends the rollout, s.
+        period_s: control period, s.
+    """
+
+    def __init__(self, rest_s: float, period_s: float) -> None:
+        self.steps = int(np.ceil(rest_s / period_s - 1e-9))
+        self.still = 0
+
+    def __call__(self, record) -> str | None:
+        self.still = self.still + 1 if record.x[3] < STOPPED_SPEED_MPS else 0
+        return "at_rest" if self.still >= self.steps else None
+
+
 class CollectRunner:
     """Runs collection episodes of one scene; holds its world, teacher and policies (a Ray actor in parallel runs).
 
@@ -260,7 +291,8 @@ class CollectRunner:
         trial = sample_trial(self.world.scene, collect_trial_seed(cfg.seed), index, cfg.world.limits)
         student = self.student() if rollout == "student" else None
         recorder = _Recorder(self.teacher, cfg.world.history.stride_steps, rollout, student)
-        result = run_episode(self.world, trial, self.nominal(nominal), recorder)
+        at_rest = None if cfg.rest_stop_s is None else AtRest(cfg.rest_stop_s, cfg.world.history.control_period_s)
+        result = run_episode(self.world, trial, self.nominal(nominal), recorder, stop_when=at_rest)
         steps = recorder.arrays()
         if not len(steps.get("speed", ())):
             raise RuntimeError(f"trial {index} ended before its first step (start within the goal tolerance); it cannot be logged")
@@ -293,6 +325,7 @@ def dataset_meta(config: CollectConfig, runner: CollectRunner) -> dict[str, Any]
         "episodes": config.episodes,
         "seed": config.seed,
         "student": config.student,
+        "rest_stop_s": config.rest_stop_s,
     }
     return {
         "package_version": importlib.metadata.version("dcbf"),
@@ -318,6 +351,7 @@ def dataset_meta(config: CollectConfig, runner: CollectRunner) -> dict[str, Any]
         "nominals": list(config.nominals),
         "rollouts": list(ROLLOUTS),
         "outcomes": list(OUTCOMES),
+        "at_rest_speed_mps": STOPPED_SPEED_MPS,
     }
 
 

@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 
 from teacher_drake.dataset.store import AUG_CHUNK_ROWS, OUTCOMES, Dataset, episode_source_counts, iter_chunks
+from teacher_drake.limits import STOPPED_SPEED_MPS
 
 
 def dataset_info(ds: Dataset) -> dict[str, Any]:
@@ -15,21 +16,29 @@ def dataset_info(ds: Dataset) -> dict[str, Any]:
     Keys: ``episodes`` (all rollout types), ``transitions``, ``samples`` (labelled feasible samples,
     augmentation included; equals ``feasible`` before it), ``feasible``, ``infeasible`` (logged steps
     whose QP was infeasible), ``intervention_rate`` (share of feasible logged steps whose label differs
-    from u_nom), ``visible_rate`` (share of logged steps with the human visible at t), ``augmented``
+    from u_nom), ``visible_rate`` (share of logged steps with the human visible at t), ``at_rest_rate``
+    (share of logged steps with the robot at rest: speed below ``at_rest_speed_mps``, the dataset's own
+    threshold or ``limits.STOPPED_SPEED_MPS`` for datasets older than it), ``augmented``
     (states covered, samples stored, feasible, intervention rate, settings), ``per_source`` (one object
-    per (nominal, rollout): episodes, transitions, outcomes), ``outcomes`` (all episodes), and the
+    per (nominal, rollout): episodes, transitions, outcomes, at_rest_rate), ``outcomes`` (all episodes), and the
     dataset's identity (folder, config_hash, schema_version, package_version, image size, stride).
     """
+    threshold = float(ds.meta.get("at_rest_speed_mps", STOPPED_SPEED_MPS))
     moved = visible = 0
-    for _, block in iter_chunks(ds, ("feasible", "intervened", "visible")):
+    still = np.zeros(ds.n_episodes, np.int64)
+    """At-rest steps per episode."""
+    for start, block in iter_chunks(ds, ("feasible", "intervened", "visible", "speed")):
         moved += int(np.count_nonzero(block["feasible"] & block["intervened"]))
         visible += int(np.count_nonzero(block["visible"]))
+        rows = start + np.flatnonzero(block["speed"] < threshold)
+        still += np.bincount(np.searchsorted(ds.episode_ends, rows, side="right"), minlength=ds.n_episodes)
     n, feasible = ds.n_transitions, ds.n_feasible
     episodes = ds.episodes
     per_source = episode_source_counts(ds)
     for entry in per_source:
-        mine = [ep["outcome"] for ep in episodes if (ep["nominal"], ep["rollout"]) == (entry["nominal"], entry["rollout"])]
-        entry["outcomes"] = {o: mine.count(o) for o in OUTCOMES}
+        mine = [ep for ep in episodes if (ep["nominal"], ep["rollout"]) == (entry["nominal"], entry["rollout"])]
+        entry["outcomes"] = {o: [ep["outcome"] for ep in mine].count(o) for o in OUTCOMES}
+        entry["at_rest_rate"] = int(sum(still[ep["index"]] for ep in mine)) / entry["transitions"] if entry["transitions"] else 0.0
     augmented: dict[str, Any] = {"states": ds.aug_states, "samples": ds.n_aug_samples, "feasible": ds.n_samples - feasible}
     if ds.n_aug_samples:
         aug_moved = 0
@@ -54,6 +63,7 @@ def dataset_info(ds: Dataset) -> dict[str, Any]:
         "infeasible": n - feasible,
         "intervention_rate": moved / feasible if feasible else 0.0,
         "visible_rate": visible / n if n else 0.0,
+        "at_rest_rate": int(still.sum()) / n if n else 0.0,
         "augmented": augmented,
         "outcomes": {o: all_outcomes.count(o) for o in OUTCOMES},
         "per_source": per_source,
@@ -65,7 +75,8 @@ def info_table(info: dict[str, Any]) -> str:
     lines = [
         f"{info['folder']}  scene {info['scene']}  config {info['config_hash'][:12]}  schema {info['schema_version']}",
         f"episodes {info['episodes']}  transitions {info['transitions']}  samples {info['samples']}  infeasible {info['infeasible']}",
-        f"intervention rate {100 * info['intervention_rate']:.1f} %  human visible {100 * info['visible_rate']:.1f} %",
+        f"intervention rate {100 * info['intervention_rate']:.1f} %  human visible {100 * info['visible_rate']:.1f} %  "
+        f"robot at rest {100 * info['at_rest_rate']:.1f} % of steps",
     ]
     aug = info["augmented"]
     if aug["samples"]:
@@ -73,9 +84,12 @@ def info_table(info: dict[str, Any]) -> str:
             f"augmented: {aug['states']} states, {aug['samples']} samples ({aug['feasible']} feasible, "
             f"{100 * aug['intervention_rate']:.1f} % intervened)"
         )
-    lines.append("| nominal | rollout | episodes | transitions | success | S | D | TO |")
-    lines.append("|---|---|---:|---:|---:|---:|---:|---:|")
+    lines.append("| nominal | rollout | episodes | transitions | at rest (% of steps) | success | S | D | TO | at_rest |")
+    lines.append("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for s in info["per_source"]:
         o = s["outcomes"]
-        lines.append(f"| {s['nominal']} | {s['rollout']} | {s['episodes']} | {s['transitions']} | {o['success']} | {o['S']} | {o['D']} | {o['TO']} |")
+        lines.append(
+            f"| {s['nominal']} | {s['rollout']} | {s['episodes']} | {s['transitions']} | {100 * s['at_rest_rate']:.1f} "
+            f"| {o['success']} | {o['S']} | {o['D']} | {o['TO']} | {o['at_rest']} |"
+        )
     return "\n".join(lines)

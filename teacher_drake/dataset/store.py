@@ -48,8 +48,11 @@ LOCK_FILE = "writer.lock"
 ROLLOUTS = ("nominal", "teacher", "student")
 """Rollout types: 'nominal' executes u_nom (the teacher's answer is a counterfactual label), 'teacher' executes u_safe,
 'student' executes a student filter's output (DAgger: the teacher labels the states the student itself reaches)."""
-OUTCOMES = ("success", "S", "D", "TO")
-"""Episode outcomes (``episode.OUTCOMES``), coded by index in ``episode_outcome``."""
+OUTCOMES = ("success", "S", "D", "TO", "at_rest")
+"""Episode outcomes, coded by index in ``episode_outcome``: evaluation's four (``episode.OUTCOMES``), then
+'at_rest', collection's own ending (the robot stood still for ``CollectConfig.rest_stop_s``; never an
+evaluation outcome). Appending it kept the codes of the four, so datasets collected before it read as
+they did (schema version unchanged); a reader decodes with the table in ``dataset.json`` (``outcomes``)."""
 
 FRAME_CHUNK_ROWS = 64
 STEP_CHUNK_ROWS = 8192
@@ -434,6 +437,7 @@ class Dataset:
         cols = {name: np.asarray(g[name][:n]) for name in EPISODE_ARRAYS}
         starts = np.concatenate([[0], self.episode_ends[:-1]]).astype(np.int64)
         nominals = self.meta["nominals"]
+        outcomes = self.meta.get("outcomes", OUTCOMES)
         return [
             {
                 "index": e,
@@ -441,7 +445,7 @@ class Dataset:
                 "rollout": ROLLOUTS[int(cols["episode_rollout"][e])],
                 "trial_seed": int(cols["episode_trial_seed"][e]),
                 "trial_index": int(cols["episode_trial_index"][e]),
-                "outcome": OUTCOMES[int(cols["episode_outcome"][e])],
+                "outcome": outcomes[int(cols["episode_outcome"][e])],
                 "start": int(starts[e]),
                 "stop": int(self.episode_ends[e]),
             }

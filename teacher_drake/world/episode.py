@@ -4,7 +4,9 @@ An episode runs one trial with a nominal policy and (optionally) a safety filter
 Outcome: 'success' (within ``goal_tolerance_m`` of the goal, 1 m, before any
 collision and before ``time_limit_s``, 50 s), 'S' (static collision), 'D'
 (collision with the human; when both happen in the same step the outcome is
-'D', the graver one) or 'TO' (timeout).
+'D', the graver one) or 'TO' (timeout). A caller may add its own ending (``run_episode``'s
+``stop_when``: collection ends a rollout whose robot stands still); evaluation adds none, so its
+outcomes are exactly these four.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ class EpisodeResult:
     filter: str
     """Safety filter name, 'none' without one."""
     outcome: str
-    """'success' | 'S' | 'D' | 'TO'."""
+    """'success' | 'S' | 'D' | 'TO', or the label ``run_episode``'s ``stop_when`` ended the episode with."""
     time_s: float
     """Simulated time at the end of the episode, s."""
     min_distance_m: float
@@ -85,6 +87,7 @@ def run_episode(
     record: bool = False,
     *,
     on_step: Callable[[StepRecord], None] | None = None,
+    stop_when: Callable[[StepRecord], str | None] | None = None,
 ) -> EpisodeResult:
     """Run ``trial`` in ``world`` until success, a collision or the time limit.
 
@@ -95,6 +98,8 @@ def run_episode(
         safety_filter: filters the nominal command; None runs the nominal policy alone.
         record: keep every StepRecord (frames included) in the result.
         on_step: called with each StepRecord (live views, video).
+        stop_when: an extra ending, asked after the episode's own rules (``step_outcome``) found none:
+            a returned label ends the episode with that outcome (collection's 'at_rest'); None goes on.
     """
     cfg = world.config
     obs = world.reset(trial)
@@ -133,6 +138,8 @@ def run_episode(
         if on_step is not None:
             on_step(rec)
         ended = step_outcome(rec, cfg)
+        if ended is None and stop_when is not None:
+            ended = stop_when(rec)
         if ended is not None:
             outcome = ended
             break

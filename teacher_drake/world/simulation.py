@@ -25,7 +25,7 @@ import numpy as np
 from teacher_drake.world.drake_scene import DrakeScene, RenderStyle
 from teacher_drake.world.human import HumanWalker
 from teacher_drake.world.human_body import HumanBody
-from teacher_drake.limits import RobotLimits
+from teacher_drake.limits import STOPPED_SPEED_MPS, RobotLimits
 from teacher_drake.observation import HISTORY_LENGTH, HistoryConfig, Observation, PrivilegedObservation, RobotObservation
 from teacher_drake.world.randomization import DomainRandomization, sample_style
 from teacher_drake.world.render import fov_y_from_x, robot_camera_pose
@@ -34,9 +34,6 @@ from teacher_drake.world.scene import CameraConfig, Scene, load_scene
 from teacher_drake.world.scenarios import Trial
 from teacher_drake.world.scene_geometry import Footprints
 
-
-STOPPED_SPEED_MPS = 0.05
-"""Below this speed the robot counts as standing, to the human, m/s."""
 
 
 @dataclass(frozen=True)
