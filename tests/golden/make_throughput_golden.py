@@ -1,0 +1,65 @@
+"""Write the throughput golden files from the baseline commit dd8e449 (run once; the files are committed).
+
+    git -C /work/main worktree add /tmp/base dd8e449
+    PYTHONPATH=/tmp/base python tests/golden/make_throughput_golden.py tests/golden
+
+It collects ``GOLDEN_COLLECT`` and evaluates ``GOLDEN_EVAL`` with the code it imports and stores what
+``tests/dataset/test_throughput_golden.py`` compares: every per-step array but the frames (a
+SHA-256 per episode instead), the per-episode arrays, and the evaluation's per-trial summaries
+and metrics. The baseline knows no at-rest ending, so the test collects with ``rest_stop_s=None``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from teacher_drake.dataset.collect import CollectConfig, collect
+from teacher_drake.dataset.store import EPISODE_ARRAYS, open_dataset, step_schema
+from teacher_drake.evaluation.closed_loop import evaluate
+from teacher_drake.world.simulation import WorldConfig
+
+COLLECT = dict(scene="lobby", nominals=("expert", "il", "forward"), rollouts=("nominal", "teacher"), episodes=1, seed=7, time_limit_s=6.0)
+EVAL = dict(scene="lobby", nominals=("il", "forward"), filters=("none", "teacher"), trials=2, seed=3, time_limit_s=8.0)
+
+
+def dataset_arrays(folder: Path) -> dict[str, np.ndarray]:
+    """What the golden keeps of a dataset: step arrays (frames as per-episode SHA-256), episode arrays."""
+    ds = open_dataset(folder)
+    out = {name: ds.read(name, slice(None)) for name in step_schema(*ds.image_shape, int(ds.meta["n_rays"])) if name != "frames"}
+    frames = ds.read("frames", slice(None))
+    out["frames_sha256"] = np.array([hashlib.sha256(frames[ds.episode_slice(e)].tobytes()).hexdigest() for e in range(ds.n_episodes)])
+    group = ds._group
+    for name in EPISODE_ARRAYS:
+        out[name] = np.asarray(group[name][: ds.n_episodes])
+    return out
+
+
+def collect_config(**overrides) -> CollectConfig:
+    c = dict(COLLECT)
+    limit = c.pop("time_limit_s")
+    return CollectConfig(**c, world=WorldConfig(time_limit_s=limit), **overrides)
+
+
+def eval_json() -> list[dict]:
+    c = dict(EVAL)
+    limit = c.pop("time_limit_s")
+    results = evaluate(c["scene"], c["nominals"], c["filters"], trials=c["trials"], seed=c["seed"], num_workers=1, world_config=WorldConfig(time_limit_s=limit), quiet=True)
+    return [{"nominal": r.nominal, "filter": r.filter, "metrics": r.metrics, "per_trial": r.per_trial} for r in results]
+
+
+def main(out: str) -> None:
+    out = Path(out)
+    with tempfile.TemporaryDirectory() as tmp:
+        collect(collect_config(), Path(tmp) / "d", quiet=True)
+        np.savez_compressed(out / "throughput_collect.npz", **dataset_arrays(Path(tmp) / "d"))
+    (out / "throughput_eval.json").write_text(json.dumps(eval_json(), indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1])
