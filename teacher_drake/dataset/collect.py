@@ -373,6 +373,7 @@ def collect(
     address: str | None = None,
     quiet: bool = False,
     filters: FilterSource | None = None,
+    commit_s: float = 1.0,
 ) -> CollectReport:
     """Collect ``config`` into ``out`` (created, or resumed when it holds the same config; another is refused).
 
@@ -383,6 +384,8 @@ def collect(
         address: a Ray cluster address (``ray.init(address=...)``); None starts a local Ray with ``workers`` CPUs.
         quiet: no progress output.
         filters: builds the student of 'student' rollouts (``teacher_drake.evaluation.filters.REGISTRY``); required by them.
+        commit_s: finished episodes are committed together at least this often, s (0: each as it arrives);
+            a killed run loses at most this much finished work, which resuming collects again identically.
     Raises:
         DatasetError (a ValueError) for a folder of another config; ValueError for a bad scene or policy.
     """
@@ -397,7 +400,7 @@ def collect(
     if config.student is not None:
         filters.check_for_scene(config.student, runner.world.scene.name)
         runner.student()  # the file matches this world (and the shipped student's ONNX is cached before workers start)
-    with DatasetWriter.open(out, dataset_meta(config, runner)) as writer:
+    with DatasetWriter.open(out, dataset_meta(config, runner), commit_s=commit_s) as writer:
         all_jobs = config.jobs()
         done = writer.committed["episodes"]
         jobs = all_jobs[done:]
@@ -406,7 +409,7 @@ def collect(
             stream = _run_local(runner, jobs) if workers == 1 and address is None else _run_ray(config, filters, jobs, workers, address)
             desc = f"collect {Path(str(config.scene)).name}" + (f" ({workers} workers)" if workers > 1 else "")
             for index, episode in progress(stream, total=len(jobs), desc=desc, quiet=quiet):
-                expected = all_jobs[writer.committed["episodes"]][0]
+                expected = all_jobs[writer.episodes][0]
                 if index != expected:
                     raise RuntimeError(f"episode for trial {index} arrived out of order (expected {expected})")
                 writer.append_episode(episode)

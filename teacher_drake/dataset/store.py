@@ -22,6 +22,14 @@ An episode is appended by writing its rows past the committed end and then rewri
 attribute; zarr's local store writes every chunk and metadata file atomically (temporary file,
 then rename), so a ``kill -9`` at any moment leaves the committed prefix intact and at most some
 rows past it, which the next writer truncates. Readers see whole episodes only.
+
+Buffered writes. Writing each episode as it comes would rewrite the partly filled compressed chunk
+of every array (8192 rows) and 20 metadata files per episode, which cost as much per transition as
+the teacher. A writer opened with ``commit_s > 0`` (``dcbf collect``: 1 s) instead keeps finished episodes in
+memory and commits them together, at least every ``commit_s`` seconds and whenever ``COMMIT_ROWS``
+rows wait (and on ``flush`` or ``close``): each episode is still committed whole or not at all, and
+a ``kill -9`` loses at most the episodes of the last ``commit_s`` seconds, which the resumed run
+collects again identically. ``commit_s = 0`` (the default) commits every episode as it is appended.
 """
 
 from __future__ import annotations
@@ -31,6 +39,7 @@ import hashlib
 import json
 import os
 import shutil
+import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -53,6 +62,9 @@ OUTCOMES = ("success", "S", "D", "TO", "at_rest")
 'at_rest', collection's own ending (the robot stood still for ``CollectConfig.rest_stop_s``; never an
 evaluation outcome). Appending it kept the codes of the four, so datasets collected before it read as
 they did (schema version unchanged); a reader decodes with the table in ``dataset.json`` (``outcomes``)."""
+
+COMMIT_ROWS = 4096
+"""A buffering writer commits as soon as this many rows wait (bounds the buffer: ~40 MB of 80x40 frames)."""
 
 FRAME_CHUNK_ROWS = 64
 STEP_CHUNK_ROWS = 8192
@@ -189,17 +201,28 @@ class DatasetWriter:
     ``close()`` (or a ``with`` block) releases the folder.
     """
 
-    def __init__(self, folder: Path, meta: dict[str, Any], group: zarr.Group, lock) -> None:
+    def __init__(self, folder: Path, meta: dict[str, Any], group: zarr.Group, lock, commit_s: float = 0.0, commit_rows: int = COMMIT_ROWS) -> None:
         self.folder = folder
         self.meta = meta
         self.group = group
         self._lock = lock
+        self.commit_s = float(commit_s)
+        """Commit buffered episodes at least this often, s (0: every episode as it is appended)."""
+        self.commit_rows = int(commit_rows)
+        """... and once this many rows wait."""
+        self._pending: list[EpisodeData] = []
+        self._pending_rows = 0
+        self._last_commit = time.monotonic()
+        self._schema = step_schema(meta["image_height"], meta["image_width"], meta["n_rays"])
 
     def close(self) -> None:
-        """Release the folder's lock; the writer cannot be used afterwards."""
+        """Commit the buffered episodes and release the folder's lock; the writer cannot be used afterwards."""
         if self._lock is not None:
-            self._lock.close()
-            self._lock = None
+            try:
+                self.flush()
+            finally:
+                self._lock.close()
+                self._lock = None
 
     def __enter__(self) -> DatasetWriter:
         return self
@@ -208,14 +231,20 @@ class DatasetWriter:
         self.close()
 
     @classmethod
-    def open(cls, folder: str | Path, meta: dict[str, Any]) -> DatasetWriter:
-        """Create ``folder`` for ``meta`` (must hold ``config``; hash and schema are added) or reopen it to resume."""
+    def open(cls, folder: str | Path, meta: dict[str, Any], *, commit_s: float = 0.0, commit_rows: int = COMMIT_ROWS) -> DatasetWriter:
+        """Create ``folder`` for ``meta`` (must hold ``config``; hash and schema are added) or reopen it to resume.
+
+        ``commit_s``: commit buffered episodes at least this often, s (0: each as it is appended);
+        ``commit_rows``: and once this many rows wait.
+        """
+        if not (commit_s >= 0.0 and commit_rows >= 1):
+            raise ValueError(f"commit_s must be >= 0 s and commit_rows >= 1, got {commit_s} and {commit_rows}")
         folder = Path(folder)
         meta = {**meta, "schema_version": SCHEMA_VERSION, "config_hash": config_hash(meta["config"])}
         if (folder / META_FILE).exists():
             lock = _lock(folder)
             try:
-                return cls._reopen(folder, meta, lock)
+                return cls._reopen(folder, meta, lock, commit_s, commit_rows)
             except BaseException:
                 lock.close()
                 raise
@@ -225,13 +254,13 @@ class DatasetWriter:
         folder.mkdir(parents=True, exist_ok=True)
         lock = _lock(folder)
         try:
-            return cls._create(folder, meta, lock)
+            return cls._create(folder, meta, lock, commit_s, commit_rows)
         except BaseException:
             lock.close()
             raise
 
     @classmethod
-    def _reopen(cls, folder: Path, meta: dict[str, Any], lock) -> DatasetWriter:
+    def _reopen(cls, folder: Path, meta: dict[str, Any], lock, commit_s: float, commit_rows: int) -> DatasetWriter:
         old = _read_meta(folder)
         if old.get("config_hash") != meta["config_hash"]:
             changes = _diff(old.get("config"), meta["config"])
@@ -240,12 +269,12 @@ class DatasetWriter:
                 f"{folder} holds a dataset collected with a different config ({shown}); "
                 "rerun with the same arguments to resume it, or choose another --out"
             )
-        writer = cls(folder, old, zarr.open_group(folder / STORE_DIR, mode="r+"), lock)
+        writer = cls(folder, old, zarr.open_group(folder / STORE_DIR, mode="r+"), lock, commit_s, commit_rows)
         writer._repair()
         return writer
 
     @classmethod
-    def _create(cls, folder: Path, meta: dict[str, Any], lock) -> DatasetWriter:
+    def _create(cls, folder: Path, meta: dict[str, Any], lock, commit_s: float, commit_rows: int) -> DatasetWriter:
         # A store without dataset.json is a creation a crash interrupted: start it again.
         shutil.rmtree(folder / STORE_DIR, ignore_errors=True)
         group = zarr.open_group(folder / STORE_DIR, mode="w", zarr_format=3)
@@ -259,13 +288,19 @@ class DatasetWriter:
         group.attrs.update({"committed": {"episodes": 0, "transitions": 0, "feasible": 0}, "schema_version": SCHEMA_VERSION})
         # dataset.json last: a folder without it is not a dataset, so a crash here leaves nothing half-made.
         _write_json_atomic(folder / META_FILE, meta)
-        return cls(folder, meta, group, lock)
+        return cls(folder, meta, group, lock, commit_s, commit_rows)
 
     # -- state -------------------------------------------------------------------------------------
 
     @property
     def committed(self) -> dict[str, int]:
+        """What readers see: episodes, transitions and feasible transitions on disk (buffered ones not yet)."""
         return dict(self.group.attrs["committed"])
+
+    @property
+    def episodes(self) -> int:
+        """Episodes appended so far: committed plus buffered (the next episode's position)."""
+        return int(self.group.attrs["committed"]["episodes"]) + len(self._pending)
 
     @property
     def augment_state(self) -> dict[str, Any] | None:
@@ -293,39 +328,56 @@ class DatasetWriter:
     # -- episodes ----------------------------------------------------------------------------------
 
     def append_episode(self, episode: EpisodeData) -> None:
-        """Write ``episode`` after the committed rows, then commit it (the one atomic step)."""
-        c = self.committed
-        start, n = c["transitions"], episode.n_steps
-        schema = step_schema(self.meta["image_height"], self.meta["image_width"], self.meta["n_rays"])
-        if set(episode.steps) != set(schema):
-            raise DatasetError(f"episode arrays {sorted(episode.steps)} differ from the schema {sorted(schema)}")
+        """Check ``episode`` and buffer it; the buffer is committed once it is ``commit_s`` old or ``commit_rows`` long."""
+        n = episode.n_steps
+        if set(episode.steps) != set(self._schema):
+            raise DatasetError(f"episode arrays {sorted(episode.steps)} differ from the schema {sorted(self._schema)}")
         if n < 1:
             raise DatasetError("an episode needs at least one step")
-        for name, (dtype, tail) in schema.items():
+        for name, (_, tail) in self._schema.items():
             value = np.asarray(episode.steps[name])
             if value.shape != (n, *tail):
                 raise DatasetError(f"episode array {name!r} has shape {value.shape}, expected {(n, *tail)}")
+        history = np.asarray(episode.steps["history"])
+        if history.min() < 0 or history.max() >= n:
+            raise DatasetError(f"history indices must lie in [0, {n}) (episode-local rows)")
+        self._pending.append(episode)
+        self._pending_rows += n
+        if self._pending_rows >= self.commit_rows or time.monotonic() - self._last_commit >= self.commit_s:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write the buffered episodes after the committed rows, then commit them all (the one atomic step)."""
+        if not self._pending:
+            return
+        c = self.committed
+        start, e = c["transitions"], c["episodes"]
+        episodes = self._pending
+        lengths = np.array([ep.n_steps for ep in episodes], dtype=np.int64)
+        offsets = start + np.concatenate([[0], np.cumsum(lengths)[:-1]])
+        n = int(lengths.sum())
+        for name, (dtype, tail) in self._schema.items():
+            parts = [np.asarray(ep.steps[name]).astype(dtype, copy=False) for ep in episodes]
             if name == "history":
-                if value.min() < 0 or value.max() >= n:
-                    raise DatasetError(f"history indices must lie in [0, {n}) (episode-local rows)")
-                value = value + start
+                parts = [part + offset for part, offset in zip(parts, offsets)]
             array = self.group[name]
             array.resize((start + n, *tail))
-            array[start : start + n] = value.astype(dtype, copy=False)
-        e = c["episodes"]
-        values = {
-            "episode_ends": start + n,
-            "episode_nominal": episode.nominal,
-            "episode_rollout": episode.rollout,
-            "episode_trial_seed": episode.trial_seed,
-            "episode_trial_index": episode.trial_index,
-            "episode_outcome": episode.outcome,
+            array[start : start + n] = np.concatenate(parts)
+        columns = {
+            "episode_ends": offsets + lengths,
+            "episode_nominal": [ep.nominal for ep in episodes],
+            "episode_rollout": [ep.rollout for ep in episodes],
+            "episode_trial_seed": [ep.trial_seed for ep in episodes],
+            "episode_trial_index": [ep.trial_index for ep in episodes],
+            "episode_outcome": [ep.outcome for ep in episodes],
         }
-        for name, value in values.items():
-            self.group[name].resize((e + 1,))
-            self.group[name][e] = value
-        feasible = int(np.count_nonzero(episode.steps["feasible"]))
-        self.group.attrs["committed"] = {"episodes": e + 1, "transitions": start + n, "feasible": c["feasible"] + feasible}
+        for name, values in columns.items():
+            self.group[name].resize((e + len(episodes),))
+            self.group[name][e:] = np.asarray(values, dtype=EPISODE_ARRAYS[name])
+        feasible = sum(int(np.count_nonzero(ep.steps["feasible"])) for ep in episodes)
+        self.group.attrs["committed"] = {"episodes": e + len(episodes), "transitions": start + n, "feasible": c["feasible"] + feasible}
+        self._pending, self._pending_rows = [], 0
+        self._last_commit = time.monotonic()
 
     # -- augmentation ------------------------------------------------------------------------------
 
@@ -335,6 +387,7 @@ class DatasetWriter:
         The same settings resume where a previous run stopped (0 extra work when complete); other
         settings replace the previous augmentation.
         """
+        self.flush()
         aug = self.augment_state
         if aug is not None and aug["settings"] == settings:
             return int(aug["states"])

@@ -11,12 +11,20 @@ queries as the reference):
 - an occupancy grid of the free space (inside the boundary, outside obstacles).
 
 Units are metres and radians, positions in W.
+
+The world asks for the signed distance of one to three points several times per physics
+step (the robot, the human's probes), so ``Footprints.signed_distance`` is a compiled kernel
+(``_signed_distance_kernel``, numba) with the same arithmetic in the same order as the
+vectorised numpy version, ``signed_distance_reference``, which the tests hold it to.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
+import numba
 import numpy as np
 
 from teacher_drake.world.scene import Obstacle, Scene
@@ -136,17 +144,20 @@ class Footprints:
 
     def signed_distance(self, points: np.ndarray) -> np.ndarray:
         """Signed distance from each point (M, 2) to the nearest obstacle surface, m (negative inside); inf if none."""
-        points = np.atleast_2d(np.asarray(points, float))
-        if len(points) > _CHUNK:
-            return np.concatenate([self.signed_distance(points[i : i + _CHUNK]) for i in range(0, len(points), _CHUNK)])
-        best = np.full(len(points), np.inf)
-        if len(self.disc_radii):
-            dist = np.linalg.norm(points[:, None, :] - self.disc_centers[None, :, :], axis=-1) - self.disc_radii[None, :]
-            best = np.minimum(best, dist.min(axis=1))
-        if len(self.seg_a):
-            d = np.minimum.reduceat(_point_segment_distance(points, self.seg_a, self.seg_b), self.poly_start, axis=1)
-            best = np.minimum(best, np.where(self._inside_polygons(points), -d, d).min(axis=1))
-        return best
+        points = np.ascontiguousarray(np.atleast_2d(np.asarray(points, float)))
+        out = np.empty(points.shape[0])
+        _signed_distance_kernel(points, self._discs_c, self._radii_c, self._seg_a_c, self._seg_b_c, self._poly_end, out)
+        return out
+
+    def __post_init__(self) -> None:
+        # Contiguous float64 copies for the compiled kernel, and each polygon's end edge.
+        object.__setattr__(self, "_discs_c", np.ascontiguousarray(self.disc_centers, dtype=np.float64).reshape(-1, 2))
+        object.__setattr__(self, "_radii_c", np.ascontiguousarray(self.disc_radii, dtype=np.float64).reshape(-1))
+        object.__setattr__(self, "_seg_a_c", np.ascontiguousarray(self.seg_a, dtype=np.float64).reshape(-1, 2))
+        object.__setattr__(self, "_seg_b_c", np.ascontiguousarray(self.seg_b, dtype=np.float64).reshape(-1, 2))
+        starts = np.asarray(self.poly_start, dtype=np.int64)
+        ends = np.append(starts[1:], len(self.seg_a)) if starts.size else np.zeros(0)
+        object.__setattr__(self, "_poly_end", ends.astype(np.int64))
 
     def segment_clear(self, p: np.ndarray, q: np.ndarray, clearance: float = 0.0) -> bool:
         """Whether the segment p->q (each (2,), m) stays farther than ``clearance`` from every obstacle."""
@@ -186,6 +197,65 @@ class Footprints:
         pts = np.column_stack([gx.ravel(), gy.ravel()])
         free = self.inside_boundary(pts) & (self.boundary_distance(pts) >= clearance) & (self.signed_distance(pts) > clearance)
         return xs, ys, free.reshape(gy.shape)
+
+
+def signed_distance_reference(footprints: Footprints, points: np.ndarray) -> np.ndarray:
+    """``Footprints.signed_distance`` in vectorised numpy: the clear version the compiled kernel is tested against."""
+    points = np.atleast_2d(np.asarray(points, float))
+    if len(points) > _CHUNK:
+        return np.concatenate([signed_distance_reference(footprints, points[i : i + _CHUNK]) for i in range(0, len(points), _CHUNK)])
+    best = np.full(len(points), np.inf)
+    if len(footprints.disc_radii):
+        dist = np.linalg.norm(points[:, None, :] - footprints.disc_centers[None, :, :], axis=-1) - footprints.disc_radii[None, :]
+        best = np.minimum(best, dist.min(axis=1))
+    if len(footprints.seg_a):
+        d = np.minimum.reduceat(_point_segment_distance(points, footprints.seg_a, footprints.seg_b), footprints.poly_start, axis=1)
+        best = np.minimum(best, np.where(footprints._inside_polygons(points), -d, d).min(axis=1))
+    return best
+
+
+@numba.njit(cache=True)
+def _signed_distance_kernel(points, discs, radii, seg_a, seg_b, poly_end, out):
+    """out[m] = signed distance of points[m] to the nearest disc or convex polygon (``signed_distance_reference``'s
+    operations, in its order: disc |p - c| - r; per polygon the smallest point-segment distance, negated when every
+    edge has the point on its left or on it)."""
+    for m in range(points.shape[0]):
+        px = points[m, 0]
+        py = points[m, 1]
+        best = np.inf
+        for k in range(discs.shape[0]):
+            dx = px - discs[k, 0]
+            dy = py - discs[k, 1]
+            dist = math.sqrt(dx * dx + dy * dy) - radii[k]
+            if dist < best:
+                best = dist
+        start = 0
+        for poly in range(poly_end.shape[0]):
+            stop = poly_end[poly]
+            d_min = np.inf
+            cross_min = np.inf
+            for s in range(start, stop):
+                ax = seg_a[s, 0]
+                ay = seg_a[s, 1]
+                ex = seg_b[s, 0] - ax
+                ey = seg_b[s, 1] - ay
+                rx = px - ax
+                ry = py - ay
+                t = (rx * ex + ry * ey) / max(ex * ex + ey * ey, 1e-300)
+                t = min(max(t, 0.0), 1.0)
+                qx = rx - t * ex
+                qy = ry - t * ey
+                d = math.sqrt(qx * qx + qy * qy)
+                if d < d_min:
+                    d_min = d
+                cross = ex * ry - ey * rx
+                if cross < cross_min:
+                    cross_min = cross
+            signed = -d_min if cross_min >= 0.0 else d_min
+            if signed < best:
+                best = signed
+            start = stop
+        out[m] = best
 
 
 def points_in_polygon(poly: np.ndarray, points: np.ndarray) -> np.ndarray:

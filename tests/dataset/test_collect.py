@@ -98,7 +98,7 @@ def test_kill_9_then_resume_equals_an_uninterrupted_run(tmp_path):
     code = (
         "from teacher_drake.dataset.collect import CollectConfig, collect; from teacher_drake.world.simulation import WorldConfig; "
         "collect(CollectConfig(scene='lobby', nominals=('forward',), episodes=3, seed=5, world=WorldConfig(time_limit_s=2.0)), "
-        f"{str(killed)!r}, quiet=True)"
+        f"{str(killed)!r}, quiet=True, commit_s=0.0)"  # every episode committed as it ends, so the kill lands between commits
     )
     proc = subprocess.Popen([sys.executable, "-c", code], start_new_session=True)
     deadline = time.monotonic() + 120
@@ -110,7 +110,7 @@ def test_kill_9_then_resume_equals_an_uninterrupted_run(tmp_path):
     done = _committed(killed)
     assert 2 <= done < 6
     assert open_dataset(killed).n_episodes == done  # readable after the kill, whole episodes only
-    resumed = collect(KILL_CONFIG, killed, quiet=True)
+    resumed = collect(KILL_CONFIG, killed, quiet=True)  # buffered commits (the default) from here on
     assert resumed.new_episodes == 6 - done and resumed.episodes == 6
     clean = collect(KILL_CONFIG, tmp_path / "clean", quiet=True)
     a, b = open_dataset(killed), open_dataset(tmp_path / "clean")

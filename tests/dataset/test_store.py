@@ -164,3 +164,27 @@ def test_store_left_by_a_crash_during_creation_is_recreated(tmp_path, make_meta,
     with DatasetWriter.open(tmp_path / "ds", make_meta()) as writer:
         writer.append_episode(make_episode(np.random.default_rng(8), 4))
     assert open_dataset(tmp_path / "ds").n_transitions == 4
+
+
+def test_buffered_writer_commits_whole_episodes_together(tmp_path, make_meta, make_episode):
+    # Episodes wait in memory until commit_rows rows or commit_s seconds; readers see only committed ones,
+    # and the store is row for row the one a writer committing every episode writes.
+    rng = np.random.default_rng(11)
+    eps = [make_episode(rng, n, nominal=i % 2, rollout=i % 2, index=i) for i, n in enumerate((5, 3, 9, 4, 2))]
+    with DatasetWriter.open(tmp_path / "each", make_meta()) as each:
+        for ep in eps:
+            each.append_episode(ep)
+            assert each.committed["episodes"] == each.episodes
+    buffered = DatasetWriter.open(tmp_path / "buffered", make_meta(), commit_s=3600.0, commit_rows=17)
+    seen = []
+    for ep in eps:
+        buffered.append_episode(ep)
+        seen.append((buffered.committed["episodes"], buffered.episodes, open_dataset(tmp_path / "buffered").n_episodes))
+    assert seen == [(0, 1, 0), (0, 2, 0), (3, 3, 3), (3, 4, 3), (3, 5, 3)]  # 5 + 3 + 9 = 17 rows wait: three committed at once
+    buffered.close()  # commits the last two
+    a, b = open_dataset(tmp_path / "each"), open_dataset(tmp_path / "buffered")
+    assert a.episodes == b.episodes and a.n_transitions == b.n_transitions == 23 and a.n_feasible == b.n_feasible
+    for name in list(step_schema(H, W, N_RAYS)) + ["episode_ends", "episode_outcome", "episode_trial_index"]:
+        np.testing.assert_array_equal(a._group[name][:], b._group[name][:], err_msg=name)
+    with pytest.raises(ValueError, match="commit_s"):
+        DatasetWriter.open(tmp_path / "bad", make_meta(), commit_s=-1.0)

@@ -78,3 +78,35 @@ def test_free_grid_and_polygon_helpers():
     assert points_in_polygon(np.array(SCENE.boundary), np.array([[0.0, 0.0], [6.0, 0.0]])).tolist() == [True, False]
     assert FP.segment_clear(np.array([-1.0, -1.0]), np.array([1.0, -1.0]), 0.3)
     assert not FP.segment_clear(np.array([-1.0, 2.0]), np.array([1.0, 2.0]))
+
+
+@pytest.mark.parametrize("name", ["lobby", "outside", "library", "hand", "discs only", "polygons only", "empty"])
+def test_compiled_signed_distance_equals_the_numpy_reference(name):
+    # Bit for bit: the world's distances, the human's steering and so every stored episode depend on them.
+    from dataclasses import replace
+
+    from hypothesis import given, settings, strategies as st
+
+    from teacher_drake.world.scene import load_scene
+    from teacher_drake.world.scene_geometry import signed_distance_reference
+
+    if name in ("lobby", "outside", "library"):
+        scene = load_scene(name)[0]
+    else:
+        keep = {"hand": lambda ob: True, "discs only": lambda ob: ob.shape == "cylinder", "polygons only": lambda ob: ob.shape != "cylinder", "empty": lambda ob: False}[name]
+        scene = replace(SCENE, obstacles=tuple(ob for ob in SCENE.obstacles if keep(ob)))
+    fp = Footprints.from_scene(scene)
+    lo, hi = fp.boundary.min(axis=0) - 1.0, fp.boundary.max(axis=0) + 1.0
+    coordinate = st.floats(0.0, 1.0)
+
+    @settings(max_examples=60, deadline=None)
+    @given(st.lists(st.tuples(coordinate, coordinate), min_size=1, max_size=5))
+    def check(unit):
+        points = lo + np.asarray(unit) * (hi - lo)
+        np.testing.assert_array_equal(fp.signed_distance(points), signed_distance_reference(fp, points))
+
+    check()
+    # On the surfaces and at the vertices too, where inside/outside is decided by the sign of a zero.
+    edge_points = np.concatenate([fp.seg_a, 0.5 * (fp.seg_a + fp.seg_b), fp.disc_centers, fp.disc_centers + [[0.0, 1.0]] * fp.disc_radii[:, None]]) if len(fp.seg_a) or len(fp.disc_radii) else np.zeros((1, 2))
+    np.testing.assert_array_equal(fp.signed_distance(edge_points), signed_distance_reference(fp, edge_points))
+    assert fp.signed_distance(np.zeros(2)).shape == (1,)
