@@ -148,10 +148,10 @@ class BatchFunction:
         Returns:
             outputs, each float64 (n, size).
         """
-        if n_threads is None:
-            n_threads = int(os.environ.get("DCBF_NUM_THREADS", 0)) or len(os.sched_getaffinity(0))
         if n < _THREAD_MIN_ROWS:
             n_threads = 1
+        elif n_threads is None:
+            n_threads = int(os.environ.get("DCBF_NUM_THREADS", 0)) or len(os.sched_getaffinity(0))
         outs = [np.empty((n, size)) for size in self.out_sizes]
         if n == 0:
             return outs
@@ -162,10 +162,11 @@ class BatchFunction:
         return outs
 
     def _call_c(self, inputs: list[np.ndarray], outs: list[np.ndarray], n: int, n_threads: int) -> None:
-        ptr = ctypes.POINTER(ctypes.c_double)
-        in_ptrs = (ptr * len(inputs))(*[a.ctypes.data_as(ptr) for a in inputs])
+        # Arrays of raw addresses (c_void_p): as the C side's const double** but without a ctypes cast per
+        # array, which cost more than a one-row evaluation (the online teacher calls this every step).
+        in_ptrs = (ctypes.c_void_p * len(inputs))(*[a.ctypes.data for a in inputs])
         in_strides = (ctypes.c_longlong * len(inputs))(*[0 if a.shape[0] == 1 else a.shape[1] for a in inputs])
-        out_ptrs = (ptr * len(outs))(*[a.ctypes.data_as(ptr) for a in outs])
+        out_ptrs = (ctypes.c_void_p * len(outs))(*[a.ctypes.data for a in outs])
         out_strides = (ctypes.c_longlong * len(outs))(*[a.shape[1] for a in outs])
         status = self._batch(ctypes.c_longlong(n), in_ptrs, in_strides, out_ptrs, out_strides, ctypes.c_int(n_threads))
         if status != 0:

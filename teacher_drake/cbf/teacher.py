@@ -14,6 +14,13 @@ Then any number of commands are filtered against them: one online (``Teacher.fil
 with the braking fallback when infeasible) or millions offline (``Teacher.relabel``,
 infeasible samples flagged for the dataset to discard).
 
+Online, ``Teacher.filter`` takes one state at a time (every control step of collection and
+evaluation): its rows are built for that one state without the batch's broadcasting and checks
+(the inputs are checked once, at the top) and its QP goes straight to the compiled kernel. It does
+the batched path's arithmetic in the same order, so its answer is the same bit for bit;
+``Teacher.filter_batched`` keeps that path (a one-state ``PrivilegedBatch`` through
+``constraints`` and ``solve_cbf_qp``) as the reference the tests hold it to.
+
 Row layout of every (B, M) array: rows 0..n_rays-1 are the rays in bearing order,
 row n_rays the human. Masked rows (no hit, human unseen) have G = 0, b = -inf, h = +inf.
 """
@@ -26,11 +33,11 @@ from typing import Any
 
 import numpy as np
 
-from teacher_drake.cbf.barriers import DPCBFParams, dpcbf_terms, human_terms
+from teacher_drake.cbf.barriers import N_PARAMS, DPCBFParams, _evaluator, dpcbf_terms, human_terms
 from teacher_drake.limits import RobotLimits
 from teacher_drake.observation import Observation, PrivilegedObservation
 from teacher_drake.cbf.perception import estimate_human, history_ages, ray_discs
-from teacher_drake.cbf.qp import braking_fallback, solve_cbf_qp, solve_cbf_qp_indexed
+from teacher_drake.cbf.qp import _solve_one, braking_fallback, solve_cbf_qp, solve_cbf_qp_indexed
 
 ACTIVE_TOL = 1e-9
 """A row is active when G_i u - b_i <= ACTIVE_TOL (1 + |b_i|), m/s^2."""
@@ -323,13 +330,33 @@ class Teacher:
         return RelabelResult(res.u.reshape(lead + (2,)), res.ok.reshape(lead), (moved | ~res.ok).reshape(lead))
 
     def filter(self, obs: PrivilegedObservation, u_nom: np.ndarray) -> TeacherStep:
-        """Filter one command online.
+        """Filter one command online (the single-state path; ``filter_batched`` gives the same answer).
 
         Wrong shapes raise ``ValueError``. Non-finite values (a broken sensor, a NaN command) do not raise:
         the step returns full braking (a_min, 0) with ``feasible=False`` and the field named in ``reason``;
         an infeasible QP returns ``braking_fallback`` (full braking, least-violating yaw rate) over the
         static box: braking at a_min stops the robot soonest, and the plant clips the speed at 0.
         """
+        u_nom, early = self._check_one(obs, u_nom)
+        if early is not None:
+            return early
+        G, b, h, valid, lo, hi = self._rows_one(obs)
+        # Inputs and rows are checked finite (``_check_one``, ``_rows_one``): the kernel needs none of the batch's checks.
+        a, w, ok = _solve_one(u_nom[0], u_nom[1], G[None], b[None], 0, lo[0], lo[1], hi[0], hi[1])
+        return self._step(G, b, h, valid, np.array([a, w]), bool(ok), u_nom)
+
+    def filter_batched(self, obs: PrivilegedObservation, u_nom: np.ndarray) -> TeacherStep:
+        """``filter`` through the batched path: a one-state ``PrivilegedBatch``, ``constraints``, ``solve_cbf_qp``
+        with all their checks. The clear reference the single-state path is tested against."""
+        u_nom, early = self._check_one(obs, u_nom)
+        if early is not None:
+            return early
+        rows = self.constraints(PrivilegedBatch.from_observations([obs]))
+        res = solve_cbf_qp(u_nom[None], rows.G, rows.b, rows.u_min, rows.u_max)
+        return self._step(rows.G[0], rows.b[0], rows.h[0], rows.valid[0], res.u[0], bool(res.ok[0]), u_nom)
+
+    def _check_one(self, obs: PrivilegedObservation, u_nom: np.ndarray) -> tuple[np.ndarray, TeacherStep | None]:
+        """(u_nom as float64, None), or the braking step for non-finite input; ValueError for wrong shapes."""
         u_nom = np.asarray(u_nom, dtype=np.float64)
         if u_nom.shape != (2,):
             raise ValueError(f"u_nom must have shape (2,), got {u_nom.shape}")
@@ -337,20 +364,86 @@ class Teacher:
         bad = _non_finite_field(obs, u_nom)
         if bad:
             brake = np.array([self.config.limits.a_min, 0.0])
-            return TeacherStep(brake, False, True, np.zeros(m, dtype=bool), -np.inf, np.full(m, np.nan), f"non-finite input: {bad}")
-        rows = self.constraints(PrivilegedBatch.from_observations([obs]))
-        G, b, h = rows.G[0], rows.b[0], rows.h[0]
-        res = solve_cbf_qp(u_nom[None], rows.G, rows.b, rows.u_min, rows.u_max)
-        if res.ok[0]:
-            u = res.u[0]
-            active = rows.valid[0] & (G @ u - b <= ACTIVE_TOL * (1.0 + np.abs(b)))
+            return u_nom, TeacherStep(brake, False, True, np.zeros(m, dtype=bool), -np.inf, np.full(m, np.nan), f"non-finite input: {bad}")
+        return u_nom, None
+
+    def _step(self, G, b, h, valid, u, ok: bool, u_nom: np.ndarray) -> TeacherStep:
+        """The ``TeacherStep`` of one state's rows and QP answer (the braking fallback when infeasible)."""
+        if ok:
+            active = valid & (G @ u - b <= ACTIVE_TOL * (1.0 + np.abs(b)))
             reason = ""
         else:
             u = braking_fallback(G, b, self.config.u_min, self.config.u_max, omega_nom=float(u_nom[1]))
-            active = np.zeros(m, dtype=bool)
+            active = np.zeros(len(b), dtype=bool)
             reason = "infeasible"
         intervened = bool(np.abs(u - u_nom).max() > INTERVENE_TOL)
-        return TeacherStep(u, bool(res.ok[0]), intervened, active, float(h.min()), h, reason)
+        return TeacherStep(u, ok, intervened, active, float(h.min()), h, reason)
+
+    def _rows_one(self, obs: PrivilegedObservation):
+        """Rows of one state, finite inputs assumed (``_check_one``): G (M, 2), b (M,), h (M,), valid (M,), box lo, hi (2,).
+
+        The operations of ``constraints`` on a batch of one, in the same order, without its broadcasting and checks.
+        """
+        cfg = self.config
+        n = cfg.n_rays
+        x = np.asarray(obs.x, dtype=np.float64)
+        bearings = np.asarray(obs.ray_bearings, dtype=np.float64)
+        ranges = np.asarray(obs.ray_ranges, dtype=np.float64)
+        track = np.asarray(obs.human_track, dtype=np.float64)
+        visible = np.asarray(obs.human_visible, dtype=np.bool_)
+        if x.shape != (4,) or bearings.shape != (n,) or ranges.shape != (n,):
+            raise ValueError(f"x (4,), ray_bearings and ray_ranges (n_rays,) = ({n},) expected, got {x.shape}, {bearings.shape}, {ranges.shape}")
+        if track.shape != (4, 2) or visible.shape != (3,):
+            raise ValueError(f"human_track must have shape (4, 2) and human_visible (3,), got {track.shape} and {visible.shape}")
+        if np.abs(bearings).max() > 0.5 * cfg.fov_rad + 1e-6:
+            raise ValueError(f"ray_bearings must lie within the field of view +-{0.5 * cfg.fov_rad:.6f} rad")
+        m = n + 1
+        G = np.zeros((m, 2))
+        b = np.full(m, -np.inf)
+        h = np.full(m, np.inf)
+        valid = np.zeros(m, dtype=bool)
+        params = cfg.barrier.vector().reshape(1, N_PARAMS)
+        # Static rays: a disc beyond each hit (perception.ray_discs).
+        hit = np.isfinite(ranges)
+        valid[:n] = hit
+        cols = np.flatnonzero(hit)
+        if cols.size:
+            angle = x[2:3] + bearings
+            reach = np.where(hit, ranges + cfg.ray_disc_radius, 0.0)
+            p = x[None, 0:2] + reach[:, None] * np.stack([np.cos(angle), np.sin(angle)], axis=-1)
+            radius = np.array([[cfg.limits.radius + cfg.ray_disc_radius]])
+            hv, _, lf, lg = _evaluator("dpcbf", "auto")([x.reshape(1, 4), np.ascontiguousarray(p[cols]), np.zeros((1, 2)), radius, params], cols.size)
+            G[cols] = lg
+            b[cols] = -lf[:, 0] - cfg.alpha * hv[:, 0]
+            h[cols] = hv[:, 0]
+        # The human (perception.estimate_human for one state).
+        if visible.any():
+            stride = float(obs.stride_s)
+            age = history_ages(stride) if obs.history_age_s is None else np.asarray(obs.history_age_s, dtype=np.float64)
+            j2 = 2 - int(np.argmax(visible[::-1]))
+            a2 = age[j2]
+            earlier = visible & (age > a2)
+            known = bool(earlier.any())
+            p2 = track[1 + j2]
+            if known:
+                j1 = 2 - int(np.argmax(earlier[::-1]))
+                v = (p2 - track[1 + j1]) / (age[j1] - a2)
+            else:
+                v = np.zeros(2)
+            p_hat = p2 + a2 * v
+            if not (np.isfinite(p_hat).all() and np.isfinite(v).all()):  # history ages a denormal apart: as the batch, refuse
+                raise ValueError("p_hat contains NaN or inf")
+            r = np.array([[cfg.limits.radius + float(obs.human_radius)]])
+            unc = np.array([[cfg.sigma_par, cfg.sigma_perp if known else cfg.sigma_par, cfg.beta]])
+            hv, _, lf, lg, _ = _evaluator("human", "auto")([x.reshape(1, 4), p_hat.reshape(1, 2), v.reshape(1, 2), r, params, unc], 1)
+            G[n] = lg[0]
+            b[n] = -lf[0, 0] - cfg.alpha * hv[0, 0]
+            h[n] = hv[0, 0]
+            valid[n] = True
+        if not (np.isfinite(G).all() and (b < np.inf).all()):  # b < inf is False for NaN and +inf, True for the -inf pads
+            raise ValueError("G contains NaN or inf, or b NaN or +inf (a barrier overflowed on extreme inputs)")
+        lo, hi = cfg.action_box(x[3:4])
+        return G, b, h, valid, lo[0], hi[0]
 
 
 def _non_finite_field(obs: PrivilegedObservation, u_nom: np.ndarray) -> str:

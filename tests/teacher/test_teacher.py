@@ -255,3 +255,41 @@ def test_action_box_matches_world():
     np.testing.assert_allclose(lo[:, 0], [0.0, -0.5, -2.0, -2.0, -2.0])
     np.testing.assert_allclose(hi[:, 0], [1.0, 1.0, 0.25, 0.0, 0.0])
     assert np.all(lo[:, 1] == -cfg.limits.omega_max) and np.all(hi[:, 1] == cfg.limits.omega_max)
+
+
+@st.composite
+def _random_state(draw):
+    """A privileged observation anywhere the teacher may meet one: rays hitting or not, the human seen 0-3 times,
+    evenly or unevenly aged history frames, and a command inside or outside the box."""
+    f = lambda lo, hi: draw(st.floats(lo, hi, allow_nan=False))  # noqa: E731
+    n = CFG.n_rays
+    ranges = np.array([f(0.0, 6.0) if draw(st.booleans()) else np.inf for _ in range(n)])
+    p_WH = np.array([f(-3.0, 3.0), f(-3.0, 3.0)])
+    track = p_WH + np.cumsum([[f(-0.4, 0.4), f(-0.4, 0.4)] for _ in range(4)], axis=0)
+    visible = np.array([draw(st.booleans()) for _ in range(3)])
+    stride = f(0.05, 0.5)
+    ages = None if draw(st.booleans()) else np.array(sorted([f(0.0, 1.0), f(0.0, 1.0)], reverse=True) + [0.0])
+    o = PrivilegedObservation(
+        x=np.array([f(-2.0, 2.0), f(-2.0, 2.0), f(-np.pi, np.pi), f(0.0, 1.0)]), ray_bearings=CFG.ray_bearings(), ray_ranges=ranges,
+        human_track=track, human_visible=visible, human_radius=f(0.15, 0.4), stride_s=stride, history_age_s=ages,
+    )
+    return o, np.array([f(-3.0, 2.0), f(-2.0, 2.0)])
+
+
+@settings(max_examples=300, deadline=None)
+@given(_random_state())
+def test_single_state_filter_equals_the_batched_path(case):
+    # The online path skips the batch's broadcasting and checks; it must still give the batched answer bit for bit.
+    o, u_nom = case
+    try:
+        slow = TEACHER.filter_batched(o, u_nom)
+    except ValueError:  # degenerate input (history ages a denormal apart): both refuse it
+        with pytest.raises(ValueError):
+            TEACHER.filter(o, u_nom)
+        return
+    fast = TEACHER.filter(o, u_nom)
+    assert (fast.feasible, fast.intervened, fast.reason) == (slow.feasible, slow.intervened, slow.reason)
+    np.testing.assert_array_equal(fast.u_safe, slow.u_safe)
+    np.testing.assert_array_equal(fast.h, slow.h)
+    np.testing.assert_array_equal(fast.active, slow.active)
+    assert fast.min_h == slow.min_h
