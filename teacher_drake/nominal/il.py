@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from teacher_drake.config import from_dict, to_dict
 from teacher_drake.limits import RobotLimits
@@ -103,13 +104,36 @@ class ILPolicy:
         """Stateless between steps: the frame history comes with the observation."""
 
     def act(self, obs) -> np.ndarray:
-        image = frames_chw(obs.robot.frames)
-        if image.shape[1:] != self.image_shape:
-            raise ValueError(f"IL policy trained on {self.image_shape} frames, got {image.shape[1:]}")
-        state = state_features(obs.robot.speed, obs.robot.goal_R, self.limits)
+        """(2,) command for one observation: the network's forward as plain tensor calls (``_forward``)."""
+        image, state = self._inputs(obs)
+        with torch.inference_mode():
+            unit = self._forward(torch.from_numpy(image)[None], torch.from_numpy(state)[None])[0].numpy()
+        return unit_to_command(unit, self.limits)
+
+    def act_reference(self, obs) -> np.ndarray:
+        """``act`` through ``BCNet``'s modules: the clear version ``act`` is tested against (the same command bit for bit)."""
+        image, state = self._inputs(obs)
         with torch.no_grad():
             unit = self.net(torch.from_numpy(image)[None], torch.from_numpy(state)[None])[0].numpy()
         return unit_to_command(unit, self.limits)
+
+    def _inputs(self, obs) -> tuple[np.ndarray, np.ndarray]:
+        image = frames_chw(obs.robot.frames)
+        if image.shape[1:] != self.image_shape:
+            raise ValueError(f"IL policy trained on {self.image_shape} frames, got {image.shape[1:]}")
+        return image, state_features(obs.robot.speed, obs.robot.goal_R, self.limits)
+
+    def _forward(self, image: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        """``BCNet.forward`` as the same torch kernels called directly: a batch of one pays ~13 module calls
+        (hooks, dispatch) otherwise, per control step."""
+        enc, head = self.net.encoder.net, self.net.head
+        x = image.float() / 255.0
+        for conv in (enc[0], enc[2], enc[4]):
+            x = torch.relu(F.conv2d(x, conv.weight, conv.bias, conv.stride, conv.padding, conv.dilation, conv.groups))
+        x = F.adaptive_avg_pool2d(x, enc[6].output_size).flatten(1)
+        x = torch.relu(F.linear(x, enc[8].weight, enc[8].bias))
+        x = torch.relu(F.linear(torch.cat([x, state], dim=1), head[0].weight, head[0].bias))
+        return torch.tanh(F.linear(x, head[2].weight, head[2].bias))
 
 
 class _Dataset:

@@ -63,3 +63,20 @@ def test_nominal_il_rejects_frames_of_another_size(tiny_il_file, lobby_world):
 def test_nominal_il_config_rejects_an_empty_budget():
     with pytest.raises(ValueError, match="budget"):
         ILConfig(expert_episodes=0)
+
+
+def test_nominal_il_act_equals_the_module_forward_bit_for_bit(lobby_world):
+    # act calls the network's kernels directly (no module overhead); the shipped lobby policy and random
+    # frames must give exactly the command BCNet's own forward gives.
+    from dataclasses import replace
+
+    from teacher_drake.nominal.registry import load_nominal
+
+    policy = load_nominal("il", lobby_world)
+    obs = lobby_world.reset(sample_trials(SCENE, 0, 1)[0])
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        robot = replace(obs.robot, frames=rng.integers(0, 256, obs.robot.frames.shape, dtype=np.uint8),
+                        speed=float(rng.uniform(0.0, 1.0)), goal_R=rng.uniform(-8.0, 8.0, 2))
+        o = replace(obs, robot=robot)
+        np.testing.assert_array_equal(policy.act(o), policy.act_reference(o))
