@@ -1,96 +1,125 @@
-"""Collection throughput: transitions/s with rendering, teacher labelling and the store, on 1 and 2 workers.
+"""Collection throughput: transitions/s of `dcbf collect`'s code path, the baseline commit and this tree, 1 and 2 workers.
 
-Collects the same seeded episodes (``dcbf collect``'s code path, into a temporary folder)
-three ways and prints JSON, then a one-line summary:
+Collects the same seeded episodes (lobby, expert + il, nominal + teacher rollouts by default:
+the issue-22 profile) into temporary folders, each run in its own Python process:
 
-- ``bare`` (baseline): the same episodes through ``episode.run_episode`` with the nominal
-  policy alone, no teacher, no store, one worker: what labelling and storing add;
-- ``collect_1``: ``dataset.collect.collect(workers=1)``, in this process;
-- ``collect_2``: ``collect(workers=2)``, two Ray actors.
+- ``baseline_1``, ``baseline_2`` (the baseline): the code of ``--baseline`` (default dd8e449, the
+  commit before the throughput work), checked out into a temporary ``git worktree`` and run with
+  its own PYTHONPATH, with 1 worker (in the process) and 2 (Ray actors);
+- ``new_1``, ``new_2``: this tree on the same episodes (``CollectConfig.rest_stop_s = None``: the
+  baseline has no at-rest ending, so both collect exactly the same transitions);
+- ``new_1_at_rest``: this tree with the default at-rest ending (3 s), which collects fewer,
+  more useful transitions from the same trials: its rate, and the share of steps it drops.
 
-Rates are steady-state (``CollectReport.steady_transitions_per_s``: after every worker committed
-its first episode, so world construction, Ray start-up and compiled-code loading are excluded);
-the start-up time and the rate including it are reported beside them. The machine's load
-average is printed too: on a shared machine it moves the numbers more than anything else.
+Runs alternate between the two trees (baseline 1, new 1, baseline 2, new 2) so a change in the
+machine's load hits both alike. Rates are steady-state (``CollectReport.steady_transitions_per_s``:
+after every worker committed its first episode, so world construction, Ray start-up and compiled
+code loading are excluded); the start-up time and the rate including it are reported beside
+them, and so is the load average: on a shared machine it moves the numbers more than anything.
 
-Reported: transitions/s of each, the 2-worker scaling ratio, and the projected wall time for
-the published 1.5 M transitions per scene at the 2-worker rate.
+Reported: transitions/s of each, speed-ups per worker count, the 2-worker scaling, and the
+projected wall time for the published 1.5 M transitions per scene at 1 and 2 workers.
 
-    python benchmarks/collect.py [--scene lobby] [--nominal expert,forward] [--episodes 4] [--time-limit 20]
+    python benchmarks/collect.py [--scene lobby] [--nominal expert,il] [--episodes 2] [--time-limit 20] [--baseline dd8e449]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
+import subprocess
+import sys
 import tempfile
-import time
 from pathlib import Path
 
-os.environ.setdefault("OMP_NUM_THREADS", "1")
-
-import torch  # noqa: E402
-
-from teacher_drake.dataset.collect import CollectConfig, CollectRunner, collect  # noqa: E402
-from teacher_drake.world.simulation import WorldConfig  # noqa: E402
-
 PUBLISHED_TRANSITIONS = 1_500_000
+BASELINE = "dd8e449"
+ROOT = Path(__file__).resolve().parents[1]
 
 
-def bare(config: CollectConfig) -> dict[str, float]:
-    """The nominal policies alone over the same trials (one warm-up episode excluded)."""
-    from teacher_drake.world.episode import run_episode
-    from teacher_drake.world.scenarios import sample_trial
-    from teacher_drake.seeds import collect_trial_seed
+def measure(spec: dict) -> dict:
+    """One collection run with the ``teacher_drake`` on this process's path (the baseline's or this tree's)."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import torch
 
-    runner = CollectRunner(config)
-    jobs = config.jobs()
-    runner.run(jobs[0])  # warm caches (planner map, compiled teacher) as collect's first episode does
-    steps, started = 0, time.perf_counter()
-    for index, nominal, _ in jobs[1:]:
-        trial = sample_trial(runner.world.scene, collect_trial_seed(config.seed), index, config.world.limits)
-        steps += len(run_episode(runner.world, trial, runner.nominal(nominal)).u_nom)
-    elapsed = time.perf_counter() - started
-    return {"transitions": steps, "time_s": elapsed, "transitions_per_s": steps / elapsed}
+    from teacher_drake.dataset.collect import CollectConfig, collect
+    from teacher_drake.world.simulation import WorldConfig
 
-
-def timed_collect(config: CollectConfig, workers: int) -> dict[str, float]:
-    """``collect`` into a fresh folder; the steady rate skips each worker's first episode (start-up)."""
+    torch.set_num_threads(1)
+    kwargs = dict(scene=spec["scene"], nominals=tuple(spec["nominals"]), rollouts=tuple(spec["rollouts"]), episodes=spec["episodes"],
+                  seed=spec["seed"], world=WorldConfig(time_limit_s=spec["time_limit_s"]))
+    if "rest_stop_s" in {f.name for f in dataclasses.fields(CollectConfig)}:  # absent before the at-rest ending
+        kwargs["rest_stop_s"] = spec["rest_stop_s"]
     with tempfile.TemporaryDirectory() as tmp:
-        report = collect(config, Path(tmp) / "data", workers=workers, quiet=True)
+        report = collect(CollectConfig(**kwargs), Path(tmp) / "data", workers=spec["workers"], quiet=True)
     return {
-        "workers": workers, "episodes": report.episodes, "transitions": report.transitions, "time_s": report.time_s,
+        "workers": spec["workers"], "episodes": report.episodes, "transitions": report.transitions, "time_s": report.time_s,
         "startup_s": report.startup_s, "transitions_per_s_incl_startup": report.transitions_per_s,
         "transitions_per_s": report.steady_transitions_per_s, "intervention_rate": report.intervention_rate, "infeasible": report.infeasible,
+        "load_average": os.getloadavg(),
     }
+
+
+def run_in(tree: Path, spec: dict) -> dict:
+    """``measure(spec)`` in a fresh process whose ``teacher_drake`` is ``tree``'s."""
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    done = subprocess.run([sys.executable, __file__, "--measure", json.dumps(spec)], env=env, capture_output=True, text=True, cwd=tree)
+    if done.returncode != 0:
+        raise RuntimeError(f"measurement in {tree} failed:\n{done.stderr[-3000:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def baseline_tree(commit: str, parent: Path) -> Path:
+    """A detached ``git worktree`` of ``commit`` under ``parent`` (removed by the caller)."""
+    tree = parent / f"baseline-{commit}"
+    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tree), commit], check=True, capture_output=True)
+    return tree
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--scene", default="lobby")
-    parser.add_argument("--nominal", default="expert,forward")
-    parser.add_argument("--episodes", type=int, default=4, help="episodes per (nominal, rollout) source")
+    parser.add_argument("--nominal", default="expert,il")
+    parser.add_argument("--episodes", type=int, default=2, help="episodes per (nominal, rollout) source")
     parser.add_argument("--time-limit", type=float, default=20.0, help="episode time limit, s (shorter than 50 s keeps the run short)")
     parser.add_argument("--seed", type=int, default=900)
+    parser.add_argument("--baseline", default=BASELINE, help="the commit measured as the baseline (default dd8e449)")
+    parser.add_argument("--measure", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
-    torch.set_num_threads(1)
-    config = CollectConfig(scene=args.scene, nominals=tuple(args.nominal.split(",")), episodes=args.episodes, seed=args.seed,
-                           world=WorldConfig(time_limit_s=args.time_limit))
-    results = {"bare": bare(config), "collect_1": timed_collect(config, 1), "collect_2": timed_collect(config, 2)}
-    one, two = results["collect_1"]["transitions_per_s"], results["collect_2"]["transitions_per_s"]
+    if args.measure is not None:
+        print(json.dumps(measure(json.loads(args.measure))))
+        return
+    spec = {"scene": args.scene, "nominals": args.nominal.split(","), "rollouts": ["nominal", "teacher"], "episodes": args.episodes,
+            "seed": args.seed, "time_limit_s": args.time_limit, "rest_stop_s": None}
+    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    results = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        base = baseline_tree(args.baseline, Path(tmp))
+        try:
+            for workers in (1, 2):
+                results[f"baseline_{workers}"] = run_in(base, {**spec, "workers": workers})
+                results[f"new_{workers}"] = run_in(ROOT, {**spec, "workers": workers})
+        finally:
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(base)], capture_output=True)
+    results["new_1_at_rest"] = run_in(ROOT, {**spec, "workers": 1, "rest_stop_s": 3.0})
+    rate = {k: v["transitions_per_s"] for k, v in results.items()}
+    hours = {k: PUBLISHED_TRANSITIONS / r / 3600 if r else None for k, r in rate.items()}
     summary = {
-        "scene": args.scene, "nominals": args.nominal, "cpu_count": os.cpu_count(), "results": results,
-        "scaling_2_workers": two / one if one else 0.0,
-        "labelling_and_store_overhead": results["bare"]["transitions_per_s"] / one - 1.0 if one else 0.0,
-        "projected_hours_1_5M_2_workers": PUBLISHED_TRANSITIONS / two / 3600 if two else None,
-        "load_average": os.getloadavg(),
+        "scene": args.scene, "nominals": args.nominal, "episodes_per_source": args.episodes, "time_limit_s": args.time_limit,
+        "baseline_commit": args.baseline, "new_commit": commit, "cpu_count": os.cpu_count(), "results": results,
+        "speedup_1_worker": rate["new_1"] / rate["baseline_1"], "speedup_2_workers": rate["new_2"] / rate["baseline_2"],
+        "scaling_2_workers": {"baseline": rate["baseline_2"] / rate["baseline_1"], "new": rate["new_2"] / rate["new_1"]},
+        "at_rest_dropped_share": 1.0 - results["new_1_at_rest"]["transitions"] / results["new_1"]["transitions"],
+        "projected_hours_1_5M": hours,
     }
     print(json.dumps(summary, indent=2))
     print(
-        f"collect {args.scene}: 1 worker {one:.0f} transitions/s, 2 workers {two:.0f}/s (x{summary['scaling_2_workers']:.2f}); "
-        f"bare rollouts {results['bare']['transitions_per_s']:.0f}/s; 1.5 M transitions at 2 workers: "
-        f"{summary['projected_hours_1_5M_2_workers']:.1f} h"
+        f"collect {args.scene} ({args.nominal}, both rollouts), baseline {args.baseline} -> {commit}: 1 worker {rate['baseline_1']:.0f} -> "
+        f"{rate['new_1']:.0f} transitions/s (x{summary['speedup_1_worker']:.2f}), 2 workers {rate['baseline_2']:.0f} -> {rate['new_2']:.0f}/s "
+        f"(x{summary['speedup_2_workers']:.2f}); 1.5 M transitions per scene at 2 workers: {hours['baseline_2']:.1f} h -> {hours['new_2']:.1f} h; "
+        f"the at-rest ending drops {100 * summary['at_rest_dropped_share']:.0f} % of these steps ({rate['new_1_at_rest']:.0f}/s)"
     )
 
 

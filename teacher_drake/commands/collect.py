@@ -10,7 +10,7 @@ feasibility, intervention, the human-visibility label and the privileged state f
 A rollout whose robot has stood still for --rest-stop seconds (default 3) ends there (outcome at_rest).
 
 Crash safe: a killed run keeps every committed episode (finished episodes are committed together at
-least every second, each whole or not at all); the same command resumes it and ends with
+least every 10 s, each whole or not at all); the same command resumes it and ends with
 exactly the dataset an uninterrupted run writes. Another config in the same --out is refused.
 
   dcbf collect --scene lobby --nominal expert,il,rl,forward --rollouts nominal,teacher --episodes 25 --seed 0 --out runs/data/lobby --workers 2

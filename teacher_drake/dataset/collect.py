@@ -373,7 +373,7 @@ def collect(
     address: str | None = None,
     quiet: bool = False,
     filters: FilterSource | None = None,
-    commit_s: float = 1.0,
+    commit_s: float = 10.0,
 ) -> CollectReport:
     """Collect ``config`` into ``out`` (created, or resumed when it holds the same config; another is refused).
 

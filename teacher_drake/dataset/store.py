@@ -25,7 +25,7 @@ rows past it, which the next writer truncates. Readers see whole episodes only.
 
 Buffered writes. Writing each episode as it comes would rewrite the partly filled compressed chunk
 of every array (8192 rows) and 20 metadata files per episode, which cost as much per transition as
-the teacher. A writer opened with ``commit_s > 0`` (``dcbf collect``: 1 s) instead keeps finished episodes in
+the teacher. A writer opened with ``commit_s > 0`` (``dcbf collect``: 10 s) instead keeps finished episodes in
 memory and commits them together, at least every ``commit_s`` seconds and whenever ``COMMIT_ROWS``
 rows wait (and on ``flush`` or ``close``): each episode is still committed whole or not at all, and
 a ``kill -9`` loses at most the episodes of the last ``commit_s`` seconds, which the resumed run

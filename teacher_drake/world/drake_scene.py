@@ -77,6 +77,9 @@ class RenderStyle:
     """Replaces the scene's background colour when given, RGB in [0, 1]."""
 
 
+_EYE3 = np.eye(3)
+
+
 def as_rigid_transform(X: np.ndarray | RigidTransform, name: str = "X") -> RigidTransform:
     """A RigidTransform from a 4x4 homogeneous matrix (or pass one through); clear error otherwise."""
     if isinstance(X, RigidTransform):
@@ -85,7 +88,8 @@ def as_rigid_transform(X: np.ndarray | RigidTransform, name: str = "X") -> Rigid
     if X.shape != (4, 4) or not np.all(np.isfinite(X)):
         raise ValueError(f"{name}: expected a finite 4x4 pose matrix, got shape {X.shape}")
     R = X[:3, :3]
-    if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0.0:
+    # |R^T R - I| <= 1e-6 entrywise (np.allclose's atol without its per-call overhead; this runs every frame)
+    if not np.abs(R.T @ R - _EYE3).max() <= 1e-6 or np.linalg.det(R) < 0.0:
         raise ValueError(f"{name}: the upper-left 3x3 block is not a rotation")
     U, _, Vt = np.linalg.svd(R)
     return RigidTransform(RotationMatrix(U @ Vt), X[:3, 3])
