@@ -27,6 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="trial seed (default 0)")
     parser.add_argument("--json", default=None, help="write the results here: a JSON list, one object per pair")
     parser.add_argument("--workers", type=int, default=None, help="parallel episode workers (default: all cores; 1 = no Ray)")
+    parser.add_argument("--address", default=None, help="Ray cluster address (e.g. auto or head:6379): run the episodes on that cluster's workers; default local")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
 
 
@@ -34,7 +35,8 @@ def run(args: argparse.Namespace) -> int:
     from teacher_drake.evaluation.closed_loop import evaluate, markdown_table, write_json
 
     try:
-        results = evaluate(args.scene, args.nominal, args.filter, trials=args.trials, seed=args.seed, num_workers=args.workers, quiet=args.quiet)
+        results = evaluate(args.scene, args.nominal, args.filter, trials=args.trials, seed=args.seed, num_workers=args.workers, quiet=args.quiet,
+                           address=args.address)
     except ValueError as err:  # bad scene, policy, filter or count: SceneError and ConfigError are ValueErrors too
         print(f"dcbf eval: error: {err}", file=sys.stderr)
         return 2

@@ -132,6 +132,7 @@ def evaluate(
     num_workers: int | None = None,
     world_config=None,
     quiet: bool = False,
+    address: str | None = None,
 ) -> list[EvalResult]:
     """Run every (nominal, filter) pair on ``trials`` seeded trials of ``scene``.
 
@@ -144,6 +145,8 @@ def evaluate(
         num_workers: parallel episode workers (default: all cores); 1 runs here, without Ray.
         world_config: ``world.WorldConfig`` (default config when None).
         quiet: no progress output.
+        address: a Ray cluster address (``ray.init(address=...)``, e.g. ``auto`` or ``head:6379``): episodes run on its
+            workers (``num_workers`` actors) even with one worker; None runs locally (Ray only for > 1 worker).
 
     Returns one ``EvalResult`` per pair, in the order nominals x filters.
     """
@@ -168,11 +171,11 @@ def evaluate(
     provenance = {nominal: nominal_provenance(nominal, scene) for nominal in nominals}
     jobs = [(n, f, t) for n in nominals for f in filters for t in trial_set]
     workers = min(workers, len(jobs))
-    if workers == 1:
+    if workers == 1 and address is None:
         runner = TrialRunner(scene, world_config)
         outputs = [runner.run(*job) for job in progress(jobs, desc=f"eval {scene}", quiet=quiet)]
     else:
-        outputs = _run_ray(scene, world_config, jobs, workers, quiet)
+        outputs = _run_ray(scene, world_config, jobs, workers, quiet, address)
     by_pair: dict[tuple[str, str], dict[int, Any]] = {}
     for nominal, filter_name, index, result in outputs:
         by_pair.setdefault((nominal, filter_name), {})[index] = result
@@ -199,13 +202,16 @@ def pair_result(scene: str, nominal: str, filter_name: str, seed: int, episodes:
     return EvalResult(scene, nominal, filter_name, len(episodes), seed, summary, [trial_summary(e) for e in episodes], tuple(episodes))
 
 
-def _run_ray(scene: str, world_config, jobs: list, workers: int, quiet: bool) -> list:
+def _run_ray(scene: str, world_config, jobs: list, workers: int, quiet: bool, address: str | None = None) -> list:
     import ray
     from ray.util import ActorPool
 
     started = not ray.is_initialized()
     if started:
-        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING)
+        if address is None:
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING)
+        else:
+            ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING)
     try:
         remote_runner = ray.remote(num_cpus=1)(TrialRunner)
         pool = ActorPool([remote_runner.remote(scene, world_config) for _ in range(workers)])

@@ -17,6 +17,7 @@ Positions p_WH are the human's footprint centre in W, m; headings in rad from +x
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -38,6 +39,11 @@ AVOID_LOOKAHEAD_M = 1.0
 AVOID_MARGIN_M = 0.35
 """Clearance beyond its radius the human keeps from static geometry, m."""
 _N_WAVES = 3
+
+
+def _norm(v: np.ndarray) -> float:
+    """|v| of a float64 vector: ``np.linalg.norm``'s own arithmetic (sqrt of v . v), without its dispatch (hot loop)."""
+    return math.sqrt(v.dot(v))
 
 
 @dataclass(frozen=True)
@@ -140,7 +146,7 @@ class HumanWalker:
         otherwise the tangent to the disc grown by the walker's radius and margin.
         """
         rel = p_WR - p
-        dist = float(np.linalg.norm(rel))
+        dist = _norm(rel)
         need = radius + self._radius + AVOID_MARGIN_M
         if dist > AVOID_LOOKAHEAD_M + need or dist < 1e-9:
             return heading_goal
@@ -161,7 +167,7 @@ class HumanWalker:
         """
         s = self.state
         b = self.behavior
-        while self._next < len(self._route) and np.linalg.norm(self._route[self._next] - s.p_WH) < WAYPOINT_REACHED_M:
+        while self._next < len(self._route) and _norm(self._route[self._next] - s.p_WH) < WAYPOINT_REACHED_M:
             self._next += 1
         target_v = self._target_speed(s.t)
         heading_goal = s.heading
@@ -174,8 +180,8 @@ class HumanWalker:
                 if stopped_robot is not None:
                     heading_goal = self._pass_by(s.p_WH, heading_goal, *stopped_robot)
         turn = np.angle(np.exp(1j * (heading_goal - s.heading)))
-        heading = s.heading + float(np.clip(turn, -YAW_RATE_MAX * dt, YAW_RATE_MAX * dt))
-        speed = s.speed + float(np.clip(target_v - s.speed, -ACCEL_MAX * dt, ACCEL_MAX * dt))
+        heading = s.heading + min(max(float(turn), -YAW_RATE_MAX * dt), YAW_RATE_MAX * dt)
+        speed = s.speed + min(max(target_v - s.speed, -ACCEL_MAX * dt), ACCEL_MAX * dt)
         p = s.p_WH + 0.5 * (s.speed + speed) * dt * np.array([np.cos(heading), np.sin(heading)])
         p = self._push_out(p)
         self.state = HumanState(t=s.t + dt, p_WH=p, heading=heading, speed=speed)
@@ -190,7 +196,7 @@ class HumanWalker:
             if not np.isfinite(d[0]) or gap <= 0.0:
                 return p
             grad = np.array([d[1] - d[0], d[2] - d[0]]) / h
-            norm = np.linalg.norm(grad)
+            norm = _norm(grad)
             if norm < 1e-9:
                 return p
             p = p + gap * grad / norm

@@ -114,33 +114,17 @@ class Footprints:
         """Distance from ``p`` (2,) along each world angle in ``angles`` (N,) rad to the first obstacle surface, m.
 
         ``inf`` where nothing is hit within ``max_range``. A ray starting inside
-        an obstacle reports 0. The boundary is not an obstacle (walls are).
+        an obstacle reports 0. The boundary is not an obstacle (walls are). Compiled
+        (``_ray_ranges_kernel``); ``ray_ranges_reference`` is the numpy version it is tested against.
         """
-        p = np.asarray(p, float)
-        d = np.column_stack([np.cos(angles), np.sin(angles)])
-        best = np.full(len(angles), np.inf)
-        if len(self.disc_radii):
-            m = p - self.disc_centers
-            b = d @ m.T
-            c = np.einsum("ij,ij->i", m, m) - self.disc_radii**2
-            disc = b * b - c[None, :]
-            sq = np.sqrt(np.maximum(disc, 0.0))
-            t = -b - sq
-            t = np.where(c[None, :] <= 0.0, 0.0, t)
-            t = np.where((disc >= 0.0) & (t >= 0.0), t, np.inf)
-            best = np.minimum(best, t.min(axis=1))
-        if len(self.seg_a):
-            e = self.seg_b - self.seg_a
-            w = self.seg_a - p
-            denom = d[:, None, 0] * e[None, :, 1] - d[:, None, 1] * e[None, :, 0]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                t = (w[None, :, 0] * e[None, :, 1] - w[None, :, 1] * e[None, :, 0]) / denom
-                s = (w[None, :, 0] * d[:, None, 1] - w[None, :, 1] * d[:, None, 0]) / denom
-            hit = (np.abs(denom) > 1e-12) & (t >= 0.0) & (s >= 0.0) & (s <= 1.0)
-            best = np.minimum(best, np.where(hit, t, np.inf).min(axis=1))
-            if np.any(self._inside_polygons(p[None, :])):
-                best[:] = 0.0
-        return np.where(best <= max_range, best, np.inf)
+        p = np.asarray(p, float).reshape(2)
+        angles = np.asarray(angles, float).reshape(-1)
+        cos_a, sin_a = np.cos(angles), np.sin(angles)
+        # d . (p - c) per ray and disc by the reference's own matmul (BLAS rounds it its own way; the rest is elementwise)
+        along = np.column_stack([cos_a, sin_a]) @ (p - self._discs_c).T if len(self._radii_c) else np.zeros((angles.shape[0], 0))
+        out = np.empty(angles.shape[0])
+        _ray_ranges_kernel(p[0], p[1], cos_a, sin_a, np.ascontiguousarray(along), float(max_range), self._discs_c, self._radii_c, self._seg_a_c, self._seg_b_c, self._poly_end, out)
+        return out
 
     def signed_distance(self, points: np.ndarray) -> np.ndarray:
         """Signed distance from each point (M, 2) to the nearest obstacle surface, m (negative inside); inf if none."""
@@ -197,6 +181,36 @@ class Footprints:
         pts = np.column_stack([gx.ravel(), gy.ravel()])
         free = self.inside_boundary(pts) & (self.boundary_distance(pts) >= clearance) & (self.signed_distance(pts) > clearance)
         return xs, ys, free.reshape(gy.shape)
+
+
+def ray_ranges_reference(footprints: Footprints, p: np.ndarray, angles: np.ndarray, max_range: float = np.inf) -> np.ndarray:
+    """``Footprints.ray_ranges`` in vectorised numpy: the clear version the compiled kernel is tested against."""
+    f = footprints
+    p = np.asarray(p, float)
+    d = np.column_stack([np.cos(angles), np.sin(angles)])
+    best = np.full(len(angles), np.inf)
+    if len(f.disc_radii):
+        m = p - f.disc_centers
+        b = d @ m.T
+        c = np.einsum("ij,ij->i", m, m) - f.disc_radii**2
+        disc = b * b - c[None, :]
+        sq = np.sqrt(np.maximum(disc, 0.0))
+        t = -b - sq
+        t = np.where(c[None, :] <= 0.0, 0.0, t)
+        t = np.where((disc >= 0.0) & (t >= 0.0), t, np.inf)
+        best = np.minimum(best, t.min(axis=1))
+    if len(f.seg_a):
+        e = f.seg_b - f.seg_a
+        w = f.seg_a - p
+        denom = d[:, None, 0] * e[None, :, 1] - d[:, None, 1] * e[None, :, 0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (w[None, :, 0] * e[None, :, 1] - w[None, :, 1] * e[None, :, 0]) / denom
+            s = (w[None, :, 0] * d[:, None, 1] - w[None, :, 1] * d[:, None, 0]) / denom
+        hit = (np.abs(denom) > 1e-12) & (t >= 0.0) & (s >= 0.0) & (s <= 1.0)
+        best = np.minimum(best, np.where(hit, t, np.inf).min(axis=1))
+        if np.any(f._inside_polygons(p[None, :])):
+            best[:] = 0.0
+    return np.where(best <= max_range, best, np.inf)
 
 
 def signed_distance_reference(footprints: Footprints, points: np.ndarray) -> np.ndarray:
@@ -256,6 +270,55 @@ def _signed_distance_kernel(points, discs, radii, seg_a, seg_b, poly_end, out):
                 best = signed
             start = stop
         out[m] = best
+
+
+@numba.njit(cache=True)
+def _ray_ranges_kernel(px, py, cos_a, sin_a, along, max_range, discs, radii, seg_a, seg_b, poly_end, out):
+    """out[i] = distance along (cos_a[i], sin_a[i]) from (px, py) to the first disc or polygon edge (inf: none within
+    ``max_range``; 0 for every ray from inside a polygon, or from inside a disc for that disc): ``ray_ranges_reference``."""
+    inside = False
+    start = 0
+    for poly in range(poly_end.shape[0]):
+        stop = poly_end[poly]
+        cross_min = np.inf
+        for s in range(start, stop):
+            ex = seg_b[s, 0] - seg_a[s, 0]
+            ey = seg_b[s, 1] - seg_a[s, 1]
+            cross = ex * (py - seg_a[s, 1]) - ey * (px - seg_a[s, 0])
+            if cross < cross_min:
+                cross_min = cross
+        if stop > start and cross_min >= 0.0:
+            inside = True
+        start = stop
+    for i in range(cos_a.shape[0]):
+        d0 = cos_a[i]
+        d1 = sin_a[i]
+        best = np.inf
+        for k in range(discs.shape[0]):
+            m0 = px - discs[k, 0]
+            m1 = py - discs[k, 1]
+            b = along[i, k]
+            c = (m0 * m0 + m1 * m1) - radii[k] ** 2
+            disc = b * b - c
+            t = -b - math.sqrt(max(disc, 0.0))
+            if c <= 0.0:
+                t = 0.0
+            if disc >= 0.0 and t >= 0.0 and t < best:
+                best = t
+        for s in range(seg_a.shape[0]):
+            ex = seg_b[s, 0] - seg_a[s, 0]
+            ey = seg_b[s, 1] - seg_a[s, 1]
+            w0 = seg_a[s, 0] - px
+            w1 = seg_a[s, 1] - py
+            denom = d0 * ey - d1 * ex
+            if abs(denom) > 1e-12:
+                t = (w0 * ey - w1 * ex) / denom
+                u = (w0 * d1 - w1 * d0) / denom
+                if t >= 0.0 and u >= 0.0 and u <= 1.0 and t < best:
+                    best = t
+        if inside and seg_a.shape[0] > 0:
+            best = 0.0
+        out[i] = best if best <= max_range else np.inf
 
 
 def points_in_polygon(poly: np.ndarray, points: np.ndarray) -> np.ndarray:

@@ -110,3 +110,27 @@ def test_compiled_signed_distance_equals_the_numpy_reference(name):
     edge_points = np.concatenate([fp.seg_a, 0.5 * (fp.seg_a + fp.seg_b), fp.disc_centers, fp.disc_centers + [[0.0, 1.0]] * fp.disc_radii[:, None]]) if len(fp.seg_a) or len(fp.disc_radii) else np.zeros((1, 2))
     np.testing.assert_array_equal(fp.signed_distance(edge_points), signed_distance_reference(fp, edge_points))
     assert fp.signed_distance(np.zeros(2)).shape == (1,)
+
+
+@pytest.mark.parametrize("name", ["lobby", "outside", "hand", "discs only", "polygons only", "empty"])
+def test_compiled_ray_ranges_equal_the_numpy_reference(name):
+    # Bit for bit, rays from outside and from inside obstacles, with and without a range limit.
+    from dataclasses import replace
+
+    from teacher_drake.world.scene import load_scene
+    from teacher_drake.world.scene_geometry import ray_ranges_reference
+
+    if name in ("lobby", "outside"):
+        scene = load_scene(name)[0]
+    else:
+        keep = {"hand": lambda ob: True, "discs only": lambda ob: ob.shape == "cylinder", "polygons only": lambda ob: ob.shape != "cylinder", "empty": lambda ob: False}[name]
+        scene = replace(SCENE, obstacles=tuple(ob for ob in SCENE.obstacles if keep(ob)))
+    fp = Footprints.from_scene(scene)
+    rng = np.random.default_rng(7)
+    lo, hi = fp.boundary.min(axis=0) - 1.0, fp.boundary.max(axis=0) + 1.0
+    on_discs = fp.disc_centers + np.c_[fp.disc_radii, np.zeros(len(fp.disc_radii))]  # on the surface (exactly, for the hand pole)
+    starts = [rng.uniform(lo, hi) for _ in range(150)] + list(fp.disc_centers) + list(on_discs) + list(fp.seg_a)
+    for p in starts:
+        angles = rng.uniform(-4.0, 4.0, int(rng.integers(1, 40)))
+        for max_range in (np.inf, 3.0):
+            np.testing.assert_array_equal(fp.ray_ranges(p, angles, max_range), ray_ranges_reference(fp, p, angles, max_range))
