@@ -12,13 +12,18 @@ the issue-22 profile) into temporary folders, each run in its own Python process
   more useful transitions from the same trials: its rate, and the share of steps it drops.
 
 Runs alternate between the two trees (baseline 1, new 1, baseline 2, new 2) so a change in the
-machine's load hits both alike. Rates are steady-state (``CollectReport.steady_transitions_per_s``:
-after every worker committed its first episode, so world construction, Ray start-up and compiled
-code loading are excluded); the start-up time and the rate including it are reported beside
-them, and so is the load average: on a shared machine it moves the numbers more than anything.
+machine's load hits both alike. Rates are steady-state. One worker: ``collect``'s loop
+(``CollectRunner.run`` and the store's writer, buffered as ``collect`` buffers it where the tree
+can) timed after one warm-up episode per source, with the process's CPU time per transition
+beside the wall rate (CPU time is what a loaded machine does not move). Two workers:
+``collect(workers=2)``, ``CollectReport.steady_transitions_per_s`` (after every worker committed
+its first episode, so world construction, Ray start-up and compiled code loading are excluded),
+with the start-up time and the rate including it beside it. The load average is printed too: on
+a shared machine it moves the wall-clock numbers more than anything.
 
-Reported: transitions/s of each, speed-ups per worker count, the 2-worker scaling, and the
-projected wall time for the published 1.5 M transitions per scene at 1 and 2 workers.
+Reported: transitions/s of each, speed-ups per worker count, the 2-worker scaling, the projected
+wall time for the published 1.5 M transitions per scene at 1 and 2 workers, and per idle core
+from the CPU time (what one worker on an unloaded core would take).
 
     python benchmarks/collect.py [--scene lobby] [--nominal expert,il] [--episodes 2] [--time-limit 20] [--baseline dd8e449]
 """
@@ -32,6 +37,7 @@ import os
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 PUBLISHED_TRANSITIONS = 1_500_000
@@ -39,21 +45,57 @@ BASELINE = "dd8e449"
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _config(spec: dict):
+    from teacher_drake.dataset.collect import CollectConfig
+    from teacher_drake.world.simulation import WorldConfig
+
+    kwargs = dict(scene=spec["scene"], nominals=tuple(spec["nominals"]), rollouts=tuple(spec["rollouts"]), episodes=spec["episodes"],
+                  seed=spec["seed"], world=WorldConfig(time_limit_s=spec["time_limit_s"]))
+    if "rest_stop_s" in {f.name for f in dataclasses.fields(CollectConfig)}:  # absent before the at-rest ending
+        kwargs["rest_stop_s"] = spec["rest_stop_s"]
+    return CollectConfig(**kwargs)
+
+
+def measure_one_worker(spec: dict) -> dict:
+    """``collect``'s one-worker loop (``CollectRunner.run`` + the store's writer) after one warm-up episode per source:
+    wall rate and CPU time per transition (process CPU, the renderer's threads included: robust to a loaded machine)."""
+    import inspect
+
+    from teacher_drake.dataset.collect import CollectRunner, dataset_meta
+    from teacher_drake.dataset.store import DatasetWriter
+
+    config = _config(spec)
+    runner = CollectRunner(config)
+    jobs = config.jobs()
+    warm = len(config.sources)
+    for job in jobs[:warm]:  # world caches, compiled code, the planner's map
+        runner.run(job)
+    buffered = "commit_s" in inspect.signature(DatasetWriter.open).parameters  # collect's buffered commits, where they exist
+    with tempfile.TemporaryDirectory() as tmp:
+        writer = DatasetWriter.open(Path(tmp) / "data", dataset_meta(config, runner), **({"commit_s": 10.0} if buffered else {}))
+        rows, wall, cpu = 0, time.perf_counter(), time.process_time()
+        for job in jobs[warm:]:
+            _, episode = runner.run(job)
+            writer.append_episode(episode)
+            rows += episode.n_steps
+        writer.close()
+        wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+    return {"workers": 1, "episodes": len(jobs) - warm, "transitions": rows, "time_s": wall, "transitions_per_s": rows / wall,
+            "cpu_ms_per_transition": 1e3 * cpu / rows, "load_average": os.getloadavg()}
+
+
 def measure(spec: dict) -> dict:
     """One collection run with the ``teacher_drake`` on this process's path (the baseline's or this tree's)."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import torch
 
-    from teacher_drake.dataset.collect import CollectConfig, collect
-    from teacher_drake.world.simulation import WorldConfig
+    from teacher_drake.dataset.collect import collect
 
     torch.set_num_threads(1)
-    kwargs = dict(scene=spec["scene"], nominals=tuple(spec["nominals"]), rollouts=tuple(spec["rollouts"]), episodes=spec["episodes"],
-                  seed=spec["seed"], world=WorldConfig(time_limit_s=spec["time_limit_s"]))
-    if "rest_stop_s" in {f.name for f in dataclasses.fields(CollectConfig)}:  # absent before the at-rest ending
-        kwargs["rest_stop_s"] = spec["rest_stop_s"]
+    if spec["workers"] == 1:
+        return measure_one_worker(spec)
     with tempfile.TemporaryDirectory() as tmp:
-        report = collect(CollectConfig(**kwargs), Path(tmp) / "data", workers=spec["workers"], quiet=True)
+        report = collect(_config(spec), Path(tmp) / "data", workers=spec["workers"], quiet=True)
     return {
         "workers": spec["workers"], "episodes": report.episodes, "transitions": report.transitions, "time_s": report.time_s,
         "startup_s": report.startup_s, "transitions_per_s_incl_startup": report.transitions_per_s,
@@ -105,19 +147,23 @@ def main() -> None:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(base)], capture_output=True)
     results["new_1_at_rest"] = run_in(ROOT, {**spec, "workers": 1, "rest_stop_s": 3.0})
     rate = {k: v["transitions_per_s"] for k, v in results.items()}
+    cpu = {k: v["cpu_ms_per_transition"] for k, v in results.items() if "cpu_ms_per_transition" in v}
     hours = {k: PUBLISHED_TRANSITIONS / r / 3600 if r else None for k, r in rate.items()}
     summary = {
         "scene": args.scene, "nominals": args.nominal, "episodes_per_source": args.episodes, "time_limit_s": args.time_limit,
         "baseline_commit": args.baseline, "new_commit": commit, "cpu_count": os.cpu_count(), "results": results,
         "speedup_1_worker": rate["new_1"] / rate["baseline_1"], "speedup_2_workers": rate["new_2"] / rate["baseline_2"],
+        "cpu_ms_per_transition": cpu, "speedup_cpu_1_worker": cpu["baseline_1"] / cpu["new_1"],
         "scaling_2_workers": {"baseline": rate["baseline_2"] / rate["baseline_1"], "new": rate["new_2"] / rate["new_1"]},
         "at_rest_dropped_share": 1.0 - results["new_1_at_rest"]["transitions"] / results["new_1"]["transitions"],
         "projected_hours_1_5M": hours,
+        "projected_hours_1_5M_per_idle_core": {k: PUBLISHED_TRANSITIONS * c / 3.6e6 for k, c in cpu.items()},
     }
     print(json.dumps(summary, indent=2))
     print(
         f"collect {args.scene} ({args.nominal}, both rollouts), baseline {args.baseline} -> {commit}: 1 worker {rate['baseline_1']:.0f} -> "
-        f"{rate['new_1']:.0f} transitions/s (x{summary['speedup_1_worker']:.2f}), 2 workers {rate['baseline_2']:.0f} -> {rate['new_2']:.0f}/s "
+        f"{rate['new_1']:.0f} transitions/s (x{summary['speedup_1_worker']:.2f}; CPU {cpu['baseline_1']:.2f} -> {cpu['new_1']:.2f} ms per transition, "
+        f"x{summary['speedup_cpu_1_worker']:.2f}), 2 workers {rate['baseline_2']:.0f} -> {rate['new_2']:.0f}/s "
         f"(x{summary['speedup_2_workers']:.2f}); 1.5 M transitions per scene at 2 workers: {hours['baseline_2']:.1f} h -> {hours['new_2']:.1f} h; "
         f"the at-rest ending drops {100 * summary['at_rest_dropped_share']:.0f} % of these steps ({rate['new_1_at_rest']:.0f}/s)"
     )

@@ -2,6 +2,7 @@
 
 The head (``ray start --head --block``, 2 CPUs, its own temp dir) runs in its own process group and
 is stopped by signalling that group, never by ``ray stop`` (which would end every Ray on the machine).
+About a minute: collection and evaluation run twice each, so it is in the expensive tier.
 Its workers import ``teacher_drake`` from the PYTHONPATH the head was started with.
 """
 
@@ -56,7 +57,7 @@ def ray_head():
         time.sleep(3.0)  # the raylet registers after the GCS port opens
         yield address
     finally:
-        for sig, wait in ((signal.SIGTERM, 20), (signal.SIGKILL, 5)):
+        for sig, wait in ((signal.SIGINT, 5), (signal.SIGKILL, 5)):  # --block shuts its processes down on Ctrl-C
             try:
                 os.killpg(head.pid, sig)
             except ProcessLookupError:
