@@ -88,3 +88,12 @@ def test_collect_and_eval_on_a_ray_head_equal_the_local_run(ray_head, tmp_path, 
     capsys.readouterr()
     local, cluster = (json.loads((tmp_path / f"{k}.json").read_text()) for k in ("local", "cluster"))
     assert cluster == local
+    # And they ran on the head: it has seen the two drivers (collect, eval), and now this one.
+    import ray
+    from ray._private.state import jobs
+
+    ray.init(address=ray_head, log_to_driver=False)
+    try:
+        assert len(jobs()) == 3
+    finally:
+        ray.shutdown()
