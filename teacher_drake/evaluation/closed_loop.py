@@ -169,7 +169,9 @@ def evaluate(
     for name in filters:
         check_filter_for_scene(name, trial_set[0].scene)
     provenance = {nominal: nominal_provenance(nominal, scene) for nominal in nominals}
-    jobs = [(n, f, t) for n in nominals for f in filters for t in trial_set]
+    # Trial-major: consecutive episodes share the trial's human, whose body meshes the world then keeps
+    # (``DrakeScene.set_human_body``: rebuilding them cost as much as ~30 control steps). Results are keyed, not ordered.
+    jobs = [(n, f, t) for t in trial_set for n in nominals for f in filters]
     workers = min(workers, len(jobs))
     if workers == 1 and address is None:
         runner = TrialRunner(scene, world_config)
