@@ -31,6 +31,7 @@ from export.writer import export_student
 from student_edge.train import TrainConfig, train
 from teacher_drake.dataset.store import open_dataset
 from teacher_drake.evaluation.closed_loop import evaluate
+from teacher_drake.evaluation.metrics import format_rate, pooled_interval
 
 
 def variants(per_nominal: str) -> dict[str, dict]:
@@ -70,13 +71,16 @@ def main(argv: list[str] | None = None) -> int:
                 "variant": name,
                 "SR": float(np.mean([r.metrics["SR"] for r in results])),
                 "CFR": float(np.mean([r.metrics["CFR"] for r in results])),
+                "ci95": {k: list(pooled_interval((r.metrics[k], r.trials) for r in results)) for k in ("SR", "CFR")},
                 "per_nominal": {r.nominal: {"SR": r.metrics["SR"], "CFR": r.metrics["CFR"]} for r in results},
                 "held_out": report["held_out"],
             }
         )
     out.mkdir(parents=True, exist_ok=True)
     (out / "data_ablation.json").write_text(json.dumps(rows, indent=2))
-    table = ["| variant | SR (%) | CFR (%) |", "|---|---:|---:|"] + [f"| {r['variant']} | {100 * r['SR']:.1f} | {100 * r['CFR']:.1f} |" for r in rows]
+    table = ["| variant | SR (%) | CFR (%) |", "|---|---:|---:|"] + [
+        f"| {r['variant']} | {format_rate(r['SR'], r['ci95']['SR'])} | {format_rate(r['CFR'], r['ci95']['CFR'])} |" for r in rows
+    ]
     (out / "data_ablation.md").write_text("\n".join(table) + "\n")
     print(json.dumps(rows, indent=2))
     line = ", ".join(f"{r['variant']} SR {100 * r['SR']:.0f} / CFR {100 * r['CFR']:.0f}" for r in rows)

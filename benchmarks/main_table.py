@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from teacher_drake.evaluation.closed_loop import EvalResult, evaluate, markdown_table, write_json
-from teacher_drake.evaluation.metrics import format_rate, wilson_interval
+from teacher_drake.evaluation.metrics import format_rate, pooled_interval
 
 SCENES = ("outside", "lobby", "library")
 
@@ -64,8 +64,7 @@ def summarise(results: list[EvalResult]) -> dict:
 
 def pooled_intervals(results: list[EvalResult]) -> dict[str, list[float]]:
     """95 % Wilson interval of SR, CFR and D over all trials of ``results`` pooled (fractions)."""
-    n = sum(r.trials for r in results)
-    return {k: list(wilson_interval(sum(round(r.metrics[k] * r.trials) for r in results), n)) for k in ("SR", "CFR", "D")}
+    return {k: list(pooled_interval((r.metrics[k], r.trials) for r in results)) for k in ("SR", "CFR", "D")}
 
 
 def means_table(summary: dict) -> str:

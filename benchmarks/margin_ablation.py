@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from teacher_drake.evaluation.closed_loop import evaluate, markdown_table, write_json
+from teacher_drake.evaluation.metrics import format_rate, pooled_interval
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -65,8 +66,9 @@ def main(argv: list[str] | None = None) -> int:
     summary = {
         f: {k: float(np.mean([r.metrics[k] for r in results if r.filter == f])) for k in ("D", "CFR", "SR")} for f in filters
     }
-    print(json.dumps({"trials": args.trials, "seed": args.seed, "wall_s": time.perf_counter() - start, "mean": summary}, indent=2))
-    line = "; ".join(f"{f}: D {100 * v['D']:.1f} %, CFR {100 * v['CFR']:.1f} %" for f, v in summary.items())
+    ci95 = {f: {k: list(pooled_interval((r.metrics[k], r.trials) for r in results if r.filter == f)) for k in ("D", "CFR", "SR")} for f in filters}
+    print(json.dumps({"trials": args.trials, "seed": args.seed, "wall_s": time.perf_counter() - start, "mean": summary, "mean_ci95": ci95}, indent=2))
+    line = "; ".join(f"{f}: D {format_rate(v['D'], ci95[f]['D'])} %, CFR {format_rate(v['CFR'], ci95[f]['CFR'])} %" for f, v in summary.items())
     print(f"margin ablation ({len(results) // len(filters)} cells x {args.trials} trials): {line} (published teacher D 7.3 -> 12.1 % without margin)")
     return 0
 

@@ -10,6 +10,7 @@ point; it is what ``dcbf eval`` and the benchmark tables report.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 
 Z_95 = 1.959963984540054
 """The two-sided 95 % standard-normal quantile, Phi^-1(0.975)."""
@@ -61,6 +62,22 @@ def rate_intervals(metrics: dict[str, float], n: int) -> dict[str, tuple[float, 
             raise ValueError(f"{key} = {metrics[key]} is not a count out of {n} trials")
         out[key] = wilson_interval(int(k), n)
     return out
+
+
+def pooled_interval(cells: Iterable[tuple[float, int]]) -> tuple[float, float]:
+    """The Wilson 95 % interval of a rate pooled over cells, each given as (rate, trials).
+
+    Over cells with the same trial count the mean rate is the pooled rate, so this is the interval
+    of a table's mean over cells. A rate that is no count of its trials is an error.
+    """
+    cells = list(cells)
+    successes = 0
+    for rate, n in cells:
+        count = float(rate) * n
+        if abs(count - round(count)) > 1e-6:
+            raise ValueError(f"rate {rate} is not a count out of {n} trials")
+        successes += round(count)
+    return wilson_interval(successes, sum(n for _, n in cells))
 
 
 def format_rate(rate: float, interval: tuple[float, float]) -> str:

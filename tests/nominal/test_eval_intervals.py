@@ -51,3 +51,12 @@ def test_eval_json_and_table_carry_the_intervals():
     assert ci["CFR"] == pytest.approx(HAND[10], abs=1e-6) and ci["D"] == pytest.approx(HAND[0], abs=1e-6)
     row = markdown_table([result]).splitlines()[2]
     assert row == "| lobby | expert | teacher | 10 | 50.0 [23.7, 76.3] | 100.0 [72.2, 100.0] | 0.20 | 30.0 | 0.0 [0.0, 27.8] | 0.0 [0.0, 27.8] | 50.0 [23.7, 76.3] |"
+
+
+def test_pooled_interval_is_the_interval_of_the_pooled_count():
+    from teacher_drake.evaluation.metrics import pooled_interval
+
+    assert pooled_interval([(0.5, 10), (0.0, 10)]) == wilson_interval(5, 20)
+    assert pooled_interval([(1.0, 10)]) == pytest.approx(HAND[10], abs=1e-6)
+    with pytest.raises(ValueError, match="not a count"):
+        pooled_interval([(0.55, 10)])
