@@ -14,6 +14,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
 
 _EPS = 1e-9
@@ -42,6 +44,11 @@ def merge(meshes: list[TexturedMesh]) -> TexturedMesh:
         normals=np.concatenate([m.normals for m in meshes]),
         faces=np.concatenate([m.faces + o for m, o in zip(meshes, offsets, strict=True)]),
     )
+
+
+def _norm(v: np.ndarray) -> float:
+    """|v| of a float64 vector: ``np.linalg.norm``'s own arithmetic (sqrt of v . v), without its per-call dispatch."""
+    return math.sqrt(v.dot(v))
 
 
 def clip_convex_to_rect(poly: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -108,7 +115,7 @@ def side_walls(poly: np.ndarray, z0: float, z1: float, tile_m: float, *, smooth_
     z_cuts = _cuts(z0, z1, tile_m)
     s = 0.0
     for a, b in zip(poly, np.roll(poly, -1, axis=0), strict=True):
-        length = float(np.linalg.norm(b - a))
+        length = _norm(b - a)
         if length < _EPS:
             continue
         d = (b - a) / length
@@ -129,7 +136,7 @@ def side_walls(poly: np.ndarray, z0: float, z1: float, tile_m: float, *, smooth_
                         normals.append(flat)
                     else:
                         r = p - smooth_center
-                        normals.append(np.array([*(r / np.linalg.norm(r)), 0.0]))
+                        normals.append(np.array([*(r / _norm(r)), 0.0]))
                 faces += [[n, n + 1, n + 2], [n, n + 2, n + 3]]
         s += length
     return TexturedMesh(
@@ -164,10 +171,11 @@ def uv_sphere(center: np.ndarray, radius: float, n_lon: int = 12, n_lat: int = 8
 def to_obj(mesh: TexturedMesh, mtl_file: str, material: str) -> str:
     """Wavefront OBJ text of ``mesh`` using ``material`` from ``mtl_file``."""
     lines = [f"mtllib {mtl_file}", f"usemtl {material}"]
-    lines += [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in mesh.vertices]
-    lines += [f"vt {u:.6f} {v:.6f}" for u, v in mesh.uvs]
-    lines += [f"vn {x:.6f} {y:.6f} {z:.6f}" for x, y, z in mesh.normals]
-    lines += ["f " + " ".join(f"{i + 1}/{i + 1}/{i + 1}" for i in face) for face in mesh.faces]
+    # .tolist(): Python floats and ints format as numpy's scalars do, several times faster (a human body per episode)
+    lines += [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in mesh.vertices.tolist()]
+    lines += [f"vt {u:.6f} {v:.6f}" for u, v in mesh.uvs.tolist()]
+    lines += [f"vn {x:.6f} {y:.6f} {z:.6f}" for x, y, z in mesh.normals.tolist()]
+    lines += ["f " + " ".join(f"{i + 1}/{i + 1}/{i + 1}" for i in face) for face in mesh.faces.tolist()]
     return "\n".join(lines) + "\n"
 
 

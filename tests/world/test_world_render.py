@@ -118,3 +118,20 @@ def test_floor_mesh_and_bad_obj(tmp_path):
     (tmp_path / "bad.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
     with pytest.raises(SceneError, match="bad.obj"):
         SceneRenderer(Scene(name="t", boundary=BOUNDARY, floor=Floor(mesh="bad.obj")), tmp_path)
+
+
+def test_body_meshes_and_obj_text_are_those_of_the_plain_numpy_code():
+    # side_walls' norms and to_obj's formatting skip numpy's per-call overhead; the text Drake loads must not change.
+    from teacher_drake.world.human_body import HumanBody, body_parts
+    from teacher_drake.world.visual_mesh import side_walls, to_obj
+
+    rng = np.random.default_rng(5)
+    for part in body_parts(HumanBody.sample(rng)):
+        m = part.mesh
+        reference = [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in m.vertices] + [f"vt {u:.6f} {v:.6f}" for u, v in m.uvs]
+        reference += [f"vn {x:.6f} {y:.6f} {z:.6f}" for x, y, z in m.normals] + ["f " + " ".join(f"{i + 1}/{i + 1}/{i + 1}" for i in f) for f in m.faces]
+        assert to_obj(m, "a.mtl", "a") == "\n".join(["mtllib a.mtl", "usemtl a", *reference]) + "\n"
+    poly = np.array([[0.3, 0.0], [0.0, 0.2], [-0.3, 0.0], [0.0, -0.2]])
+    walls = side_walls(poly, 0.0, 1.0, 0.25, smooth_center=np.zeros(2))
+    radial = walls.vertices[:, :2] / np.linalg.norm(walls.vertices[:, :2], axis=1, keepdims=True)
+    np.testing.assert_allclose(walls.normals[:, :2], radial, rtol=0, atol=1e-15)
