@@ -94,7 +94,7 @@ class CollectConfig:
         if self.student is not None and not (self.student == "student" or self.student.startswith("onnx:")):
             raise ValueError(f"CollectConfig.student must be 'student' or 'onnx:PATH', got {self.student!r}")
         if self.rest_stop_s is not None and not self.rest_stop_s > 0.0:
-            raise ValueError(f"CollectConfig.rest_stop_s must be > 0 s (or None: never end at rest), got {self.rest_stop_s}")
+            raise ValueError(f"CollectConfig.rest_stop_s (--rest-stop) must be > 0 s, or None (--rest-stop 0) never to end at rest; got {self.rest_stop_s}")
         from teacher_drake.seeds import collect_trial_seed
 
         collect_trial_seed(self.seed)  # ValueError outside the collection namespace
