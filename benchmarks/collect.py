@@ -11,7 +11,8 @@ the issue-22 profile) into temporary folders, each run in its own Python process
 - ``new_1_at_rest``: this tree with the default at-rest ending (3 s), which collects fewer,
   more useful transitions from the same trials: its rate, and the share of steps it drops.
 
-Runs alternate between the two trees (baseline 1, new 1, baseline 2, new 2) so a change in the
+Runs alternate between the two trees (baseline, new, ``--rounds`` times with one worker, the best
+of each reported with every round beside it; then baseline and new with two) so a change in the
 machine's load hits both alike. Rates are steady-state. One worker: ``collect``'s loop
 (``CollectRunner.run`` and the store's writer, buffered as ``collect`` buffers it where the tree
 can) timed after one warm-up episode per source, with the process's CPU time per transition
@@ -25,7 +26,7 @@ Reported: transitions/s of each, speed-ups per worker count, the 2-worker scalin
 wall time for the published 1.5 M transitions per scene at 1 and 2 workers, and per idle core
 from the CPU time (what one worker on an unloaded core would take).
 
-    python benchmarks/collect.py [--scene lobby] [--nominal expert,il] [--episodes 2] [--time-limit 20] [--baseline dd8e449]
+    python benchmarks/collect.py [--scene lobby] [--nominal expert,il] [--episodes 3] [--time-limit 20] [--rounds 3] [--baseline dd8e449]
 """
 
 from __future__ import annotations
@@ -124,10 +125,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--scene", default="lobby")
     parser.add_argument("--nominal", default="expert,il")
-    parser.add_argument("--episodes", type=int, default=2, help="episodes per (nominal, rollout) source")
+    parser.add_argument("--episodes", type=int, default=3, help="episodes per (nominal, rollout) source")
     parser.add_argument("--time-limit", type=float, default=20.0, help="episode time limit, s (shorter than 50 s keeps the run short)")
     parser.add_argument("--seed", type=int, default=900)
     parser.add_argument("--baseline", default=BASELINE, help="the commit measured as the baseline (default dd8e449)")
+    parser.add_argument("--rounds", type=int, default=3, help="alternating baseline/new one-worker runs; the best of each is reported")
     parser.add_argument("--measure", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.measure is not None:
@@ -140,9 +142,15 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         base = baseline_tree(args.baseline, Path(tmp))
         try:
-            for workers in (1, 2):
-                results[f"baseline_{workers}"] = run_in(base, {**spec, "workers": workers})
-                results[f"new_{workers}"] = run_in(ROOT, {**spec, "workers": workers})
+            rounds: dict[str, list] = {"baseline_1": [], "new_1": []}
+            for _ in range(args.rounds):  # one worker: best of the rounds (the machine's load moves single runs)
+                rounds["baseline_1"].append(run_in(base, {**spec, "workers": 1}))
+                rounds["new_1"].append(run_in(ROOT, {**spec, "workers": 1}))
+            for key, runs in rounds.items():
+                results[key] = {**min(runs, key=lambda r: r["cpu_ms_per_transition"]), "transitions_per_s": max(r["transitions_per_s"] for r in runs),
+                                "rounds": [(r["transitions_per_s"], r["cpu_ms_per_transition"]) for r in runs]}
+            results["baseline_2"] = run_in(base, {**spec, "workers": 2})
+            results["new_2"] = run_in(ROOT, {**spec, "workers": 2})
         finally:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(base)], capture_output=True)
     results["new_1_at_rest"] = run_in(ROOT, {**spec, "workers": 1, "rest_stop_s": 3.0})
