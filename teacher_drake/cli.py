@@ -28,6 +28,7 @@ COMMANDS: dict[str, str] = {
     "student": "teacher_drake.commands.student",
     "plot": "teacher_drake.commands.plot",
     "export": "teacher_drake.commands.export",
+    "distill": "teacher_drake.commands.distill",
     "reconstruct": "reconstruct.command",
 }
 
