@@ -7,12 +7,12 @@ so the commands below ARE the chain a user types (``python`` is the venv's inter
               (the stand-in for filming a room: OUT/video/room.mp4, and the true room's scene in OUT/video/room)
   2. reconstruct  dcbf reconstruct OUT/video/room.mp4 --out OUT/twin --aruco-size S --frames F --name twinSEED
   3. validate dcbf scene validate OUT/twin
-  4. collect  dcbf collect --scene OUT/twin --nominal expert,forward --rollouts nominal,teacher --episodes E --seed 0 --out OUT/data --workers W
-  5. augment  dcbf augment OUT/data --per-state K --seed 0
-  6. train    dcbf train OUT/data --out OUT/student --epochs N --seed 0 --threads 1
-  7. export   dcbf export OUT/student/student.pt --out OUT/filter.onnx --dataset OUT/data
-  8. eval     dcbf eval --scene OUT/twin --nominal expert,forward --filter none,teacher,onnx:OUT/filter.onnx --trials T --seed 0 --workers W
-  9. truth    the same eval in the true room (OUT/video/room), the student's "real world" (--no-truth skips it)
+  4. distill  dcbf distill OUT/twin --out OUT/distill --nominal expert,forward --episodes E --per-state K --epochs N --rounds R
+               --round-episodes RE --round-epochs RN --validation-trials V --trials T --seed 0 --threads 1 --workers W
+               (collect -> augment -> train -> R DAgger rounds validated on their own trials -> OUT/distill/filter.onnx ->
+               none / teacher / student in the twin; its report is OUT/distill/report.md)
+  5. truth    dcbf eval --scene OUT/video/room --nominal expert,forward --filter none,teacher,onnx:OUT/distill/filter.onnx --trials T
+              --seed 0 --workers W: the true room, the student's "real world" (--no-truth skips it)
 
 Baseline (same run, same trials): ``none`` (the nominal policy unfiltered) and ``teacher``
 (the privileged DP-CBF filter, which knows the twin's geometry and the human exactly) beside
@@ -21,14 +21,15 @@ room's geometry, so they differ from the twin's; the teacher there knows the tru
 IL / RL nominal policies exist only for the built-in scenes: a twin gets ``expert`` and ``forward``.
 
 Resumable: a stage whose recorded command (OUT/chain.json) matches and whose output exists is
-skipped; collect, augment and train resume a partial run natively. A twin that the
+skipped; ``dcbf distill`` resumes a partial run natively (stage, episode, epoch). A twin that the
 reconstruction's quality gates refuse stops the chain with exit 2 and the gate's causes and
 remedies (``--accept-low-quality`` goes on with it). Any other failing stage stops it with
 exit 2, naming the stage and its log (OUT/logs/STAGE.log).
 
-  python benchmarks/twin_chain.py                                  # room 228: about 9 min on the 2 loaded cores
+  python benchmarks/twin_chain.py                                  # room 228 (9 min before the DAgger round was added)
   python benchmarks/twin_chain.py --accept-low-quality --out runs/benchmarks/twin_chain_lq   # go on with a refused twin
-  python benchmarks/twin_chain.py --episodes 1 --epochs 1 --trials 1 --per-state 2 --workers 1 --no-truth   # the test tier's scale
+  python benchmarks/twin_chain.py --episodes 1 --epochs 1 --rounds 1 --round-episodes 1 --round-epochs 1 --validation-trials 1 --trials 1 \
+      --per-state 2 --workers 1 --no-truth   # the test tier's scale
 
 Writes OUT/results.json (scale, stage commands and wall times, reconstruction quality, both
 evaluations), OUT/results.md (the quality table, the eval's own markdown tables, stage times)
@@ -61,7 +62,7 @@ STUDENT = "student"
 
 @dataclass(frozen=True)
 class ChainScale:
-    """How big the chain runs (the defaults took 9 minutes on the 2 cores shared with other jobs)."""
+    """How big the chain runs (the defaults without the DAgger round took 9 minutes on the 2 cores shared with other jobs)."""
 
     room_seed: int = DEFAULT_ROOM_SEED
     """reconstruct.synthetic.family_case seed of the room filmed."""
@@ -72,7 +73,15 @@ class ChainScale:
     per_state: int = 8
     """Augmented samples per state, the logged command included."""
     epochs: int = 6
-    """Student training epochs."""
+    """Round-0 student training epochs."""
+    rounds: int = 1
+    """DAgger rounds of ``dcbf distill``."""
+    round_episodes: int = 10
+    """Student-rollout episodes per nominal per round."""
+    round_epochs: int = 3
+    """Fine-tuning epochs per round."""
+    validation_trials: int = 10
+    """Validation trials per nominal (the rounds' choice; never evaluation trials)."""
     trials: int = 20
     """Evaluation trials per (nominal, filter), identical for every filter."""
     workers: int = 2
@@ -110,7 +119,7 @@ def marker_size_m(room_seed: int) -> float:
 
 def stages(scale: ChainScale, out: Path) -> list[Stage]:
     """The chain's commands for ``scale`` writing under ``out``, in order."""
-    video, twin, data, student, onnx = out / "video", out / "twin", out / "data", out / "student", out / "filter.onnx"
+    video, twin, distill, onnx = out / "video", out / "twin", out / "distill", out / "distill" / "filter.onnx"
     render = f"from reconstruct.synthetic import family_case, render_case; render_case({json.dumps(str(video))}, *family_case({scale.room_seed}), reuse=True)"
     reconstruct = ["dcbf", "reconstruct", str(video / "room.mp4"), "--out", str(twin), "--frames", str(scale.frames), "--name", f"twin{scale.room_seed}"]
     marker = marker_size_m(scale.room_seed)
@@ -130,14 +139,11 @@ def stages(scale: ChainScale, out: Path) -> list[Stage]:
         Stage("render", ("python", "-c", render), video / "room.mp4"),
         Stage("reconstruct", tuple(reconstruct), twin / "reconstruction_report.json"),
         Stage("validate", ("dcbf", "scene", "validate", str(twin)), out / "logs" / "validate.log"),
-        Stage("collect", ("dcbf", "collect", "--scene", str(twin), "--nominal", nominals, "--rollouts", "nominal,teacher", "--episodes", str(scale.episodes),
-                          "--seed", str(scale.seed), "--out", str(data), *workers, "--json", str(out / "collect.json")), out / "collect.json"),
-        Stage("augment", ("dcbf", "augment", str(data), "--per-state", str(scale.per_state), "--seed", str(scale.seed), "--json", str(out / "augment.json")),
-              out / "augment.json"),
-        Stage("train", ("dcbf", "train", str(data), "--out", str(student), "--epochs", str(scale.epochs), "--seed", str(scale.seed), "--threads", str(scale.threads)),
-              student / "student.pt"),
-        Stage("export", ("dcbf", "export", str(student / "student.pt"), "--out", str(onnx), "--dataset", str(data), "--json", str(out / "export.json")), onnx),
-        evaluation(twin, "eval_twin"),
+        Stage("distill", ("dcbf", "distill", str(twin), "--out", str(distill), "--nominal", nominals, "--episodes", str(scale.episodes),
+                          "--per-state", str(scale.per_state), "--epochs", str(scale.epochs), "--rounds", str(scale.rounds),
+                          "--round-episodes", str(scale.round_episodes), "--round-epochs", str(scale.round_epochs),
+                          "--validation-trials", str(scale.validation_trials), "--trials", str(scale.trials), "--seed", str(scale.seed),
+                          "--threads", str(scale.threads), *workers), distill / "report.json"),
     ]
     if scale.truth:
         chain.append(evaluation(video / "room", "eval_truth"))
@@ -152,13 +158,13 @@ def _executable(argv: tuple[str, ...]) -> list[str]:
     return [str(dcbf), *argv[1:]] if dcbf.is_file() else [sys.executable, "-m", "teacher_drake.cli", *argv[1:]]
 
 
-def run_stage(stage: Stage, out: Path, record: dict, resume_train: bool) -> dict:
+def run_stage(stage: Stage, out: Path, record: dict) -> dict:
     """Run ``stage`` unless ``record`` (chain.json) says the same command finished and its output exists.
 
     Returns the stage's record: command (as printed), wall_s, skipped. Raises StageFailed on a non-zero exit.
     """
-    argv = stage.argv + (("--resume",) if resume_train else ())
-    command = shlex.join(stage.argv)
+    argv = stage.argv
+    command = shlex.join(argv)
     before = record.get(stage.name, {})
     if before.get("command") == command and stage.done.exists():
         print(f"[{stage.name}] done, skipping: {command}", flush=True)
@@ -233,12 +239,9 @@ def reconstruction_quality(out: Path, room_seed: int) -> dict:
     }
 
 
-def eval_rows(path: Path, onnx: Path) -> list[dict]:
-    """The eval's JSON, one row per (nominal, filter), per-trial records dropped, the student's filter named ``student``."""
-    rows = []
-    for r in json.loads(path.read_text()):
-        rows.append({k: v for k, v in r.items() if k not in ("per_trial", "nominal_file")} | {"filter": STUDENT if r["filter"] == f"onnx:{onnx}" else r["filter"]})
-    return rows
+def eval_rows(rows: list[dict], onnx: Path) -> list[dict]:
+    """Eval JSON rows, one per (nominal, filter), per-trial records dropped, the student's filter named ``student``."""
+    return [{k: v for k, v in r.items() if k not in ("per_trial", "nominal_file")} | {"filter": STUDENT if r["filter"] == f"onnx:{onnx}" else r["filter"]} for r in rows]
 
 
 def _table_of(stdout_file: Path) -> str:
@@ -264,9 +267,12 @@ def markdown(summary: dict, out: Path) -> str:
         f"{'passed' if q['gates_passed'] else 'failed: ' + ', '.join(q['failed_checks'])} | {q['twin_objects']} / {q['twin_walls']} | "
         f"{q['found']}/{room['obstacles']} | {ious} |",
         "",
-        f"## In the twin (`dcbf eval`, student = onnx:{out / 'filter.onnx'})",
+        f"## In the twin (`dcbf distill`'s evaluation, student = onnx:{out / 'distill' / 'filter.onnx'}; its report: {out / 'distill' / 'report.md'})",
         "",
-        _table_of(out / "logs" / "eval_twin.stdout"),
+        (out / "distill" / "evaluate" / "results.md").read_text().strip(),
+        "",
+        "DAgger rounds on the twin's validation trials: "
+        + ("; ".join(f"round {r['round']} SR {100 * r['SR']:.0f} % CFR {100 * r['CFR']:.0f} % ({'kept' if r['kept'] else 'dropped'})" for r in summary["rounds"]) or "none"),
     ]
     if "eval_truth" in summary:
         lines += ["", "## In the true room (the student's 'real world'; trials drawn from the true geometry)", "", _table_of(out / "logs" / "eval_truth.stdout")]
@@ -285,12 +291,12 @@ def run_chain(scale: ChainScale, out: Path) -> dict:
     done: dict[str, dict] = {}
     rerun = False  # once a stage runs, every later one does: its input may have changed
     for stage in stages(scale, out):
-        resume = stage.name == "train" and (out / "student" / "last.pt").is_file()
-        done[stage.name] = run_stage(stage, out, {} if rerun else record, resume)
+        done[stage.name] = run_stage(stage, out, {} if rerun else record)
         rerun = rerun or not done[stage.name]["skipped"]
         record[stage.name] = done[stage.name]
         chain_file.write_text(json.dumps(record, indent=1))
-    onnx = out / "filter.onnx"
+    onnx = out / "distill" / "filter.onnx"
+    distilled = json.loads((out / "distill" / "report.json").read_text())
     summary = {
         "scale": asdict(scale),
         "out": str(out),
@@ -298,18 +304,17 @@ def run_chain(scale: ChainScale, out: Path) -> dict:
         "chain_s": round(sum(s["wall_s"] for s in done.values()), 1),
         "stages": done,
         "reconstruction": reconstruction_quality(out, scale.room_seed),
-        "collect": _pick(json.loads((out / "collect.json").read_text()), ("episodes", "transitions", "intervention_rate", "infeasible", "transitions_per_s")),
-        "eval_twin": eval_rows(out / "eval_twin.json", onnx),
+        "collect": distilled["data"]["collect"],
+        "distill_stages_s": distilled["stages"],
+        "rounds": distilled["rounds"],
+        "held_out": distilled["held_out"],
+        "eval_twin": eval_rows(distilled["evaluation"], onnx),
     }
     if scale.truth:
-        summary["eval_truth"] = eval_rows(out / "eval_truth.json", onnx)
+        summary["eval_truth"] = eval_rows(json.loads((out / "eval_truth.json").read_text()), onnx)
     (out / "results.json").write_text(json.dumps(summary, indent=1))
     (out / "results.md").write_text(markdown(summary, out))
     return summary
-
-
-def _pick(d: dict, keys: tuple[str, ...]) -> dict:
-    return {k: d[k] for k in keys if k in d}
 
 
 def one_line(summary: dict) -> str:
@@ -338,7 +343,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frames", type=int, default=d.frames, help=f"frames dcbf reconstruct keeps (default {d.frames})")
     parser.add_argument("--episodes", type=int, default=d.episodes, help=f"collection episodes per (nominal, rollout) (default {d.episodes})")
     parser.add_argument("--per-state", type=int, default=d.per_state, help=f"augmented samples per state (default {d.per_state})")
-    parser.add_argument("--epochs", type=int, default=d.epochs, help=f"training epochs (default {d.epochs})")
+    parser.add_argument("--epochs", type=int, default=d.epochs, help=f"round-0 training epochs (default {d.epochs})")
+    parser.add_argument("--rounds", type=int, default=d.rounds, help=f"DAgger rounds (default {d.rounds})")
+    parser.add_argument("--round-episodes", type=int, default=d.round_episodes, help=f"student-rollout episodes per nominal per round (default {d.round_episodes})")
+    parser.add_argument("--round-epochs", type=int, default=d.round_epochs, help=f"fine-tuning epochs per round (default {d.round_epochs})")
+    parser.add_argument("--validation-trials", type=int, default=d.validation_trials, help=f"validation trials per nominal (default {d.validation_trials})")
     parser.add_argument("--trials", type=int, default=d.trials, help=f"evaluation trials per (nominal, filter) (default {d.trials})")
     parser.add_argument("--workers", type=int, default=d.workers, help=f"collection and evaluation workers (default {d.workers})")
     parser.add_argument("--threads", type=int, default=d.threads, help=f"training threads (default {d.threads})")
@@ -347,7 +356,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--accept-low-quality", action="store_true", help="go on with a twin the quality gates refuse")
     parser.add_argument("--out", type=Path, default=Path("runs/benchmarks/twin_chain"), help="output folder (a rerun resumes it)")
     args = parser.parse_args(argv)
-    scale = ChainScale(room_seed=args.room_seed, frames=args.frames, episodes=args.episodes, per_state=args.per_state, epochs=args.epochs, trials=args.trials,
+    scale = ChainScale(room_seed=args.room_seed, frames=args.frames, episodes=args.episodes, per_state=args.per_state, epochs=args.epochs, rounds=args.rounds,
+                       round_episodes=args.round_episodes, round_epochs=args.round_epochs, validation_trials=args.validation_trials, trials=args.trials,
                        workers=args.workers, threads=args.threads, seed=args.seed, truth=not args.no_truth, accept_low_quality=args.accept_low_quality)
     try:
         summary = run_chain(scale, args.out)

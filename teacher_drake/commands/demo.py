@@ -13,8 +13,9 @@ robot runtime, exactly as on a robot), prints the table and writes into the outp
 
 About a minute on two cores at the defaults.
 
-  --full   the whole chain at small scale instead: collect -> augment -> train -> export ->
-           evaluate (about 15 minutes on two cores), into <out>/data, <out>/student, ...
+  --full   the whole chain at small scale instead: `dcbf distill` (collect -> augment -> train ->
+           one DAgger round -> export -> evaluate; about 20 minutes on two cores, estimated) into <out>;
+           a rerun resumes it
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="trial seed (default 0)")
     parser.add_argument("--workers", type=int, default=None, help="parallel episode workers (default: all cores)")
     parser.add_argument("--out", default=None, help="output folder (default runs/demo/<scene>-seed<seed>, or <scene>-full)")
-    parser.add_argument("--full", action="store_true", help="run collect -> augment -> train -> export -> eval at small scale (~15 min)")
+    parser.add_argument("--full", action="store_true", help="run dcbf distill (collect -> augment -> train -> a DAgger round -> export -> eval) at small scale (~20 min)")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
 
 
@@ -42,8 +43,8 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         if args.full:
-            print("dcbf demo --full: collect -> augment -> train -> export -> eval at small scale; about 15 minutes on 2 cores", flush=True)
-            report = demo.run_full_demo(args.scene, out=args.out, seed=args.seed, quiet=args.quiet)
+            print("dcbf demo --full: dcbf distill (collect -> augment -> train -> a DAgger round -> export -> eval) at small scale; about 20 minutes on 2 cores", flush=True)
+            report = demo.run_full_demo(args.scene, out=args.out, seed=args.seed, workers=args.workers or 2, quiet=args.quiet)
         else:
             report = demo.run_demo(
                 args.scene, nominal=args.nominal, student=args.student, trials=args.trials, seed=args.seed, out=args.out, num_workers=args.workers, quiet=args.quiet

@@ -6,26 +6,20 @@ single ONNX file a robot would run and evaluated through the robot runtime), the
 trial where the student intervened, the boundary figure at its strongest intervention and a
 video of that trial (camera view with u_nom and u_safe drawn, beside the top-down map).
 
-``run_full_demo`` (about 15 minutes on 2 cores at the default scale): the whole distillation
-chain at small scale, collect -> augment -> train -> export -> evaluate, into one folder.
-
-Every stage is a library call (``dataset.collect``, ``dataset.augment``, ``student_edge.train``,
-``export.writer``, ``evaluation.evaluate``); this module only chains them and writes the outputs.
+``run_full_demo``: the whole distillation chain at small scale, ``dcbf distill`` (collect -> augment ->
+train -> a DAgger round -> export -> evaluate) into one folder.
 """
 
 from __future__ import annotations
 
 import json
-import logging
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from teacher_drake.evaluation.closed_loop import EvalResult, evaluate, markdown_table, pick_intervention_trial, write_json
-
-_log = logging.getLogger(__name__)
-
+from teacher_drake.evaluation.distill import DistillConfig
 
 @dataclass(frozen=True)
 class DemoReport:
@@ -152,62 +146,25 @@ def _boundary_png(spec: str, scene: str, episode, step: int, out: Path) -> Path:
 # ------------------------------------------------------------------------------------------ the full chain
 
 
-@dataclass(frozen=True)
-class FullDemoScale:
-    """How big the full chain runs (the default takes about 15 minutes on 2 cores)."""
-
-    nominals: tuple[str, ...] = ("expert", "forward")
-    """Nominal policies collected (both rollout types each)."""
-    episodes: int = 12
-    """Episodes per (nominal, rollout) source."""
-    per_state: int = 8
-    """Augmented samples per state (the logged command included)."""
-    epochs: int = 4
-    """Student training epochs."""
-    eval_trials: int = 10
-    """Evaluation trials per filter."""
-    workers: int = 2
-    """Parallel collection and evaluation workers."""
-    time_limit_s: float = 50.0
-    """Episode time limit of collection and evaluation, s."""
-
-
-TINY = FullDemoScale(nominals=("forward",), episodes=1, per_state=2, epochs=1, eval_trials=1, workers=1, time_limit_s=6.0)
+FULL = DistillConfig(scene="lobby", nominals=("expert", "forward"), episodes=12, per_state=8, epochs=4, rounds=1, round_episodes=4, round_epochs=2,
+                     validation_trials=5, trials=10, time_limit_s=50.0)
+"""The full demo's scale (``dcbf distill`` with one DAgger round; estimated at about 20 minutes on 2 cores with 2 workers)."""
+TINY = replace(FULL, nominals=("forward",), episodes=1, per_state=2, epochs=1, round_episodes=2, round_epochs=1, validation_trials=1, trials=1, time_limit_s=6.0)
 """The scale the test tier runs the chain at."""
 
 
-def run_full_demo(scene: str = "lobby", *, out: str | Path | None = None, scale: FullDemoScale = FullDemoScale(), seed: int = 0, quiet: bool = False) -> DemoReport:
-    """collect -> augment -> train -> export -> evaluate none / teacher / student at ``scale``; returns what it wrote.
+def run_full_demo(scene: str = "lobby", *, out: str | Path | None = None, config: DistillConfig = FULL, seed: int = 0, workers: int = 2, quiet: bool = False) -> DemoReport:
+    """The whole chain, ``dcbf distill`` of ``scene`` at ``config``'s scale (its scene and seed replaced); returns what it wrote.
 
-    Writes ``data/`` (the dataset), ``student/`` (the training run), ``filter.onnx`` and
-    ``results.json`` / ``results.md`` into ``out`` (default ``runs/demo/<scene>-full``).
-    Rerunning resumes: collection and augmentation skip what is complete.
+    Writes the distill run folder (``collect/``, ``train/``, ``round1/``, ..., ``filter.onnx``, ``report.md``,
+    ``report.json``, ``boundary.png``) into ``out`` (default ``runs/demo/<scene>-full``); a rerun resumes it.
     """
-    from export.writer import export_student
-    from student_edge.train import TrainConfig, train
-    from teacher_drake.dataset.augment import AugmentConfig, augment
-    from teacher_drake.dataset.collect import CollectConfig, collect
-    from teacher_drake.world.simulation import WorldConfig
+    from teacher_drake.evaluation.closed_loop import METRIC_KEYS
+    from teacher_drake.evaluation.distill import main
 
     folder = Path(out) if out is not None else Path("runs") / "demo" / f"{Path(scene).name}-full"
-    folder.mkdir(parents=True, exist_ok=True)
-    data = folder / "data"
-    world = WorldConfig(time_limit_s=scale.time_limit_s)
-    _log.info("full demo 1/5: collecting %s episodes per source of %s", scale.episodes, ",".join(scale.nominals))
-    collect(CollectConfig(scene=scene, nominals=tuple(scale.nominals), episodes=scale.episodes, seed=seed, world=world), data, workers=scale.workers, quiet=quiet)
-    _log.info("full demo 2/5: augmenting to %d samples per state", scale.per_state)
-    augment(data, AugmentConfig(per_state=scale.per_state, seed=seed), quiet=quiet)
-    _log.info("full demo 3/5: training the student for %d epochs", scale.epochs)
-    checkpoint = train([data], folder / "student", TrainConfig(epochs=scale.epochs, seed=seed), resume=(folder / "student" / "last.pt").is_file(), quiet=quiet)
-    _log.info("full demo 4/5: exporting %s", folder / "filter.onnx")
-    filter_file = folder / "filter.onnx"
-    export_student(checkpoint, filter_file, dataset=data)
-    _log.info("full demo 5/5: evaluating none / teacher / student on %d trials", scale.eval_trials)
-    nominal = scale.nominals[0]
-    results = evaluate(scene, [nominal], ["none", "teacher", f"onnx:{filter_file}"], trials=scale.eval_trials, seed=seed, num_workers=scale.workers, world_config=world, quiet=quiet)
-    results = [*results[:2], _student_result(results[2])]
-    table = markdown_table(results)
-    write_json(results, folder / "results.json")
-    (folder / "results.md").write_text(table + "\n")
-    (folder / "scale.json").write_text(json.dumps(scale.__dict__ | {"scene": scene, "seed": seed}, indent=2, default=list))
-    return DemoReport(folder, table, results, filter_file, None, 0, [], None)
+    report = json.loads(main(replace(config, scene=scene, seed=seed), folder, workers=workers, quiet=quiet).read_text())
+    results = [EvalResult(r["scene"], r["nominal"], r["filter"], r["trials"], r["seed"], {k: r[k] for k in METRIC_KEYS}, r["per_trial"], nominal_file=r["nominal_file"])
+               for r in report["evaluation"]]
+    boundary = folder / report["boundary"] if report["boundary"] else None
+    return DemoReport(folder, markdown_table(results), results, folder / report["filter"]["path"], None, 0, [], boundary)

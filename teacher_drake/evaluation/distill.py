@@ -38,7 +38,7 @@ import os
 import shutil
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -327,7 +327,7 @@ def validate_on_trials(onnx_file: Path, config: DistillConfig, round_index: int,
 
     The trials are ``scenarios.sample_trials(scene, seeds.validation_trial_seed(seed), n)``: never an
     evaluation or collection trial. Returns {'SR', 'CFR' (pooled over nominals, in [0, 1]), 'rows' (one
-    ``EvalResult.to_json`` per nominal, per-trial records dropped)}.
+    ``EvalResult.to_json`` per nominal, per-trial records kept)}.
     """
     from teacher_drake.evaluation.closed_loop import TrialRunner, pair_result
     from teacher_drake.seeds import validation_trial_seed
@@ -351,7 +351,7 @@ def validate_on_trials(onnx_file: Path, config: DistillConfig, round_index: int,
         "SR": sum(r.metrics["SR"] for r in rows) / k,
         "CFR": sum(r.metrics["CFR"] for r in rows) / k,
         "trials": k * config.validation_trials,
-        "rows": [{key: v for key, v in r.to_json().items() if key not in ("per_trial", "nominal_file")} for r in rows],
+        "rows": [{key: v for key, v in r.to_json().items() if key != "nominal_file"} for r in rows],
     }
 
 
@@ -426,12 +426,12 @@ class _Run:
 
         config = CollectConfig(**{"scene": self.config.scene, "nominals": self.config.nominals, "seed": self.config.seed, "world": self.world, **kwargs})
         report = collect(config, folder, workers=self.workers, address=self.address, quiet=self.quiet, filters=REGISTRY if config.student else None)
-        return report.to_json()
+        return _totals(report.to_json())
 
     def augment(self, data: Path) -> dict:
         from teacher_drake.dataset.augment import AugmentConfig, augment
 
-        return augment(data, AugmentConfig(per_state=self.config.per_state, seed=self.config.seed), quiet=self.quiet).to_json()
+        return _totals(augment(data, AugmentConfig(per_state=self.config.per_state, seed=self.config.seed), quiet=self.quiet).to_json())
 
     def train(self, datasets: list[Path], folder: Path, **kwargs) -> dict:
         from student_edge.train import TrainConfig, train
@@ -544,6 +544,11 @@ def main(
     return _report(run, time.perf_counter() - started, current)
 
 
+def _totals(report: dict) -> dict:
+    """A collection or augmentation report without what only this invocation did (``new_*``): a resumed stage records what an uninterrupted one does."""
+    return {k: v for k, v in report.items() if not k.startswith("new_")}
+
+
 def _pick(d: dict, *keys: str) -> dict:
     return {k: d[k] for k in keys}
 
@@ -566,7 +571,7 @@ def _probe(run: _Run, folder: Path) -> dict:
     run.train([folder / "data"], folder / "student", epochs=1, lr=run.config.lr)
     train_s = time.perf_counter() - started
     report = json.loads((folder / "student" / "report.json").read_text())
-    episodes, steps = collected["new_episodes"], collected["new_transitions"]
+    episodes, steps = collected["episodes"], collected["transitions"]
     rates = Rates(
         episode_s=collected["time_s"] * run.workers / max(1, episodes),
         steps_per_episode=steps / max(1, episodes),
@@ -648,6 +653,7 @@ def _report(run: _Run, wall_s: float, current: dict) -> Path:
         "round0": done["train"]["result"].get("validation"),
         "rounds": rounds,
         "kept": current["from"],
+        "student": current["checkpoint"],
         "held_out": kept_train["held_out"],
         "filter": {"path": FILTER_ONNX, "check": done["export"]["result"]["check"]},
         "evaluation": evaluation,

@@ -13,24 +13,23 @@ SCENE = "lobby"
 
 @pytest.fixture(scope="module")
 def full(tmp_path_factory):
-    return run_full_demo(SCENE, out=tmp_path_factory.mktemp("full"), scale=TINY, quiet=True)
+    return run_full_demo(SCENE, out=tmp_path_factory.mktemp("full"), config=TINY, workers=1, quiet=True)
 
 
-def test_full_chain_runs_collect_to_eval(full):
+def test_full_chain_is_dcbf_distill(full):
     folder = full.folder
-    assert (folder / "data" / "dataset.json").is_file()
-    assert (folder / "student" / "student.pt").is_file()
-    assert full.filter_file.is_file() and full.filter_file.stat().st_size > 10_000
-    results = json.loads((folder / "results.json").read_text())
-    assert [r["filter"] for r in results] == ["none", "teacher", "student"]
-    assert all(r["trials"] == TINY.eval_trials for r in results)
-    info = json.loads((folder / "scale.json").read_text())
-    assert info["episodes"] == TINY.episodes and info["scene"] == SCENE
+    assert (folder / "collect" / "data" / "dataset.json").is_file()
+    assert full.filter_file == folder / "filter.onnx" and full.filter_file.stat().st_size > 10_000
+    report = json.loads((folder / "report.json").read_text())
+    assert (folder / report["student"]).is_file() and len(report["rounds"]) == TINY.rounds
+    assert [r.filter for r in full.results] == ["none", "teacher", "student"] and all(r.trials == TINY.trials for r in full.results)
+    assert report["config"]["episodes"] == TINY.episodes and report["config"]["scene"] == SCENE
+    assert f"| {SCENE} | forward | student | {TINY.trials} |" in full.table
 
 
 def test_quick_demo_writes_table_filter_boundary_and_video(full, tmp_path, capsys):
     out = tmp_path / "demo"
-    student = str(full.folder / "student" / "student.pt")
+    student = str(full.folder / json.loads((full.folder / "report.json").read_text())["student"])
     code = main(["demo", "--scene", SCENE, "--student", student, "--trials", "2", "--workers", "1", "--quiet", "--out", str(out)])
     assert code == 0
     printed = capsys.readouterr().out

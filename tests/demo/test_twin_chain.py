@@ -1,4 +1,4 @@
-"""benchmarks/twin_chain.py at the tiniest scale: video -> twin -> dataset -> student -> ONNX -> table, as real dcbf commands."""
+"""benchmarks/twin_chain.py at the tiniest scale: video -> twin -> dcbf distill (dataset -> student -> DAgger round -> ONNX -> table), as real dcbf commands."""
 
 import json
 import shutil
@@ -12,8 +12,9 @@ pytestmark = pytest.mark.expensive
 
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "benchmarks" / "twin_chain.py"
-TINY = ["--episodes", "1", "--epochs", "1", "--trials", "1", "--per-state", "2", "--workers", "1", "--no-truth"]
-STAGES = ["render", "reconstruct", "validate", "collect", "augment", "train", "export", "eval_twin"]
+TINY = ["--episodes", "1", "--epochs", "1", "--rounds", "1", "--round-episodes", "1", "--round-epochs", "1", "--validation-trials", "1", "--trials", "1",
+        "--per-state", "2", "--workers", "1", "--no-truth"]
+STAGES = ["render", "reconstruct", "validate", "distill"]
 NOMINALS = ("expert", "forward")
 
 
@@ -39,8 +40,9 @@ def test_every_documented_command_is_printed_and_run_in_order(chain):
     lines = _stage_lines(proc.stdout)
     assert [ln[1:ln.index("]")] for ln in lines] == STAGES
     assert all("] $ " in ln for ln in lines)  # printed as run, none skipped on a fresh folder
-    assert "dcbf collect --scene " + str(out / "twin") in proc.stdout
-    assert (out / "twin" / "scene.yaml").is_file() and (out / "data" / "dataset.json").is_file()
+    assert "dcbf distill " + str(out / "twin") + " --out " + str(out / "distill") in proc.stdout
+    assert (out / "twin" / "scene.yaml").is_file() and (out / "distill" / "collect" / "data" / "dataset.json").is_file()
+    assert (out / "distill" / "round1" / "data" / "dataset.json").is_file()  # the DAgger round ran on the twin
 
 
 def test_table_has_none_teacher_and_the_student_for_both_nominals(chain):
@@ -50,8 +52,9 @@ def test_table_has_none_teacher_and_the_student_for_both_nominals(chain):
     assert rows == [(n, f, 1) for n in NOMINALS for f in ("none", "teacher", "student")]
     table = (out / "results.md").read_text()
     for n in NOMINALS:
-        for f in ("none", "teacher", f"onnx:{out / 'filter.onnx'}"):
+        for f in ("none", "teacher", "student"):
             assert f"| {out / 'twin'} | {n} | {f} | 1 |" in table
+    assert [r["round"] for r in results["rounds"]] == [1]
     assert set(results["stages"]) == set(STAGES) and all(s["wall_s"] > 0 for s in results["stages"].values())
     assert proc.stdout.splitlines()[-1].startswith("twin chain, room 228:")
 
@@ -71,7 +74,8 @@ def test_exported_student_passes_the_checker(chain):
     from export.check import check_student_onnx
 
     out, _ = chain
-    report = check_student_onnx(out / "filter.onnx", out / "student" / "student.pt", dataset=out / "data")
+    student = json.loads((out / "distill" / "report.json").read_text())["student"]
+    report = check_student_onnx(out / "distill" / "filter.onnx", out / "distill" / student, dataset=out / "distill" / "collect" / "data")
     assert report.against == "pytorch" and report.dataset_hash_matches
     assert max(report.max_abs_err.values()) <= report.atol
 
@@ -92,4 +96,4 @@ def test_refused_twin_stops_the_chain_with_causes_and_remedy(chain, tmp_path):
     assert proc.returncode == 2
     assert "the twin was refused" in proc.stderr and "registered_fraction" in proc.stderr and "Remedy:" in proc.stderr
     assert "--accept-low-quality" in proc.stderr
-    assert not (tmp_path / "data").exists()  # nothing collected in a refused twin
+    assert not (tmp_path / "distill").exists()  # nothing collected in a refused twin

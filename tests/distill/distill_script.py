@@ -23,7 +23,8 @@ TINY = DistillConfig(scene="lobby", nominals=("forward",), episodes=1, per_state
 """Two rounds, so one can be worse than round 0 and the next better."""
 SCRIPTED = {"train": (0.5, 0.5), "round1": (0.0, 0.0), "round2": (1.0, 1.0)}
 """(SR, CFR) the scripted validator reports per student: round 1 worse than round 0 (dropped), round 2 better (kept)."""
-TIMING_KEYS = {"wall_s", "time_s", "transitions_per_s", "steady_transitions_per_s", "samples_per_s", "states_per_s", "startup_s"}
+TIMING_KEYS = {"wall_s", "time_s", "transitions_per_s", "steady_transitions_per_s", "samples_per_s", "states_per_s", "startup_s", "init_sha256"}
+"""JSON keys left out of a digest: wall times and rates, and the SHA-256 of the checkpoint a round started from (its file holds wall times)."""
 
 
 def scripted_validator(onnx_file: Path, config: DistillConfig, round_index: int) -> dict:

@@ -62,9 +62,20 @@ def test_a_worse_round_is_dropped_and_the_next_starts_from_the_better_student(ti
     assert open_dataset(folder / "round2" / "data").meta["config"]["student_file"]["sha256"] == file_sha256(folder / "train" / "filter.onnx")
     assert json.loads((folder / "round2" / "student" / "report.json").read_text())["init_sha256"] == round0
     assert json.loads((folder / "export" / "done.json").read_text())["result"]["from"] == "round2"
-    # the validation trials are real runs on their own seeds
-    validation = json.loads((folder / "round1" / "validation.json").read_text())
-    assert validation["rows"][0]["trials"] == TINY.validation_trials
+    # the aggregate: round 2 fine-tuned on the initial data and both rounds' student rollouts
+    assert json.loads((folder / "round2" / "student" / "report.json").read_text())["datasets"] == ["collect/data", "round1/data", "round2/data"]
+
+
+def test_validation_runs_real_episodes_on_the_validation_trial_seeds(tiny):
+    from teacher_drake.seeds import validation_trial_seed
+    from teacher_drake.world.scenarios import sample_trial
+
+    folder, _ = tiny
+    trial = sample_trial(TINY.scene, validation_trial_seed(TINY.seed), 0)
+    for stage in ("train", "round1", "round2"):
+        rows = json.loads((folder / stage / "validation.json").read_text())["rows"]
+        assert [(r["nominal"], r["trials"]) for r in rows] == [("forward", TINY.validation_trials)]
+        assert rows[0]["per_trial"][0]["start"] == [float(v) for v in trial.start]
 
 
 def test_rerun_reuses_every_stage_and_another_config_is_refused(tiny):

@@ -35,3 +35,16 @@ def test_evaluate_refuses_a_training_seed():
 
     with pytest.raises(ValueError, match="reserved for training data"):
         evaluate("lobby", ["forward"], ["none"], trials=1, seed=seeds.COLLECT_BASE, num_workers=1, quiet=True)
+
+
+def test_validation_trials_have_their_own_namespace():
+    assert seeds.namespace(seeds.validation_trial_seed(0)) == "validation"
+    assert seeds.namespace(seeds.validation_trial_seed(999_999)) == "validation"
+    assert seeds.namespace(seeds.VALIDATION_BASE - 1) == "nominal-training"
+    for k in (0, 1, 999_999):  # never an evaluation, collection or nominal-training trial seed
+        assert seeds.validation_trial_seed(k) not in {seeds.eval_trial_seed(k), seeds.collect_trial_seed(k)}
+        assert seeds.validation_trial_seed(k) >= seeds.VALIDATION_BASE > RLConfig().trial_seed + VALIDATION_SEED_OFFSET + 10**6
+    with pytest.raises(ValueError):
+        seeds.validation_trial_seed(seeds.VALIDATION_LIMIT - seeds.VALIDATION_BASE)
+    with pytest.raises(ValueError):
+        seeds.namespace(seeds.VALIDATION_LIMIT)

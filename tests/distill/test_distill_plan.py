@@ -1,0 +1,110 @@
+"""dcbf distill without simulation: the budget plan, Wilson intervals, the round choice, config checks and the CLI's errors."""
+
+import math
+from dataclasses import replace
+
+import pytest
+
+from teacher_drake.evaluation.distill import SIZE_FIELDS, DistillConfig, Rates, better, estimate, plan, wilson
+
+BASE = DistillConfig(scene="lobby", nominals=("expert", "forward"), rounds=1, validation_trials=5, trials=10)
+RATES = Rates(episode_s=10.0, steps_per_episode=100.0, augment_s_per_state=0.001, train_s_per_state=0.004)
+
+
+def test_estimate_by_hand():
+    # 2 nominals: 4 initial sources x 20 episodes + 1 round x 2 x 10 = 100 episodes of 10 s / 2 workers + 100 states x 1 ms
+    est = estimate(BASE, RATES, workers=2)
+    assert est["data"] == pytest.approx(100 * (5.0 + 0.1))
+    states0 = 0.85 * 80 * 100
+    assert est["train"] == pytest.approx((10 * states0 + 4 * (states0 + 0.85 * 20 * 100)) * 0.004)
+    assert est["validate"] == pytest.approx(2 * 2 * 5 * 5.0)  # round 0's student and round 1's
+    assert est["evaluate"] == pytest.approx(3 * 2 * 10 * 5.0)
+
+
+@pytest.mark.parametrize("minutes", [20, 60, 240])
+def test_plan_fills_the_budget_without_exceeding_it(minutes):
+    p = plan(BASE, (), RATES, 60.0 * minutes, workers=2)
+    c = p.config
+    assert sum(p.estimate_s.values()) <= 60.0 * minutes
+    bigger = replace(c, epochs=c.epochs + 1, round_epochs=math.ceil((c.epochs + 1) / 2))
+    assert sum(estimate(bigger, RATES, 2).values()) > 60.0 * minutes  # the largest epoch count that fits
+    assert c.round_episodes == math.ceil(c.episodes / 2) and c.round_epochs == math.ceil(c.epochs / 2)
+    assert "plan:" in p.text() and "of a" not in p.text()  # the budget is shown only when the config carries it
+
+
+def test_more_budget_gives_more_episodes_and_no_fewer_epochs():
+    small, large = (plan(BASE, (), RATES, 60.0 * m, workers=2).config for m in (20, 240))
+    assert large.episodes > small.episodes and large.epochs >= small.epochs
+
+
+def test_explicit_sizes_win_over_the_budget():
+    p = plan(BASE, ("episodes", "round_epochs"), RATES, 3600.0, workers=2)
+    assert p.config.episodes == BASE.episodes and p.config.round_epochs == BASE.round_epochs
+    assert p.config.epochs != BASE.epochs  # the free ones are planned
+    assert plan(BASE, SIZE_FIELDS, RATES, 3600.0, workers=2).config == BASE
+
+
+def test_a_budget_too_small_for_the_smallest_run_is_refused():
+    with pytest.raises(ValueError, match=r"smallest run needs .* minutes"):
+        plan(BASE, (), RATES, 60.0, workers=1)
+
+
+def test_without_a_budget_the_config_is_kept():
+    assert plan(BASE, (), None, None, workers=1).config == BASE
+    assert plan(BASE, (), RATES, None, workers=1).estimate_s == estimate(BASE, RATES, 1)
+
+
+def test_wilson_interval_known_values():
+    lo, hi = wilson(5, 10)
+    assert lo == pytest.approx(0.2366, abs=1e-4) and hi == pytest.approx(0.7634, abs=1e-4)
+    assert wilson(0, 1)[0] == 0.0 and wilson(0, 1)[1] == pytest.approx(0.7935, abs=1e-4)
+    with pytest.raises(ValueError):
+        wilson(0, 0)
+
+
+def test_round_choice_by_sr_plus_cfr():
+    assert better({"SR": 0.5, "CFR": 0.9}, {"SR": 0.4, "CFR": 0.9})
+    assert not better({"SR": 0.6, "CFR": 0.5}, {"SR": 0.4, "CFR": 0.9})
+    assert better({"SR": 0.4, "CFR": 0.9}, {"SR": 0.4, "CFR": 0.9})  # a tie keeps the round's student
+
+
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [({"rounds": -1}, "rounds"), ({"episodes": 0}, "episodes"), ({"nominals": ("forward",), "round_episodes": 1}, "round-episodes"),
+     ({"nominals": ("expert", "expert")}, "once each"), ({"seed": 10**6}, "seed"), ({"round_lr": 0.0}, "round-lr")],
+)
+def test_bad_configs_are_refused(change, match):
+    with pytest.raises(ValueError, match=match):
+        replace(BASE, **change)
+
+
+def test_cli_reports_bad_input_without_a_traceback(tmp_path, capsys):
+    from teacher_drake.cli import main
+
+    assert main(["distill", "no-such-scene", "--out", str(tmp_path / "x"), "--quiet"]) == 2
+    assert "dcbf distill: error:" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
+    assert main(["distill", "lobby", "--out", str(tmp_path / "y"), "--nominal", "forward", "--round-episodes", "1", "--quiet"]) == 2
+    assert "round-episodes" in capsys.readouterr().err
+
+
+def test_a_stage_is_reused_only_for_the_record_that_made_it(tmp_path):
+    from teacher_drake.evaluation.distill import Stage
+
+    record = {"stage": "collect", "version": 1, "config": {"episodes": 2}, "after": []}
+    stage = Stage("collect", tmp_path / "collect", record)
+    assert stage.done() is None
+    stage.start()
+    (stage.folder / "partial").write_text("episode 1")
+    stage.start()  # a started stage of the same record is resumed, not cleared
+    assert (stage.folder / "partial").is_file()
+    stage.finish({"episodes": 2}, 1.5)
+    assert stage.done()["result"] == {"episodes": 2}
+    for other in ({**record, "version": 2}, {**record, "after": ["abc"]}):
+        newer = Stage("collect", tmp_path / "collect", other)
+        assert newer.done() is None
+        newer.start()  # made by another version or input: cleared and redone
+        assert not (newer.folder / "partial").exists() and newer.done() is None
+        stage.start()
+        (stage.folder / "partial").write_text("episode 1")
+        stage.finish({"episodes": 2}, 1.5)
