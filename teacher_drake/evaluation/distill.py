@@ -437,8 +437,7 @@ class _Run:
         from student_edge.train import TrainConfig, train
 
         config = TrainConfig(seed=self.config.seed, threads=self.config.threads, **kwargs)
-        final = folder / "student.pt"
-        if not final.is_file():
+        if not (folder / "report.json").is_file():  # train writes it last, after student.pt
             train(datasets, folder, config, resume=(folder / "last.pt").is_file(), quiet=self.quiet)
         report = json.loads((folder / "report.json").read_text())
         return {k: report[k] for k in ("train_episodes", "val_episodes", "train_states", "val_states", "train_samples", "val_samples", "epochs_done", "best_epoch", "held_out")}

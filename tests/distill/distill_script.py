@@ -3,8 +3,9 @@
 As a script: ``python distill_script.py KILL`` runs the tiny distillation into the current folder (``--out .``,
 so every recorded path is relative and two folders can be compared file by file) and SIGKILLs itself at
 KILL: 'STAGE:start' (the stage hook), 'STAGE:episode' (after the stage's first committed episode),
-'STAGE:checkpoint' (after its first last.pt), 'STAGE:written' (after the export wrote its file, before
-the stage is marked done), or 'none'.
+'STAGE:checkpoint' (after its first last.pt), 'STAGE:checking' (while the export's checker runs on the
+temporary file, so a half-written export is left behind), 'STAGE:written' (after the export wrote its file,
+before the stage is marked done), or 'none'.
 """
 
 from __future__ import annotations
@@ -83,7 +84,7 @@ def run_killable(kill: str) -> None:
         if kill == f"{name}:{phase}":
             die()
 
-    append, save, export = DatasetWriter.append_episode, train_module.save_checkpoint, writer.export_student
+    append, save, export, check = DatasetWriter.append_episode, train_module.save_checkpoint, writer.export_student, writer.check_student_onnx
 
     def append_then_die(self, episode):
         append(self, episode)
@@ -101,7 +102,13 @@ def run_killable(kill: str) -> None:
             die()
         return result
 
+    def die_while_checking(*args, **kwargs):
+        if kill == f"{stage[0]}:checking":
+            die()
+        return check(*args, **kwargs)
+
     DatasetWriter.append_episode = append_then_die
+    writer.check_student_onnx = die_while_checking
     train_module.save_checkpoint = save_then_die
     writer.export_student = export_then_die
     main(TINY, Path("."), quiet=True, hook=hook, validator=scripted_validator)

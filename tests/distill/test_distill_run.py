@@ -94,7 +94,7 @@ def test_rerun_reuses_every_stage_and_another_config_is_refused(tiny):
 
 
 KILLS = ["collect:episode", "augment:start", "train:checkpoint", "train:written", "round1:episode", "round1:checkpoint", "round2:written",
-         "export:written", "evaluate:start"]
+         "export:checking", "evaluate:start"]
 """One kill -9 inside every stage (and every part of a round), each in a fresh process on the folder the previous one left."""
 
 
@@ -105,4 +105,6 @@ def test_kill_9_in_every_stage_then_rerun_ends_with_the_same_files(tiny, tmp_pat
     for kill in [*KILLS, "none"]:
         proc = subprocess.run([sys.executable, str(SCRIPT), kill], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
         assert proc.returncode == (0 if kill == "none" else -9), f"{kill}: {proc.stderr[-2000:]}"
+        if kill == "export:checking":
+            assert list(tmp_path.glob(".filter.onnx.*.tmp.onnx"))  # the kill left a half-done export behind
     assert digest(tmp_path) == digest(folder)
