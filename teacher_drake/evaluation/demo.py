@@ -21,6 +21,7 @@ import numpy as np
 from teacher_drake.evaluation.closed_loop import EvalResult, evaluate, markdown_table, pick_intervention_trial, write_json
 from teacher_drake.evaluation.distill import DistillConfig
 
+
 @dataclass(frozen=True)
 class DemoReport:
     """What a demo wrote."""

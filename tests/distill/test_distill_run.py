@@ -108,3 +108,21 @@ def test_kill_9_in_every_stage_then_rerun_ends_with_the_same_files(tiny, tmp_pat
         if kill == "export:checking":
             assert list(tmp_path.glob(".filter.onnx.*.tmp.onnx"))  # the kill left a half-done export behind
     assert digest(tmp_path) == digest(folder)
+
+
+@pytest.mark.expensive
+def test_a_budget_is_planned_from_a_measured_probe_and_the_rerun_keeps_the_plan(tmp_path, capsys):
+    config = replace(TINY, rounds=0, budget_minutes=2.5)
+    given = ("episodes", "round_episodes", "round_epochs")
+    main(config, tmp_path, given=given, quiet=True)
+    printed = capsys.readouterr().out
+    rates = json.loads((tmp_path / "probe" / "done.json").read_text())["result"]["rates"]
+    assert all(v > 0 for v in rates.values())
+    planned = json.loads((tmp_path / "distill.json").read_text())
+    assert planned["config"]["episodes"] == TINY.episodes and planned["config"]["epochs"] >= 1  # given sizes kept, the free one planned
+    assert "estimated minutes" in printed and "of a 2.5-minute budget" in printed
+    probe_s = json.loads((tmp_path / "probe" / "done.json").read_text())["wall_s"]
+    assert sum(planned["plan"]["estimate_s"].values()) <= 60 * 2.5 - probe_s
+    started = []
+    main(config, tmp_path, given=given, quiet=True, hook=lambda s, p: started.append(s))
+    assert started == []  # the probe's recorded rates give the same plan: nothing to redo, nothing refused
