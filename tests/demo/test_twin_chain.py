@@ -76,7 +76,8 @@ def test_exported_student_passes_the_checker(chain):
     out, _ = chain
     student = json.loads((out / "distill" / "report.json").read_text())["student"]
     report = check_student_onnx(out / "distill" / "filter.onnx", out / "distill" / student, dataset=out / "distill" / "collect" / "data")
-    assert report.against == "pytorch" and report.dataset_hash_matches
+    # a round's student is trained on several datasets (its recorded hash combines theirs), round 0's on the first alone
+    assert report.against == "pytorch" and report.dataset_hash_matches == (student == "train/student/student.pt")
     assert max(report.max_abs_err.values()) <= report.atol
 
 
