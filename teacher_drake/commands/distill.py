@@ -65,22 +65,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress output")
 
 
+def config_from_args(args: argparse.Namespace):
+    """(the ``DistillConfig`` of the parsed arguments, the sizes given explicitly); ValueError for bad values."""
+    from teacher_drake.evaluation import distill
+
+    given = [name for name in _SIZES if getattr(args, name) is not None]
+    base = distill.DistillConfig(scene="")
+    config = distill.DistillConfig(
+        scene=args.scene,
+        nominals=tuple(args.nominal) if args.nominal else distill.default_nominals(args.scene),
+        **{name: getattr(args, name) if getattr(args, name) is not None else getattr(base, name) for name in _SIZES},
+        per_state=args.per_state, lr=args.lr, rounds=args.rounds, round_lr=args.round_lr, validation_trials=args.validation_trials,
+        trials=args.trials, time_limit_s=args.time_limit, seed=args.seed, threads=args.threads, budget_minutes=args.budget_minutes,
+    )
+    return config, given
+
+
 def run(args: argparse.Namespace) -> int:
     import json
     from pathlib import Path
 
     from teacher_drake.evaluation import distill
 
-    given = [name for name in _SIZES if getattr(args, name) is not None]
-    base = distill.DistillConfig(scene="")
     try:
-        config = distill.DistillConfig(
-            scene=args.scene,
-            nominals=tuple(args.nominal) if args.nominal else distill.default_nominals(args.scene),
-            **{name: getattr(args, name) if getattr(args, name) is not None else getattr(base, name) for name in _SIZES},
-            per_state=args.per_state, lr=args.lr, rounds=args.rounds, round_lr=args.round_lr, validation_trials=args.validation_trials,
-            trials=args.trials, time_limit_s=args.time_limit, seed=args.seed, threads=args.threads, budget_minutes=args.budget_minutes,
-        )
+        config, given = config_from_args(args)
         path = distill.main(config, args.out, given=given, workers=args.workers, address=args.address, quiet=args.quiet)
     except ValueError as err:
         print(f"dcbf distill: error: {err}", file=sys.stderr)

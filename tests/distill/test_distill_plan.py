@@ -108,3 +108,23 @@ def test_a_stage_is_reused_only_for_the_record_that_made_it(tmp_path):
         stage.start()
         (stage.folder / "partial").write_text("episode 1")
         stage.finish({"episodes": 2}, 1.5)
+
+
+@pytest.mark.parametrize("scene", ["outside", "library", "lobby"])
+def test_each_shipped_student_names_the_distill_command_of_its_recipe(scene):
+    import json
+    import shlex
+
+    from student_edge.checkpoint import PRETRAINED_DIR
+    from teacher_drake.cli import build_parser
+    from teacher_drake.commands.distill import config_from_args
+
+    record = json.loads((PRETRAINED_DIR / f"{scene}.json").read_text())
+    argv = shlex.split(record["distill_command"])
+    assert argv[:3] == ["dcbf", "distill", scene]
+    config, given = config_from_args(build_parser().parse_args(argv[1:]))
+    train = record["train_config"]
+    rounds = 1 if train.get("init") else 0  # lobby's shipped student is round 0 fine-tuned once
+    assert config.rounds == rounds and config.seed == train["seed"] and config.per_state == 8
+    assert (config.round_epochs, config.round_lr) == (train["epochs"], train["lr"]) if rounds else (config.epochs, config.lr) == (train["epochs"], train["lr"])
+    assert sorted(given) == sorted(["episodes", "epochs"] + (["round_episodes", "round_epochs"] if rounds else []))
