@@ -42,6 +42,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from teacher_drake.evaluation.metrics import wilson_interval
 from teacher_drake.progress import progress
 
 _log = logging.getLogger(__name__)
@@ -58,8 +59,6 @@ DATA_SHARE = 0.55
 """Share of a budget (after the fixed evaluation and validation episodes) given to collection + augmentation."""
 VAL_FRACTION = 0.15
 """Held-out share of episodes (``TrainConfig.val_fraction``'s default), for sizing training."""
-Z95 = 1.959963984540054
-"""Two-sided 95 % normal quantile of the Wilson intervals."""
 
 
 @dataclass(frozen=True)
@@ -310,16 +309,6 @@ returns {'SR', 'CFR', 'rows'} (rates in [0, 1])."""
 
 
 # ------------------------------------------------------------------------------------------ validation
-
-
-def wilson(successes: int, n: int) -> tuple[float, float]:
-    """The 95 % Wilson score interval of a rate of ``successes`` in ``n`` trials, as (low, high) in [0, 1]."""
-    if n <= 0:
-        raise ValueError(f"a rate needs n >= 1 trials, got {n}")
-    p, z2 = successes / n, Z95**2
-    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
-    half = Z95 * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n)) / (1 + z2 / n)
-    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 def validate_on_trials(onnx_file: Path, config: DistillConfig, round_index: int, *, workers: int = 1, quiet: bool = False) -> dict:
@@ -635,8 +624,8 @@ def _report(run: _Run, wall_s: float, current: dict) -> Path:
     for r in range(1, c.rounds + 1):
         res = done[f"round{r}"]["result"]
         v = res["validation"]
-        rounds.append({"round": r, "SR": v["SR"], "CFR": v["CFR"], "trials": v["trials"], "SR_95": wilson(round(v["SR"] * v["trials"]), v["trials"]),
-                       "CFR_95": wilson(round(v["CFR"] * v["trials"]), v["trials"]), "previous": {k: res["previous"]["validation"][k] for k in ("SR", "CFR")},
+        rounds.append({"round": r, "SR": v["SR"], "CFR": v["CFR"], "trials": v["trials"], "SR_95": wilson_interval(round(v["SR"] * v["trials"]), v["trials"]),
+                       "CFR_95": wilson_interval(round(v["CFR"] * v["trials"]), v["trials"]), "previous": {k: res["previous"]["validation"][k] for k in ("SR", "CFR")},
                        "previous_from": res["previous"]["from"], "kept": res["kept"], "student_episodes": res["collect"]["episodes"],
                        "student_transitions": res["collect"]["transitions"], "samples": res["augment"]["samples"], "train_states": res["train"]["train_states"]})
     data = {"collect": _pick(done["collect"]["result"], "episodes", "transitions", "infeasible", "intervention_rate"),
@@ -656,8 +645,8 @@ def _report(run: _Run, wall_s: float, current: dict) -> Path:
         "held_out": kept_train["held_out"],
         "filter": {"path": FILTER_ONNX, "check": done["export"]["result"]["check"]},
         "evaluation": evaluation,
-        "evaluation_95": [{"nominal": r["nominal"], "filter": r["filter"], "SR_95": wilson(round(r["SR"] * r["trials"]), r["trials"]),
-                           "CFR_95": wilson(round(r["CFR"] * r["trials"]), r["trials"])} for r in evaluation],
+        "evaluation_95": [{"nominal": r["nominal"], "filter": r["filter"], "SR_95": wilson_interval(round(r["SR"] * r["trials"]), r["trials"]),
+                           "CFR_95": wilson_interval(round(r["CFR"] * r["trials"]), r["trials"])} for r in evaluation],
         "boundary": boundary,
     }
     (out / "report.md").write_text(markdown(report))

@@ -1,11 +1,11 @@
-"""dcbf distill without simulation: the budget plan, Wilson intervals, the round choice, config checks and the CLI's errors."""
+"""dcbf distill without simulation: the budget plan, the round choice, config checks and the CLI's errors."""
 
 import math
 from dataclasses import replace
 
 import pytest
 
-from teacher_drake.evaluation.distill import SIZE_FIELDS, DistillConfig, Rates, better, estimate, plan, wilson
+from teacher_drake.evaluation.distill import SIZE_FIELDS, DistillConfig, Rates, better, estimate, plan
 
 BASE = DistillConfig(scene="lobby", nominals=("expert", "forward"), rounds=1, validation_trials=5, trials=10)
 RATES = Rates(episode_s=10.0, steps_per_episode=100.0, augment_s_per_state=0.001, train_s_per_state=0.004)
@@ -52,14 +52,6 @@ def test_a_budget_too_small_for_the_smallest_run_is_refused():
 def test_without_a_budget_the_config_is_kept():
     assert plan(BASE, (), None, None, workers=1).config == BASE
     assert plan(BASE, (), RATES, None, workers=1).estimate_s == estimate(BASE, RATES, 1)
-
-
-def test_wilson_interval_known_values():
-    lo, hi = wilson(5, 10)
-    assert lo == pytest.approx(0.2366, abs=1e-4) and hi == pytest.approx(0.7634, abs=1e-4)
-    assert wilson(0, 1)[0] == 0.0 and wilson(0, 1)[1] == pytest.approx(0.7935, abs=1e-4)
-    with pytest.raises(ValueError):
-        wilson(0, 0)
 
 
 def test_round_choice_by_sr_plus_cfr():
