@@ -465,7 +465,8 @@ def main(
         out: the run folder DIR (see the module docstring).
         given: the sizes (``SIZE_FIELDS``) the user set explicitly; they win over the budget plan.
         workers: parallel episode workers of collection, validation and evaluation (1: in process, no Ray).
-        address: a Ray cluster address for collection (None: a local Ray with ``workers`` CPUs).
+        address: a Ray cluster address for collection and the final evaluation (None: a local Ray with ``workers``
+            CPUs); validation trials run on a local Ray.
         quiet: no progress output (the plan is still printed).
         hook: called with (stage, 'start' | 'end') around every stage that runs.
         validator: replaces ``validate_on_trials`` (tests inject one to build a worse round).
@@ -604,7 +605,7 @@ def _evaluate(run: _Run, folder: Path) -> dict:
 
     c = run.config
     spec = f"onnx:{run.out / FILTER_ONNX}"
-    results = evaluate(c.scene, list(c.nominals), ["none", "teacher", spec], trials=c.trials, seed=c.seed, num_workers=run.workers, world_config=run.world, quiet=run.quiet)
+    results = evaluate(c.scene, list(c.nominals), ["none", "teacher", spec], trials=c.trials, seed=c.seed, num_workers=run.workers, world_config=run.world, quiet=run.quiet, address=run.address)
     results = [replace(r, filter=STUDENT_NAME) if r.filter == spec else r for r in results]
     write_json(results, folder / "results.json")
     (folder / "results.md").write_text(markdown_table(results) + "\n")
