@@ -27,7 +27,10 @@ Budget: the published filter takes 9.2 ms on a Jetson Orin NX; target here p50 o
 80x40 and a file under 4 MB. ``--providers CUDAExecutionProvider`` times the same on a GPU (needs an
 onnxruntime build with CUDA).
 
-    python benchmarks/onnx_latency.py [--checkpoint CKPT] [--dataset DIR] [--calls 2000] [--quick]
+Both heads by default (``--head``): the published mlp and the safe-set head (``StudentConfig.head``), whose
+graph adds the exact projection onto its K half-planes.
+
+    python benchmarks/onnx_latency.py [--checkpoint CKPT] [--dataset DIR] [--random-weights] [--head both] [--calls 2000] [--quick]
 """
 
 from __future__ import annotations
@@ -85,78 +88,49 @@ def time_filter(path: Path, camera_frames: np.ndarray, providers, calls: int, wa
         return time_calls(step, calls, warmup)
 
 
-def random_weight_checkpoint(path: Path, seed: int = 0) -> Path:
-    """A default-architecture student with every weight drawn at random (fan-in scaled), saved as a checkpoint."""
+def random_weight_checkpoint(path: Path, seed: int = 0, head: str = "mlp") -> Path:
+    """A default-architecture student with ``head`` and every weight drawn at random (fan-in scaled), saved as a checkpoint."""
     import torch
 
     from student_edge.checkpoint import default_meta, save_checkpoint
-    from student_edge.model import StudentNet
+    from student_edge.model import StudentConfig, StudentNet
 
-    net = StudentNet()
+    net = StudentNet(StudentConfig(head=head))
     gen = torch.Generator().manual_seed(seed)
     with torch.no_grad():
         for p in net.parameters():
             fan_in = p[0].numel() if p.ndim > 1 else 4
             p.copy_(torch.randn(p.shape, generator=gen) * (1.0 / fan_in) ** 0.5)
-        net.mlp[-1].weight.mul_(0.3)
+        (net.mlp if head == "mlp" else net.set_head)[-1].weight.mul_(0.3)
     meta = {k: v for k, v in default_meta(net.config).items() if k not in ("model_config", "package_version", "report")}
     return save_checkpoint(path, net.eval(), model_config=net.config, dataset_meta=meta)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--checkpoint", default=None, help="student checkpoint or student:SCENE (default: untrained default architecture)")
-    parser.add_argument("--dataset", default=None, help="dataset folder for the int8 calibration and the accuracy figures")
-    parser.add_argument("--random-weights", action="store_true", help="time a student with every weight random (so the fp16/int8 errors mean something before a trained one exists)")
-    parser.add_argument("--calls", type=int, default=2000)
-    parser.add_argument("--quick", action="store_true", help="300 calls per measurement")
-    parser.add_argument("--providers", default=None, help="onnxruntime execution providers, comma-separated (default CPU)")
-    parser.add_argument("--out", default=None, help="keep the exported files in this folder (default: a temporary one)")
-    args = parser.parse_args()
-    calls = 300 if args.quick else args.calls
-    warmup = max(50, calls // 10)
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
-    import logging
-
+def measure(checkpoint: str | None, folder: Path, dataset: str | None, providers, calls: int, warmup: int) -> tuple[dict, dict]:
+    """Export ``checkpoint`` (None: the untrained default student) and its fp16 / int8 variants into ``folder`` and time
+    every file and PyTorch eager; returns (per-file results, PyTorch eager timing)."""
     import onnxruntime as ort
     import torch
 
-    for noisy in ("torch.onnx", "onnx_ir", "onnxscript"):
-        logging.getLogger(noisy).setLevel(logging.ERROR)
-    torch.set_num_threads(1)
     from export import quantise
     from export.check import check_student_onnx, dataset_inputs, random_inputs
     from export.writer import CALIBRATION_SAMPLES, VARIANT_ATOL, export_student, variant_path
-    from student_edge.checkpoint import PRETRAINED_DIR, load_student
+    from student_edge.checkpoint import load_student
     from student_edge.model import default_student
 
-    scratch = None if args.out else tempfile.TemporaryDirectory(prefix="dcbf-onnx-latency-")
-    folder = Path(args.out) if args.out else Path(scratch.name)
-    model_label = args.checkpoint
-    if args.random_weights:
-        args.checkpoint = str(random_weight_checkpoint(folder / "random.pt"))
-        model_label = "default architecture, every weight random (seed 0)"
-    elif args.checkpoint is None and (PRETRAINED_DIR / f"{DEFAULT_SCENE}.pt").is_file():
-        args.checkpoint = model_label = f"student:{DEFAULT_SCENE}"
-    providers = [p.strip() for p in args.providers.split(",")] if args.providers else None
+    folder.mkdir(parents=True, exist_ok=True)
     fp32 = folder / "filter.onnx"
-    reports = export_student(args.checkpoint, fp32, untrained=args.checkpoint is None, dataset=args.dataset).reports
+    reports = {"fp32": export_student(checkpoint, fp32, untrained=checkpoint is None, dataset=dataset).reports["fp32"]}
     spec = reports["fp32"].spec
-    if args.dataset:
-        calibration_states, _ = dataset_inputs(args.dataset, spec, CALIBRATION_SAMPLES, 1)
-        calibration = "dataset"
-    else:
-        calibration_states = random_inputs(spec, CALIBRATION_SAMPLES, seed=1)
-        calibration = "random states (no --dataset)"
+    calibration_states = dataset_inputs(dataset, spec, CALIBRATION_SAMPLES, 1)[0] if dataset else random_inputs(spec, CALIBRATION_SAMPLES, seed=1)
     quantise.write_fp16(fp32, variant_path(fp32, "fp16"))
     quantise.write_int8(fp32, variant_path(fp32, "int8"), calibration_states)
-    held_on = "dataset" if args.dataset else "random"
+    held_on = "dataset" if dataset else "random"
     ships = {}
     for name in ("fp16", "int8"):
-        reports[name] = check_student_onnx(variant_path(fp32, name), reference=fp32, dataset=args.dataset, atol=float("inf"))
+        reports[name] = check_student_onnx(variant_path(fp32, name), reference=fp32, dataset=dataset, atol=float("inf"))
         ships[name] = reports[name].max_abs_err[held_on] <= VARIANT_ATOL[name]
-    net = load_student(args.checkpoint)[0] if args.checkpoint else default_student(0)
+    net = load_student(checkpoint)[0] if checkpoint else default_student(0)
 
     rng = np.random.default_rng(0)
     h, w = spec.image_height, spec.image_width
@@ -189,15 +163,72 @@ def main() -> None:
     torch_batch = [torch.from_numpy(batch[k]) for k in ("frames", "speed", "u_nom")]
     with torch.inference_mode():
         torch_eager = time_calls(lambda i: net(*torch_batch), calls, warmup)
+    return {"trained": spec.trained, "image": f"{w}x{h}", "held_on": held_on, "files": results}, torch_eager
+
+
+def _variant(m: dict, name: str) -> str:
+    r = m["files"][name]
+    err = r["max_abs_err"][m["held_on"]]
+    return f"{name} step {r['step']['p50_ms']:.3f} ms (max err {err:.2g} on {m['held_on']} states{'' if r['dcbf_export_ships_it'] else ', not shipped'})"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--checkpoint", default=None, help="student checkpoint or student:SCENE (default: untrained default architecture)")
+    parser.add_argument("--dataset", default=None, help="dataset folder for the int8 calibration and the accuracy figures")
+    parser.add_argument("--random-weights", action="store_true", help="time students with every weight random (so the fp16/int8 errors mean something before a trained one exists)")
+    parser.add_argument("--head", choices=("mlp", "safe-set", "both"), default="both", help="with --random-weights or no checkpoint: which head(s) to time (default both)")
+    parser.add_argument("--calls", type=int, default=2000)
+    parser.add_argument("--quick", action="store_true", help="300 calls per measurement")
+    parser.add_argument("--providers", default=None, help="onnxruntime execution providers, comma-separated (default CPU)")
+    parser.add_argument("--out", default=None, help="keep the exported files in this folder (default: a temporary one)")
+    args = parser.parse_args()
+    calls = 300 if args.quick else args.calls
+    warmup = max(50, calls // 10)
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    import logging
+
+    import onnxruntime as ort
+    import torch
+
+    for noisy in ("torch.onnx", "onnx_ir", "onnxscript"):
+        logging.getLogger(noisy).setLevel(logging.ERROR)
+    torch.set_num_threads(1)
+    from student_edge.checkpoint import PRETRAINED_DIR, default_meta, save_checkpoint
+    from student_edge.model import StudentConfig, default_student
+
+    scratch = None if args.out else tempfile.TemporaryDirectory(prefix="dcbf-onnx-latency-")
+    folder = Path(args.out) if args.out else Path(scratch.name)
+    heads = ("mlp", "safe-set") if args.head == "both" else (args.head,)
+    models: dict[str, tuple[str | None, str]] = {}
+    if args.checkpoint:
+        models["checkpoint"] = (args.checkpoint, args.checkpoint)
+    elif args.random_weights:
+        for head in heads:
+            models[head] = (str(random_weight_checkpoint(folder / f"random-{head}.pt", head=head)), f"default architecture, {head} head, every weight random (seed 0)")
+    else:
+        for head in heads:
+            if head == "mlp" and (PRETRAINED_DIR / f"{DEFAULT_SCENE}.pt").is_file():
+                models[head] = (f"student:{DEFAULT_SCENE}", f"student:{DEFAULT_SCENE}")
+            elif head == "mlp":
+                models[head] = (None, "untrained default_student(0) (pass-through: variant errors are ~0)")
+            else:  # the untrained safe-set student (pass-through; the projection's candidates are all computed anyway)
+                net = default_student(0, StudentConfig(head=head))
+                meta = {k: v for k, v in default_meta(net.config).items() if k not in ("model_config", "package_version", "report")}
+                path = save_checkpoint(folder / f"untrained-{head}.pt", net, model_config=net.config, dataset_meta=meta)
+                models[head] = (str(path), f"untrained default architecture, {head} head (pass-through)")
+    providers = [p.strip() for p in args.providers.split(",")] if args.providers else None
+    per_model = {}
+    for key, (checkpoint, label) in models.items():
+        result, eager = measure(checkpoint, folder / key, args.dataset, providers, calls, warmup)
+        per_model[key] = {"model": label, **result, "torch_eager_fp32": eager}
     summary = {
-        "image": f"{w}x{h}",
         "threads": 1,
         "providers": providers or ["CPUExecutionProvider"],
-        "model": model_label or "untrained default_student(0) (pass-through: variant errors are ~0)",
-        "trained": spec.trained,
-        "int8_calibration": calibration,
-        "results": results,
-        "torch_eager_fp32": torch_eager,
+        "int8_calibration": "dataset" if args.dataset else "random states (no --dataset)",
+        "models": per_model,
+        "baseline": "PyTorch eager fp32 of the same student, same inputs, same run",
         "targets": {"step_p50_ms": TARGET_STEP_P50_MS, "file_bytes": TARGET_FILE_BYTES, "published_jetson_orin_nx_ms": PUBLISHED_JETSON_MS},
         "onnxruntime": ort.__version__,
         "torch": torch.__version__,
@@ -205,22 +236,16 @@ def main() -> None:
     if scratch is not None:
         scratch.cleanup()
     print(json.dumps(summary, indent=2))
-    r = results["fp32"]
-
-    def variant(name: str) -> str:
-        err = results[name]["max_abs_err"][held_on]
-        return f"{name} step {results[name]['step']['p50_ms']:.3f} ms (max err {err:.2g} on {held_on} states{'' if ships[name] else ', not shipped'})"
-
-    print(
-        f"onnx_latency[{w}x{h}, 1 thread]: SafetyFilter.step fp32 p50 {r['step']['p50_ms']:.3f} ms (p99 {r['step']['p99_ms']:.3f}; "
-        f"with 4x resize {r['step_resize']['p50_ms']:.3f}; 640x480 crop {r['step_camera_4_3']['p50_ms']:.3f} (p99 {r['step_camera_4_3']['p99_ms']:.3f}); "
-        f"1280x720 at 120 deg crop {r['step_camera_hfov']['p50_ms']:.3f} (p99 {r['step_camera_hfov']['p99_ms']:.3f})), "
-        f"baseline bare session {r['session']['p50_ms']:.3f} ms (step overhead {r['step_overhead_ms']['step']:+.3f} ms); "
-        f"{variant('fp16')}, {variant('int8')}; "
-        f"baseline PyTorch eager {torch_eager['p50_ms']:.3f} ms; file {r['file_bytes'] / 1e6:.2f} MB "
-        f"(targets: step p50 <= {TARGET_STEP_P50_MS} ms, < 4 MB; published Jetson Orin NX {PUBLISHED_JETSON_MS} ms)"
-    )
-
+    for key, m in per_model.items():
+        r = m["files"]["fp32"]
+        print(
+            f"onnx_latency[{key}, {m['image']}, 1 thread]: SafetyFilter.step fp32 p50 {r['step']['p50_ms']:.3f} ms (p99 {r['step']['p99_ms']:.3f}; "
+            f"with 4x resize {r['step_resize']['p50_ms']:.3f}; 640x480 crop {r['step_camera_4_3']['p50_ms']:.3f}; "
+            f"1280x720 at 120 deg crop {r['step_camera_hfov']['p50_ms']:.3f}), baseline bare session {r['session']['p50_ms']:.3f} ms "
+            f"(step overhead {r['step_overhead_ms']['step']:+.3f} ms); {_variant(m, 'fp16')}, {_variant(m, 'int8')}; "
+            f"baseline PyTorch eager {m['torch_eager_fp32']['p50_ms']:.3f} ms; file {r['file_bytes'] / 1e6:.2f} MB "
+            f"(targets: step p50 <= {TARGET_STEP_P50_MS} ms, < 4 MB; published Jetson Orin NX {PUBLISHED_JETSON_MS} ms)"
+        )
 
 if __name__ == "__main__":
     main()

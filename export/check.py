@@ -8,7 +8,8 @@ Checks, in order (structural problems are collected and raised together):
 3. ``onnx.checker`` (full check, with shape inference) passes;
 4. onnxruntime loads it (as ``student_edge.runtime`` does) and gives finite commands inside the action
    box for batches of 1 and of several states;
-5. given the checkpoint it was exported from: its metadata agrees with the checkpoint's, and onnxruntime
+5. given the checkpoint it was exported from: its metadata agrees with the checkpoint's (the ``head`` entry,
+   where present, included), and onnxruntime
    matches PyTorch within ``atol`` (1e-4 by default) on seeded random inputs and, given a dataset folder,
    on real dataset states (history frames, logged speed and nominal command);
 6. given a reference ONNX file instead (an fp16 or int8 variant against its fp32 file): the same
@@ -286,6 +287,9 @@ def check_student_onnx(
     if checkpoint is not None:
         net, meta = _load_net(checkpoint)
         meta_problems = _meta_problems(spec, meta, net.config)
+        head = {p.key: p.value for p in model.metadata_props}.get("head")
+        if head is not None and head != net.config.head:
+            meta_problems.append(f"metadata head={head!r} but the checkpoint's head is {net.config.head!r}")
         if meta_problems:
             raise OnnxCheckError(path, meta_problems)
         against, reference_fn = "pytorch", _torch_fn(net)

@@ -4,7 +4,8 @@
 already holds the preprocessing (uint8 HWC RGB -> normalised float NCHW) and the clip to the
 action box, and leaves out the visibility head. The batch dimension is dynamic; weights are
 stored inside the file (no external data). The metadata (``student_edge.runtime.FilterSpec``)
-comes from the checkpoint, plus ``model_config`` (the architecture, JSON) and ``precision``.
+comes from the checkpoint, plus ``model_config`` (the architecture, JSON), ``head`` (``StudentConfig.head``:
+'mlp' or 'safe-set') and ``precision``.
 """
 
 from __future__ import annotations
@@ -137,7 +138,7 @@ def write_onnx(net, spec: FilterSpec, out: str | Path) -> Path:
             verbose=False,
         )
     model = onnx.load(str(out))
-    set_metadata(model, spec, {"model_config": json.dumps(cfg.to_dict(), sort_keys=True), "precision": "fp32"})
+    set_metadata(model, spec, {"model_config": json.dumps(cfg.to_dict(), sort_keys=True), "precision": "fp32", "head": cfg.head})
     onnx.save(model, str(out))
     return out
 

@@ -18,6 +18,16 @@ three-layer MLP maps the 3 x 20 features, v and u_nom to the command; an auxilia
 visibility head maps the 60 image features alone (never v or u_nom) to a logit
 for "human inside the field of view", used only in training.
 
+Two action heads (``StudentConfig.head``):
+
+- ``mlp`` (as published): the three-layer MLP on the 60 features, v and u_nom, residual on u_nom;
+- ``safe-set``: a three-layer MLP on the 60 features and v only (never u_nom) predicts K half-planes
+  n_k . z >= c_k in normalised action units and a fallback yaw rate (``StudentNet.safe_set``, a named
+  ``SafeSet``); the graph projects u_nom onto their intersection with the realisable box exactly, in
+  closed form (``student_edge.safe_set.project``): a command inside passes unchanged, an empty set brakes.
+  Auxiliary privileged heads (ray log-ranges, the human in the robot frame) train the features and are
+  left out of the graph like the visibility head.
+
 Design choices:
 
 - Preprocessing (uint8 -> float, normalisation, HWC -> CHW) is inside the model, so
@@ -41,13 +51,30 @@ Design choices:
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
-from typing import Any
+from typing import Any, NamedTuple
 
 import torch
 from torch import nn
 
+from student_edge import safe_set
+
 N_FRAMES = 3
 """Frames per state: t-2D, t-D, t."""
+HEADS = ("mlp", "safe-set")
+"""Action heads (``StudentConfig.head``)."""
+AUX_HUMAN = 4
+"""Outputs of the human auxiliary head: position (x forward, y left) m and velocity m/s, in the robot frame."""
+
+
+class SafeSet(NamedTuple):
+    """The safe-set head's prediction for B states (normalised action units, ``student_edge.safe_set``)."""
+
+    normal: torch.Tensor
+    """(B, K, 2) unit normals n_k."""
+    offset: torch.Tensor
+    """(B, K) offsets c_k: the half-plane is n_k . z >= c_k."""
+    omega_fallback: torch.Tensor
+    """(B, 1) yaw rate of the empty-set fallback, rad/s."""
 
 
 @dataclass(frozen=True)
@@ -87,6 +114,19 @@ class StudentConfig:
     """Pixel value (in [0, 1]) subtracted before the CNN."""
     pixel_std: float = 0.25
     """Pixel scale (in [0, 1] units) divided after subtracting the mean."""
+    head: str = "mlp"
+    """'mlp': the published residual MLP on (features, v, u_nom); 'safe-set': half-planes predicted from
+    (features, v) and u_nom projected onto them exactly (``student_edge.safe_set``)."""
+    half_planes: int = 4
+    """K, half-planes of the safe-set head: the teacher's admissible set is matched by its best 2 rows at IoU
+    0.991 (worst state 0.893) and by 4 at 0.999 (worst 0.971) on 3,544 lobby states (issue 23), and the
+    projection's cost grows only as (K + 4)^2 candidates, so 4."""
+    aux_rays: int = 0
+    """Privileged auxiliary target, training only: predict the teacher's log ray range per bearing (this many
+    bearings; 0 = no such head). Dropped at export like the visibility head."""
+    aux_human: bool = False
+    """Privileged auxiliary target, training only: predict the human's position (m) and velocity (m/s) in the
+    robot frame when visible."""
 
     def __post_init__(self) -> None:
         for name in ("image_height", "image_width", "feature_dim", "width", "projection_channels", "hidden", "vis_hidden"):
@@ -94,6 +134,12 @@ class StudentConfig:
                 raise ValueError(f"StudentConfig.{name} must be a positive integer, got {getattr(self, name)!r}")
         if self.image_height < 8 or self.image_width < 8:
             raise ValueError(f"StudentConfig needs images of at least 8x8 px (four stride-2 halvings), got {self.image_height}x{self.image_width}")
+        if self.head not in HEADS:
+            raise ValueError(f"StudentConfig.head must be one of {HEADS}, got {self.head!r}")
+        if not (isinstance(self.half_planes, int) and self.half_planes >= 1) or not (isinstance(self.aux_rays, int) and self.aux_rays >= 0):
+            raise ValueError(f"StudentConfig needs half_planes >= 1 and aux_rays >= 0 (integers), got {self.half_planes!r}, {self.aux_rays!r}")
+        if self.head == "safe-set" and self.deadzone > 0.0:
+            raise ValueError("StudentConfig.deadzone applies to the mlp head only (the safe-set head passes an admissible command unchanged already)")
         if not (self.a_min < 0.0 < self.a_max and self.omega_max > 0.0 and self.v_max > 0.0 and self.control_period_s > 0.0 and self.pixel_std > 0.0 and self.deadzone >= 0.0):
             raise ValueError(f"StudentConfig needs a_min < 0 < a_max, omega_max > 0, v_max > 0, pixel_std > 0: {self}")
 
@@ -170,16 +216,22 @@ class StudentNet(nn.Module):
         self.config = config
         self.encoder = FrameEncoder(config)
         n_feat = N_FRAMES * config.feature_dim
-        self.mlp = nn.Sequential(
-            nn.Linear(n_feat + 3, config.hidden),
-            nn.ReLU(),
-            nn.Linear(config.hidden, config.hidden),
-            nn.ReLU(),
-            nn.Linear(config.hidden, 2),
-        )
-        nn.init.zeros_(self.mlp[-1].weight)
-        nn.init.zeros_(self.mlp[-1].bias)
+        if config.head == "mlp":
+            self.mlp = _mlp(n_feat + 3, config.hidden, 2)
+        else:
+            # K unit normals (raw 2-vectors, normalised), K offsets, one fallback yaw rate. At initialisation the
+            # normals point evenly round the circle with offset -2: n . z >= -2 holds on all of [-1, 1]^2
+            # (|n . z| <= sqrt 2), so the untrained head admits the whole box (the pass-through filter).
+            k = config.half_planes
+            self.set_head = _mlp(n_feat + 1, config.hidden, 3 * k + 1)
+            angle = torch.arange(k, dtype=torch.float32) * (2.0 * torch.pi / k) + torch.pi / 4
+            with torch.no_grad():
+                self.set_head[-1].bias.copy_(torch.cat([torch.stack([angle.cos(), angle.sin()], 1).reshape(-1), torch.full((k,), -2.0), torch.zeros(1)]))
         self.vis_head = nn.Sequential(nn.Linear(n_feat, config.vis_hidden), nn.ReLU(), nn.Linear(config.vis_hidden, 1))
+        if config.aux_rays:
+            self.range_head = nn.Sequential(nn.Linear(n_feat, config.vis_hidden), nn.ReLU(), nn.Linear(config.vis_hidden, config.aux_rays))
+        if config.aux_human:
+            self.human_head = nn.Sequential(nn.Linear(n_feat, config.vis_hidden), nn.ReLU(), nn.Linear(config.vis_hidden, AUX_HUMAN))
         lo = torch.tensor(config.u_min, dtype=torch.float32)
         hi = torch.tensor(config.u_max, dtype=torch.float32)
         self.register_buffer("u_mid", 0.5 * (lo + hi), persistent=False)
@@ -196,11 +248,16 @@ class StudentNet(nn.Module):
         return self.encoder(self.preprocess(frames)).reshape(-1, N_FRAMES * self.config.feature_dim)
 
     def act(self, features: torch.Tensor, speed: torch.Tensor, u_nom: torch.Tensor, *, clip: bool = True) -> torch.Tensor:
-        """The action MLP: (..., 60) features, (..., 1) speed m/s, (..., 2) u_nom -> (..., 2) u_safe^.
+        """The action head: (..., 60) features, (..., 1) speed m/s, (..., 2) u_nom -> (..., 2) u_safe^.
 
         Leading dims broadcast, so features of B states (B, 1, 60) serve K candidates each (B, K, 2).
-        ``clip=False`` returns the raw residual output u_nom + d (no dead zone, no box): what training fits.
+        mlp head: ``clip=False`` returns the raw residual output u_nom + d (no dead zone, no box): what training
+        fits. safe-set head: the exact projection onto the predicted set (inside the box by construction;
+        ``clip`` does not apply), what training fits too.
         """
+        if self.config.head == "safe-set":
+            lead = torch.broadcast_shapes(features.shape[:-1], speed.shape[:-1], u_nom.shape[:-1])
+            return self.project(self.safe_set(features, speed), speed.expand(*lead, 1), u_nom.expand(*lead, 2))
         lead = torch.broadcast_shapes(features.shape[:-1], speed.shape[:-1], u_nom.shape[:-1])
         unit = (u_nom - self.u_mid) / self.u_half
         x = torch.cat(
@@ -214,8 +271,25 @@ class StudentNet(nn.Module):
             d = torch.where(d.abs() > self.config.deadzone, d, torch.zeros_like(d))
         return self.clip_to_box(u_nom + d, speed)
 
-    def clip_to_box(self, u: torch.Tensor, speed: torch.Tensor) -> torch.Tensor:
-        """(..., 2) commands clipped to the realisable box at speed (..., 1) m/s (``StudentConfig.control_period_s``).
+    def safe_set(self, features: torch.Tensor, speed: torch.Tensor) -> SafeSet:
+        """The safe-set head: (..., 60) image features and (..., 1) speed m/s (never u_nom) -> K half-planes and the fallback yaw rate."""
+        k = self.config.half_planes
+        out = self.set_head(torch.cat([features, speed.expand(*features.shape[:-1], 1) / self.config.v_max], dim=-1))
+        raw = out[..., : 2 * k].reshape(*out.shape[:-1], k, 2)
+        normal = raw / torch.sqrt((raw * raw).sum(-1, keepdim=True) + 1e-12)
+        omega = self.config.omega_max * torch.tanh(out[..., 3 * k :])
+        return SafeSet(normal, out[..., 2 * k : 3 * k], omega)
+
+    def project(self, predicted: SafeSet, speed: torch.Tensor, u_nom: torch.Tensor) -> torch.Tensor:
+        """u_nom (..., 2) projected onto ``predicted`` (leading dims broadcast to u_nom's) intersected with the realisable box at speed (..., 1)."""
+        lead = u_nom.shape[:-1]
+        k = self.config.half_planes
+        G, b = safe_set.physical_rows(predicted.normal, predicted.offset, self.u_mid, self.u_half)
+        u_lo, u_hi = self.action_box(speed)
+        return safe_set.project(u_nom, G.expand(*lead, k, 2), b.expand(*lead, k), u_lo.expand(*lead, 2), u_hi.expand(*lead, 2), predicted.omega_fallback.expand(*lead, 1))
+
+    def action_box(self, speed: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(..., 2) lower and upper corners of the realisable box at speed (..., 1) m/s (``StudentConfig.control_period_s``).
 
         The torch mirror of ``teacher_drake.limits.RobotLimits.action_box`` (the graph needs torch ops);
         tests/student/test_student_model.py holds it to that formula."""
@@ -223,17 +297,39 @@ class StudentNet(nn.Module):
         v = torch.clamp(speed, 0.0, cfg.v_max)
         a_lo = torch.clamp(-v / cfg.control_period_s, min=cfg.a_min)
         a_hi = torch.clamp((cfg.v_max - v) / cfg.control_period_s, max=cfg.a_max)
-        a = torch.minimum(torch.maximum(u[..., :1], a_lo), a_hi)
-        omega = torch.clamp(u[..., 1:], -cfg.omega_max, cfg.omega_max)
-        return torch.cat([a, omega], dim=-1)
+        omega = torch.full_like(v, cfg.omega_max)
+        return torch.cat([a_lo, -omega], dim=-1), torch.cat([a_hi, omega], dim=-1)
+
+    def clip_to_box(self, u: torch.Tensor, speed: torch.Tensor) -> torch.Tensor:
+        """(..., 2) commands clipped to the realisable box at speed (..., 1) m/s (``action_box``)."""
+        lo, hi = self.action_box(speed)
+        return torch.minimum(torch.maximum(u, lo), hi)
 
     def visibility_logit(self, features: torch.Tensor) -> torch.Tensor:
         """(B, 60) image features -> (B,) logit of "the human is inside the field of view at t"."""
         return self.vis_head(features).squeeze(-1)
 
+    def aux_outputs(self, features: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Training-only privileged predictions from (B, 60) image features: 'log_range' (B, aux_rays) log(m),
+        'human' (B, 4) position m and velocity m/s in the robot frame; the heads the config has."""
+        out = {}
+        if self.config.aux_rays:
+            out["log_range"] = self.range_head(features)
+        if self.config.aux_human:
+            out["human"] = self.human_head(features)
+        return out
+
     def forward(self, frames: torch.Tensor, speed: torch.Tensor, u_nom: torch.Tensor) -> torch.Tensor:
         """uint8 (B, 3, H, W, 3), float32 (B, 1) m/s, float32 (B, 2) -> float32 (B, 2) u_safe (a m/s^2, omega rad/s)."""
         return self.act(self.encode(frames), speed, u_nom)
+
+
+def _mlp(n_in: int, hidden: int, n_out: int) -> nn.Sequential:
+    """Three linear layers with ReLUs; the last one's weights start at zero (the output is its bias)."""
+    net = nn.Sequential(nn.Linear(n_in, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, n_out))
+    nn.init.zeros_(net[-1].weight)
+    nn.init.zeros_(net[-1].bias)
+    return net
 
 
 def default_student(seed: int = 0, config: StudentConfig = StudentConfig()) -> StudentNet:

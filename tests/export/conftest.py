@@ -75,16 +75,17 @@ def write_tiny_dataset(root, *, episodes: int = 2, steps: int = 12, seed: int = 
     return root
 
 
-def random_student(seed: int = 0) -> StudentNet:
+def random_student(seed: int = 0, head: str = "mlp") -> StudentNet:
     """A default-architecture student with every weight random (the untrained one is the pass-through filter),
-    scaled so that commands depend on the frames but mostly stay inside the action box."""
-    net = StudentNet(StudentConfig())
+    scaled so that commands depend on the frames but mostly stay inside the action box (the safe-set head's
+    half-planes then cut the box)."""
+    net = StudentNet(StudentConfig(head=head))
     gen = torch.Generator().manual_seed(seed)
     with torch.no_grad():
         for name, p in net.named_parameters():
             fan_in = p[0].numel() if p.ndim > 1 else 4
             p.copy_(torch.randn(p.shape, generator=gen) * (1.0 / fan_in) ** 0.5)
-        net.mlp[-1].weight.mul_(0.3)
+        (net.mlp if head == "mlp" else net.set_head)[-1].weight.mul_(0.3)
     return net.eval()
 
 
