@@ -25,6 +25,16 @@ from student_edge import metrics
 from student_edge.data import StateBlock, load_states
 
 FILTERS = ("student", "passthrough", "teacher")
+IOU_WEIGHT = 0.1
+"""Weight of (1 - boundary IoU) in the epoch selection score beside the logged commands' MSE (``selection_score``):
+the MSE of a trained student is ~0.05-0.1, so an IoU gap of 0.05 counts as an MSE gap of 0.005."""
+
+
+def selection_score(held_out: dict) -> float:
+    """What the best epoch minimises: the mean squared error on the held-out logged commands (the only commands the
+    closed loop asks about) + IOU_WEIGHT (1 - boundary IoU)."""
+    iou = held_out.get("boundary_iou")
+    return float(held_out["logged_mse"]) + IOU_WEIGHT * (1.0 - (iou if iou is not None else 0.0))
 
 
 @dataclass(frozen=True)
@@ -64,6 +74,29 @@ def _student_outputs(net, block: StateBlock, device: str) -> tuple[np.ndarray, n
     return u.cpu().numpy(), logits.cpu().numpy()
 
 
+def _student_logged(net, block: StateBlock, u_logged: np.ndarray, device: str) -> np.ndarray:
+    """(B, 2) the student's output for each state's logged command."""
+    with torch.no_grad():
+        feats = net.encode(torch.from_numpy(block.frames).to(device))
+        speed = torch.from_numpy(block.speed).to(device)[:, None]
+        return net.act(feats, speed, torch.from_numpy(u_logged).to(device)).cpu().numpy()
+
+
+def _logged_labels(ds, teacher, rows: np.ndarray, infeasible: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(B, 2) logged commands, (B, 2) their labels (the fallback for an infeasible state), (B,) bool kept."""
+    from student_edge.labels import fallback_labels
+
+    u = np.asarray(ds.read("u_nom", rows), dtype=np.float32)
+    feasible = np.asarray(ds.read("feasible", rows), dtype=bool)
+    label = np.asarray(ds.read("u_safe", rows), dtype=np.float32).copy()
+    if infeasible == "drop":
+        return u, label, feasible
+    if not feasible.all():
+        bad = np.flatnonzero(~feasible)
+        label[bad] = fallback_labels(teacher, teacher.constraints(ds.privileged(rows[bad])), u[bad].astype(np.float64), np.zeros(bad.size, bool))
+    return u, label, np.ones(rows.size, dtype=bool)
+
+
 def _student_grid_untouched(net, block: StateBlock, grid: np.ndarray, eps: float, device: str) -> np.ndarray:
     with torch.no_grad():
         feats = net.encode(torch.from_numpy(block.frames).to(device))
@@ -98,11 +131,14 @@ def evaluate(
     net=None,
     config: EvalConfig = EvalConfig(),
     device: str = "cpu",
+    infeasible: str = "fallback",
 ) -> dict:
     """Metrics of one filter on the given transition ``rows`` of each dataset (held-out episodes).
 
     Returns a flat dict: sample counts, ``loss`` (student only), intervention precision/recall, action
-    errors, visibility accuracy (student only), boundary IoU.
+    errors (all samples: the logged and the stored augmented ones), the same on the logged commands alone
+    (``logged_*``: the teacher's label, or for a QP-infeasible state its executed fallback; ``infeasible='drop'``
+    leaves those states out), visibility accuracy (student only), boundary IoU.
     """
     if filter_name not in FILTERS:
         raise ValueError(f"unknown filter {filter_name!r} (choose from {', '.join(FILTERS)})")
@@ -111,12 +147,13 @@ def evaluate(
     if net is not None:
         net.eval()
     u_all, label_all, pred_all, logit_all, vis_all = [], [], [], [], []
+    logged_u, logged_label, logged_pred = [], [], []
     t_adm, s_unt = [], []
     for d, (ds, ds_rows) in enumerate(zip(datasets, rows)):
         ds_rows = np.sort(np.asarray(ds_rows, dtype=np.int64))
         if ds_rows.size == 0:
             continue
-        teacher = teacher_of(ds) if filter_name == "teacher" or config.boundary_states > 0 else None
+        teacher = getattr(ds, "teacher", None) or teacher_of(ds)
         n_grid = min(config.boundary_states, ds_rows.size)
         grid_rows = set(ds_rows[np.linspace(0, ds_rows.size - 1, n_grid).round().astype(np.int64)].tolist()) if n_grid else set()
         for k in range(0, ds_rows.size, config.chunk_states):
@@ -135,6 +172,13 @@ def evaluate(
                 res = teacher.relabel(constraints, block.u.astype(np.float64), state_index=block.sample_state)
                 pred = np.where(res.feasible[:, None], res.u_safe, np.asarray(teacher.config.u_min)[None]).astype(np.float32)
             pred_all.append(pred)
+            lu, ll, keep = _logged_labels(ds, teacher, chunk, infeasible)
+            logged_u.append(lu[keep])
+            logged_label.append(ll[keep])
+            if filter_name == "student":
+                logged_pred.append(_student_logged(net, block, lu, device)[keep])
+            else:
+                logged_pred.append((lu if filter_name == "passthrough" else ll)[keep])
             sel = np.flatnonzero(np.isin(chunk, list(grid_rows)))
             if sel.size:
                 grid = metrics.action_grid(np.asarray(teacher.config.u_min), np.asarray(teacher.config.u_max), config.grid)
@@ -153,6 +197,8 @@ def evaluate(
     pred = np.concatenate(pred_all)
     out = {"filter": filter_name, "states": int(sum(len(v) for v in vis_all))}
     out.update(metrics.intervention_metrics(u, label, pred, config.eps))
+    logged = metrics.intervention_metrics(np.concatenate(logged_u), np.concatenate(logged_label), np.concatenate(logged_pred), config.eps)
+    out.update({f"logged_{k}": v for k, v in logged.items()})
     if logit_all:
         logits = np.concatenate(logit_all)
         visible = np.concatenate(vis_all)

@@ -40,9 +40,12 @@ import torch
 import torch.nn.functional as F
 
 from student_edge import data as sdata
+from student_edge import metrics
 from student_edge.checkpoint import dataset_meta_of, read_checkpoint, resolve_spec, save_checkpoint
-from student_edge.evaluate import EvalConfig, evaluate
-from student_edge.model import StudentConfig, StudentNet
+from student_edge.evaluate import EvalConfig, evaluate, selection_score
+from student_edge import labels
+from student_edge.model import SafeSet, StudentConfig, StudentNet
+from student_edge.safe_set import set_loss
 
 _log = logging.getLogger("dcbf.train")
 
@@ -92,6 +95,29 @@ class TrainConfig:
     init: str = ""
     """Initial weights: a checkpoint path or 'student:SCENE' whose architecture matches (fine-tuning, DAgger
     rounds); '' = fresh weights from ``seed``."""
+    fresh_candidates: int = 7
+    """New candidate commands per state drawn every epoch (as ``dcbf augment`` draws them) and labelled with the
+    batched QP on the state's cached teacher rows (``student_edge.labels``); 0 = the stored augmented samples
+    and labels (published; the only choice for a dataset whose labels are not its teacher's)."""
+    infeasible: str = "fallback"
+    """'fallback': a QP-infeasible state is trained on, labelled with the teacher's executed fallback (and
+    "nothing admissible" for the set loss); 'drop': such states carry no action or set target (published)."""
+    logged_share: float = 0.5
+    """Share of a state's action weight on its logged u_nom (the rest split over its other candidates): 0.5 =
+    the logged command weighs as much as all the augmented ones together; 0 = every sample alike (published)."""
+    decisive_weight: float = 4.0
+    """Weight of a decisive state (hard braking or steering, the teacher changes u_nom, infeasible, moving near
+    an obstacle: ``labels.state_weights``); 1 with ``rest_weight`` 1 = states weighed by frequency (published)."""
+    rest_weight: float = 0.25
+    """Weight of a state at rest (v < 0.05 m/s) that is not decisive."""
+    set_weight: float = 1.0
+    """Weight of the safe-set head's set loss (mean BCE over the admissible grid, ``safe_set.set_loss``); 0 = the
+    projection loss alone (ablation). Ignored by the mlp head."""
+    set_grid: int = 21
+    """Points per axis of the set loss's grid over the action box (the boundary-IoU grid)."""
+    aux_weight: float = 0.5
+    """Weight of the privileged auxiliary targets (log ray range per bearing, the human's position and velocity in
+    the robot frame when visible; MSE each); 0 = no auxiliary heads (published)."""
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_states", "block_rows", "buffer_blocks"):
@@ -99,9 +125,15 @@ class TrainConfig:
                 raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
         if not self.lr > 0.0 or self.weight_decay < 0.0 or self.vis_weight < 0.0:
             raise ValueError(f"TrainConfig needs lr > 0, weight_decay >= 0, vis_weight >= 0: {self}")
+        if self.fresh_candidates < 0 or self.set_grid < 2 or not 0.0 <= self.logged_share < 1.0:
+            raise ValueError(f"TrainConfig needs fresh_candidates >= 0, set_grid >= 2, 0 <= logged_share < 1: {self}")
+        if min(self.decisive_weight, self.rest_weight) <= 0.0 or min(self.set_weight, self.aux_weight) < 0.0:
+            raise ValueError(f"TrainConfig needs decisive_weight, rest_weight > 0 and set_weight, aux_weight >= 0: {self}")
+        if self.infeasible not in ("fallback", "drop"):
+            raise ValueError(f"--infeasible must be fallback or drop, got {self.infeasible!r}")
         if self.device not in ("cpu", "cuda"):
             raise ValueError(f"--device must be cpu or cuda, got {self.device!r}")
-        fixed = {"image_height", "image_width", "a_min", "a_max", "omega_max", "v_max", "control_period_s"}
+        fixed = {"image_height", "image_width", "a_min", "a_max", "omega_max", "v_max", "control_period_s", "aux_rays", "aux_human"}
         known = {f.name for f in fields(StudentConfig)} - fixed
         bad = sorted(set(self.model) - known)
         if bad:
@@ -153,11 +185,13 @@ def make_split(datasets, config: TrainConfig) -> Split:
     select = sdata.SourceFilter.parse(config.sources)
     train_all, val_all = [], []
     for d, ds in enumerate(datasets):
-        train, val = sdata.split_episodes(ds.episodes, config.val_fraction, config.split_seed + 1000 * d)
+        # One seed for every dataset: an episode's draw is keyed by its trial, so the split of a dataset does not
+        # depend on where it stands in the list of datasets.
+        train, val = sdata.split_episodes(ds.episodes, config.val_fraction, config.split_seed)
         by_index = {int(e["index"]): e for e in ds.episodes}
         train = [e for e in train if select.keeps(by_index[e])]
         if train and config.data_fraction < 1.0:
-            train = sdata.subsample_episodes(train, config.data_fraction, config.split_seed + 1000 * d)
+            train = sdata.subsample_episodes(train, config.data_fraction, config.split_seed)
         train_all.append(train)
         val_all.append(val)
     if not any(train_all):
@@ -169,9 +203,12 @@ def _nominals(datasets) -> list[str]:
     return sorted({f"{e['nominal']}:{e['rollout']}" for ds in datasets for e in ds.episodes})
 
 
-def student_config_for(datasets, overrides: dict) -> StudentConfig:
-    """The student's config: the camera size, box, speed and period of the data, plus ``overrides``."""
+def student_config_for(datasets, overrides: dict, aux: bool = False) -> StudentConfig:
+    """The student's config: the camera size, box, speed and period of the data (and, with ``aux``, one log-range
+    output per ray bearing and the human head), plus ``overrides``."""
     m = datasets[0].meta
+    if aux:
+        overrides = {**overrides, "aux_rays": int(m["n_rays"]), "aux_human": True}
     h, w = datasets[0].image_shape
     return StudentConfig(
         image_height=int(h),
@@ -189,7 +226,8 @@ def student_config_for(datasets, overrides: dict) -> StudentConfig:
 
 
 class TrainStep(torch.nn.Module):
-    """One forward of a batch: frames encoded once per state, the MLP on every sample (what DDP wraps)."""
+    """One forward of a batch: frames encoded once per state, the action head on every sample (the safe-set head
+    once per state, its projection per sample), the visibility and auxiliary heads per state (what DDP wraps)."""
 
     def __init__(self, net: StudentNet):
         super().__init__()
@@ -197,27 +235,56 @@ class TrainStep(torch.nn.Module):
 
     def forward(self, frames, speed, u, sample_state):
         feats = self.net.encode(frames)
-        u_raw = self.net.act(feats[sample_state], speed[sample_state], u, clip=False)
-        return u_raw, self.net.visibility_logit(feats)
+        if self.net.config.head == "safe-set":
+            pred = self.net.safe_set(feats, speed)
+            per_sample = SafeSet(pred.normal[sample_state], pred.offset[sample_state], pred.omega_fallback[sample_state])
+            u_out = self.net.project(per_sample, speed[sample_state], u)
+        else:
+            pred = None
+            u_out = self.net.act(feats[sample_state], speed[sample_state], u, clip=False)
+        return u_out, self.net.visibility_logit(feats), pred, self.net.aux_outputs(feats)
 
 
 def loss_of(u_raw, u_safe, logits, visible, vis_weight: float):
-    """(total, action MSE, BCE): mean over samples of ||u^ - u_safe||^2 + vis_weight * mean BCE over states."""
+    """(total, action MSE, BCE): mean over samples of ||u^ - u_safe||^2 + vis_weight * mean BCE over states (as published)."""
     action = ((u_raw - u_safe) ** 2).sum(dim=1).mean() if u_raw.shape[0] else u_raw.sum() * 0.0
     bce = F.binary_cross_entropy_with_logits(logits, visible)
     return action + vis_weight * bce, action, bce
 
 
-def _to(block: sdata.StateBlock, device: str):
-    t = torch.from_numpy
-    return (
-        t(block.frames).to(device),
-        t(block.speed).to(device)[:, None],
-        t(block.u).to(device),
-        t(block.sample_state).to(device),
-        t(block.u_safe).to(device),
-        t(block.visible.astype(np.float32)).to(device),
-    )
+def _weighted_mean(values, weights):
+    return (values * weights).sum() / weights.sum().clamp(min=1e-12)
+
+
+def training_loss(outputs, t: dict, grid_z: torch.Tensor, config: TrainConfig) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """(total, terms) of one batch: weighted action error + vis_weight BCE + set_weight set loss + aux_weight aux MSEs.
+
+    action: sum_p w_p ||u^_p - u_safe_p||^2 / sum_p w_p (``labels.batch_targets`` weights; all 1 = the published mean);
+    set: sum_s w_s set_loss_s / sum_s w_s (safe-set head); aux: mean squared log-range error per bearing and the
+    human's squared position/velocity error where it is in view.
+    """
+    u_out, logits, pred, aux = outputs
+    err = ((u_out - t["u_safe"]) ** 2).sum(dim=1)
+    terms = {"action": _weighted_mean(err, t["sample_weight"]), "vis_bce": F.binary_cross_entropy_with_logits(logits, t["visible"])}
+    total = terms["action"] + config.vis_weight * terms["vis_bce"]
+    if pred is not None and config.set_weight > 0.0:
+        per_state = set_loss(pred.normal, pred.offset, grid_z, t["grid_admissible"], t["grid_mask"])
+        terms["set"] = _weighted_mean(per_state, t["state_weight"])
+        total = total + config.set_weight * terms["set"]
+    if aux:
+        terms["aux_range"] = ((aux["log_range"] - t["log_range"]) ** 2).mean()
+        seen = t["human_seen"].to(err.dtype)
+        terms["aux_human"] = _weighted_mean(((aux["human"] - t["human"]) ** 2).sum(dim=1), seen) if bool(seen.any()) else aux["human"].sum() * 0.0
+        total = total + config.aux_weight * (terms["aux_range"] + terms["aux_human"])
+    return total, terms
+
+
+def _to(block: sdata.StateBlock, targets: dict, device: str):
+    """(frames, speed, u, sample_state) inputs and the target tensors of a batch, on ``device``."""
+    t = {k: torch.from_numpy(np.ascontiguousarray(v)).to(device) for k, v in targets.items()}
+    t["visible"] = torch.from_numpy(block.visible.astype(np.float32)).to(device)
+    inputs = (torch.from_numpy(block.frames).to(device), torch.from_numpy(block.speed).to(device)[:, None], t["u"], t["sample_state"])
+    return inputs, t
 
 
 def _lr_at(config: TrainConfig, progress_frac: float) -> float:
@@ -260,10 +327,15 @@ def _load_init(net: StudentNet, student_config: StudentConfig, spec: str) -> str
     path = resolve_spec(spec)
     record = read_checkpoint(path)
     saved, wanted = record["model_config"], student_config.to_dict()
-    diff = {k: (saved.get(k), v) for k, v in wanted.items() if saved.get(k) != v}
+    training_only = ("aux_rays", "aux_human")  # auxiliary heads: training-only, started fresh where the file has none
+    diff = {k: (saved.get(k), v) for k, v in wanted.items() if saved.get(k) != v and k not in training_only}
     if diff:
         raise ValueError(f"--init {spec}: its model differs from the one these datasets need (saved, needed): {diff}")
-    net.load_state_dict(record["state_dict"])
+    aux = ("range_head.", "human_head.")
+    state = {k: v for k, v in record["state_dict"].items() if not k.startswith(aux) or k in net.state_dict()}
+    missing, _ = net.load_state_dict(state, strict=False)
+    if any(not k.startswith(aux) for k in missing):
+        raise ValueError(f"--init {spec}: the file lacks weights {[k for k in missing if not k.startswith(aux)]}")
     return file_sha256(path)
 
 
@@ -303,7 +375,7 @@ def train(
         datasets = [Relabelled(ds, config.relabel) for ds in datasets]
     split = make_split(datasets, config)
     hashes = [ds.config_hash for ds in datasets]
-    student_config = student_config_for(datasets, config.model)
+    student_config = student_config_for(datasets, config.model, aux=config.aux_weight > 0.0)
     train_rows = split.rows(datasets, "train")
     val_rows = split.rows(datasets, "val")
     blocks = [b for d, ds in enumerate(datasets) for b in sdata.episode_blocks(ds, split.train_episodes[d], config.block_rows, d)]
@@ -347,14 +419,22 @@ def train(
         (out / "config.json").write_text(json.dumps({"train": config.to_dict(), "model": student_config.to_dict(), "datasets": dataset_paths, "dataset_hashes": hashes, "split": {"train_episodes": split.train_episodes, "val_episodes": split.val_episodes}}, indent=1))
         _log.info("training on %d states (%d samples), validating on %d states of %d held-out episodes", sizes["train_states"], sizes["train_samples"], sizes["val_states"], sizes["val_episodes"])
 
+    tables = [labels.teacher_rows_for(ds) for ds in datasets]
+    u_box_min, u_box_max = np.asarray(student_config.u_min), np.asarray(student_config.u_max)
+    grid = metrics.action_grid(u_box_min, u_box_max, config.set_grid)
+    grid_z = torch.from_numpy(((grid - 0.5 * (u_box_min + u_box_max)) / (0.5 * (u_box_max - u_box_min))).astype(np.float32)).to(device)
+    fresh = config.fresh_candidates if config.augment else 0
+    stored_augment = config.augment and fresh == 0
+
     t_start = time.perf_counter()
     for epoch in range(start_epoch, config.epochs):
         net.train()
         rng = np.random.default_rng([config.seed, epoch])
+        candidate_rng = np.random.default_rng([config.seed, epoch, dist.rank, 2])
         mine = _my_blocks(blocks, rng, dist)
         limit = _common_steps(mine, config, dist)
         total = limit if limit is not None else _estimated_steps(mine, config)
-        batches = (b for buf in sdata.stream(datasets, mine, buffer_blocks=config.buffer_blocks, rng=rng, augment=config.augment) for b in buf.batches(config.batch_states))
+        batches = (b for buf in sdata.stream(datasets, mine, buffer_blocks=config.buffer_blocks, rng=rng, augment=stored_augment) for b in buf.batches(config.batch_states))
         sums = np.zeros(3)
         n_states = n_samples = 0
         t0 = time.perf_counter()
@@ -364,15 +444,19 @@ def train(
                 break
             for group in optimiser.param_groups:
                 group["lr"] = _lr_at(config, (epoch + min(1.0, k / max(1, total))) / config.epochs)
-            frames, speed, u, pos, u_safe, visible = _to(batch, device)
-            u_raw, logits = step_fn(frames, speed, u, pos)
-            loss, action, bce = loss_of(u_raw, u_safe, logits, visible, config.vis_weight)
+            targets = labels.batch_targets(
+                batch, tables, grid, candidate_rng, fresh=fresh, infeasible=config.infeasible,
+                logged_share=config.logged_share, decisive_weight=config.decisive_weight, rest_weight=config.rest_weight,
+                u_min=u_box_min, u_max=u_box_max,
+            )
+            inputs, t = _to(batch, targets, device)
+            loss, terms = training_loss(step_fn(*inputs), t, grid_z, config)
             optimiser.zero_grad(set_to_none=True)
             loss.backward()
             optimiser.step()
-            sums += [float(loss.detach()) * len(batch), float(action.detach()) * len(batch), float(bce.detach()) * len(batch)]
+            sums += [float(loss.detach()) * len(batch), float(terms["action"].detach()) * len(batch), float(terms["vis_bce"].detach()) * len(batch)]
             n_states += len(batch)
-            n_samples += batch.n_samples
+            n_samples += int(targets["u"].shape[0])
         dt = time.perf_counter() - t0
         if dist.world > 1:
             import torch.distributed as tdist
@@ -381,7 +465,7 @@ def train(
             tdist.all_reduce(agg)
             sums, n_states, n_samples = agg[:3].numpy(), int(agg[3]), int(agg[4])
         if dist.main:
-            val = evaluate(datasets, val_rows, net=net, config=config.eval, device=device)
+            val = evaluate(datasets, val_rows, net=net, config=config.eval, device=device, infeasible=config.infeasible)
             row = {
                 "epoch": epoch + 1,
                 "train_loss": sums[0] / max(1, n_states),
@@ -391,6 +475,7 @@ def train(
                 "samples_per_s": n_samples / dt,
                 "wall_s": wall_before + time.perf_counter() - t_start,
                 "lr": optimiser.param_groups[0]["lr"],
+                "val_selection_score": selection_score(val),
                 **{f"val_{k}": v for k, v in val.items() if isinstance(v, (int, float)) and not isinstance(v, bool)},
             }
             history.append(row)
@@ -400,8 +485,9 @@ def train(
                 epoch + 1, config.epochs, row["train_loss"], val["loss"], _fmt(val.get("precision")), _fmt(val.get("recall")),
                 _fmt(val.get("boundary_iou")), row["states_per_s"], row["samples_per_s"],
             )
-            if val["loss"] < best_loss:
-                best_loss = val["loss"]
+            score = row["val_selection_score"]
+            if score < best_loss:
+                best_loss = score
                 save_checkpoint(out / "best.pt", net, model_config=student_config, dataset_meta=dataset_meta, report={"epoch": epoch + 1, "held_out": val})
             train_state = {
                 "epoch": epoch + 1,

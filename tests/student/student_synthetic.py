@@ -24,6 +24,9 @@ TINY_MODEL = {"width": 8, "hidden": 64, "vis_hidden": 32}
 FAST_EVAL = EvalConfig(boundary_states=8, grid=9)
 """Held-out metrics with a small boundary grid."""
 
+PUBLISHED = {"fresh_candidates": 0, "logged_share": 0.0, "decisive_weight": 1.0, "rest_weight": 1.0, "aux_weight": 0.0}
+"""``TrainConfig`` fields that restore the published training (stored samples, every sample alike, no auxiliary targets)."""
+
 
 def blob_rule(u: np.ndarray, blob: np.ndarray) -> np.ndarray:
     """Teacher label of candidates u (..., 2) with ``blob`` (...) bool: brake fully where the blob shows."""
