@@ -11,6 +11,8 @@ rollout type); the student with the lowest held-out loss is kept. OUT receives:
   dcbf train runs/data/lobby --out runs/student/lobby-noaug --no-augment        # without augmentation
   dcbf train runs/data/lobby --out runs/student/lobby-nomargin --relabel beta=0   # margin ablation: beta = 0 labels
   dcbf train runs/data/lobby runs/data/lobby-dagger --out runs/student/lobby-r1 --init student:lobby   # a DAgger round
+  dcbf train runs/data/lobby --out runs/student/lobby-ss --head safe-set       # the safe-set head
+  dcbf train runs/data/lobby --out runs/student/lobby-drop --infeasible drop    # infeasible states discarded (published)
   torchrun --nproc_per_node 4 -m teacher_drake.cli train DATA --out OUT --device cuda   # multi-GPU (DDP)
 """
 
@@ -38,6 +40,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--width", type=int, default=None, help="CNN channels (default 16)")
     parser.add_argument("--hidden", type=int, default=None, help="action-MLP width (default 128)")
     parser.add_argument("--deadzone", type=float, default=None, help="deployed output drops corrections below this per axis (default 0 = off)")
+    parser.add_argument("--head", choices=("mlp", "safe-set"), default=None, help="action head: mlp (published) or safe-set (half-planes + exact projection) (default mlp)")
+    parser.add_argument("--half-planes", type=int, default=None, help="K, half-planes of the safe-set head (default 4)")
+    parser.add_argument("--infeasible", choices=("fallback", "drop"), default="fallback", help="QP-infeasible states: train on the teacher's fallback (default) or drop them (published)")
+    parser.add_argument("--fresh-candidates", type=int, default=7, help="new candidates per state every epoch, labelled by the batched QP (default 7; 0 = the stored augmented samples)")
+    parser.add_argument("--logged-share", type=float, default=0.5, help="share of a state's weight on its logged command (default 0.5; 0 = every sample alike, published)")
+    parser.add_argument("--decisive-weight", type=float, default=4.0, help="weight of decisive states: hard braking/steering, intervened, infeasible, moving near an obstacle (default 4)")
+    parser.add_argument("--rest-weight", type=float, default=0.25, help="weight of non-decisive states at rest (default 0.25)")
+    parser.add_argument("--set-weight", type=float, default=1.0, help="weight of the safe-set head's set loss (default 1; 0 = projection loss only)")
+    parser.add_argument("--aux-weight", type=float, default=0.5, help="weight of the privileged auxiliary targets, ray log-ranges and the human (default 0.5; 0 = none)")
     parser.add_argument("--relabel", default="", help="relabel the data with teacher overrides FIELD=VALUE,... before training, e.g. beta=0 (the margin ablation)")
     parser.add_argument("--init", default="", help="start from this checkpoint's weights (path or student:SCENE; same architecture): fine-tuning, DAgger rounds")
     parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="training device (default cpu)")
@@ -54,7 +65,11 @@ def run(args: argparse.Namespace) -> int:
 
     from teacher_drake.dataset.relabel import parse_overrides
 
-    model = {k: v for k, v in (("width", args.width), ("hidden", args.hidden), ("deadzone", args.deadzone)) if v is not None}
+    model = {
+        k: v
+        for k, v in (("width", args.width), ("hidden", args.hidden), ("deadzone", args.deadzone), ("head", args.head), ("half_planes", args.half_planes))
+        if v is not None
+    }
     try:
         relabel = parse_overrides(args.relabel)
         config = TrainConfig(
@@ -73,6 +88,13 @@ def run(args: argparse.Namespace) -> int:
             model=model,
             init=args.init,
             relabel=relabel,
+            infeasible=args.infeasible,
+            fresh_candidates=args.fresh_candidates,
+            logged_share=args.logged_share,
+            decisive_weight=args.decisive_weight,
+            rest_weight=args.rest_weight,
+            set_weight=args.set_weight,
+            aux_weight=args.aux_weight,
         )
         path = train(args.datasets, args.out, config, resume=args.resume, quiet=args.quiet, max_minutes=args.max_minutes)
     except ValueError as err:  # bad data, flags or run folder: DatasetError is a ValueError too
@@ -83,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
 
         _, meta = load_student(path)
         held = meta["report"]["held_out"]
-        keys = ("loss", "precision", "recall", "action_error_intervened", "action_error_untouched", "visibility_accuracy", "boundary_iou")
+        keys = ("loss", "precision", "recall", "action_error_intervened", "action_error_untouched", "logged_precision", "logged_recall", "logged_mse", "visibility_accuracy", "boundary_iou")
         print(json.dumps({k: held.get(k) for k in keys}))
         print(f"wrote {path}")
     return 0
