@@ -3,8 +3,11 @@
 Throughput: training steps (forward, backward, Adam) of the default student at the default camera
 size (40x80), batches of 64 states with K = 8 candidates each, on T torch threads:
 
+- ``frame-sharing``: a batch of 64 states in runs of 16 consecutive control steps (history stride D = 3,
+  as the built-in scenes record), each distinct frame encoded once (``StudentNet.encode_shared``): 22
+  frames per run instead of 48 (what ``dcbf train`` does now, ``TrainConfig.run_states``);
 - ``shared``: each state's three frames encoded once, the MLP applied to its K candidates (what
-  ``dcbf train`` does);
+  ``dcbf train`` did before frame sharing: the "before" of the same run);
 - baseline ``per-sample``: the frames encoded once per sample (K times per state), what a plain
   (frames, u, label) sample loader would do.
 
@@ -24,8 +27,8 @@ import time
 from pathlib import Path
 
 
-def throughput(threads: int, steps: int, batch: int = 64, k: int = 8, seed: int = 0, device: str = "cpu") -> dict:
-    """states/s and samples/s of the shared-encoding step and of the per-sample baseline."""
+def throughput(threads: int, steps: int, batch: int = 64, k: int = 8, seed: int = 0, device: str = "cpu", run: int = 16, stride: int = 3) -> dict:
+    """states/s and samples/s of the frame-sharing step, the per-state encoding step and the per-sample baseline."""
     import torch
 
     from student_edge.model import StudentConfig, StudentNet
@@ -40,13 +43,21 @@ def throughput(threads: int, steps: int, batch: int = 64, k: int = 8, seed: int 
     target = torch.rand(batch * k, 2, device=device) * 2 - 1
     visible = (torch.rand(batch, device=device) > 0.5).float()
     state = torch.arange(batch, device=device).repeat_interleave(k)
+    # frame rows of runs of `run` consecutive states (t-2D, t-D, t), runs far apart
+    t = torch.arange(batch, device=device)
+    now = (t // run) * 10_000 + t % run + 2 * stride
+    keys = torch.stack([now - 2 * stride, now - stride, now], dim=1)
     out = {}
-    for mode in ("shared", "per-sample"):
+    for mode in ("frame-sharing", "shared", "per-sample"):
         net = StudentNet(cfg).to(device)
         opt = torch.optim.Adam(net.parameters(), 1e-3)
 
         def step():
-            if mode == "shared":
+            if mode == "frame-sharing":
+                feats = net.encode_shared(frames, keys)
+                pred = net.act(feats[state], speed[state], u, clip=False)
+                logits = net.visibility_logit(feats)
+            elif mode == "shared":
                 feats = net.encode(frames)
                 pred = net.act(feats[state], speed[state], u, clip=False)
                 logits = net.visibility_logit(feats)
@@ -99,8 +110,9 @@ def main(argv: list[str] | None = None) -> int:
     print(json.dumps(result, indent=2))
     t = result["throughput"]
     summary = (
-        f"student training on {args.device} x{args.threads} threads: {t['shared']['states_per_s']:.0f} states/s "
-        f"({t['shared']['samples_per_s']:.0f} samples/s, K=8) vs per-sample encoding {t['per-sample']['states_per_s']:.0f} states/s"
+        f"student training on {args.device} x{args.threads} threads: frame-sharing batches {t['frame-sharing']['states_per_s']:.0f} states/s "
+        f"({t['frame-sharing']['samples_per_s']:.0f} samples/s, K=8, runs of 16) vs per-state encoding (before) {t['shared']['states_per_s']:.0f} states/s "
+        f"({t['frame-sharing']['states_per_s'] / t['shared']['states_per_s']:.2f}x) vs per-sample encoding {t['per-sample']['states_per_s']:.0f} states/s"
     )
     for scene, rows in result.get("held_out", {}).items():
         by = {r["filter"]: r for r in rows}

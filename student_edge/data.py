@@ -115,6 +115,8 @@ class StateBlock:
     """float32 (P, 2) candidate commands."""
     u_safe: np.ndarray
     """float32 (P, 2) teacher labels."""
+    frame_rows: np.ndarray
+    """int64 (B, 3) the stored frame row of each of a state's frames (t-2D, t-D, t): consecutive states share rows."""
 
     def __len__(self) -> int:
         return int(self.rows.shape[0])
@@ -133,7 +135,7 @@ class StateBlock:
         keep = keep[np.argsort(pos[keep], kind="stable")]
         return StateBlock(
             self.frames[order], self.speed[order], self.visible[order], self.rows[order], self.dataset[order],
-            pos[keep], self.u[keep], self.u_safe[keep],
+            pos[keep], self.u[keep], self.u_safe[keep], self.frame_rows[order],
         )
 
     def batches(self, batch_states: int) -> Iterator[StateBlock]:
@@ -144,7 +146,7 @@ class StateBlock:
             lo, hi = bounds[k], bounds[k + 1]
             yield StateBlock(
                 self.frames[start:stop], self.speed[start:stop], self.visible[start:stop], self.rows[start:stop],
-                self.dataset[start:stop], self.sample_state[lo:hi] - start, self.u[lo:hi], self.u_safe[lo:hi],
+                self.dataset[start:stop], self.sample_state[lo:hi] - start, self.u[lo:hi], self.u_safe[lo:hi], self.frame_rows[start:stop],
             )
 
 
@@ -175,7 +177,8 @@ def load_states(ds, rows: np.ndarray, *, augment: bool, dataset_index: int = 0) 
     u_safe = np.asarray(u_safe, dtype=np.float32)[order]
     if not (np.all(np.isfinite(u)) and np.all(np.isfinite(u_safe))):
         raise ValueError("dataset has non-finite feasible samples (u or u_safe): the store is corrupt; re-run dcbf augment")
-    return StateBlock(frames, speed, visible, rows, np.full(rows.size, dataset_index, dtype=np.int64), pos[order], u, u_safe)
+    history = np.asarray(ds.read("history", rows), dtype=np.int64)
+    return StateBlock(frames, speed, visible, rows, np.full(rows.size, dataset_index, dtype=np.int64), pos[order], u, u_safe, history)
 
 
 def concat(blocks: Sequence[StateBlock]) -> StateBlock:
@@ -190,6 +193,7 @@ def concat(blocks: Sequence[StateBlock]) -> StateBlock:
         np.concatenate([b.sample_state + o for b, o in zip(blocks, offsets)]),
         np.concatenate([b.u for b in blocks]),
         np.concatenate([b.u_safe for b in blocks]),
+        np.concatenate([b.frame_rows for b in blocks]),
     )
 
 
@@ -203,8 +207,23 @@ def episode_blocks(ds, episodes: Sequence[int], block_rows: int, dataset_index: 
     return out
 
 
-def stream(datasets: Sequence, blocks: Sequence[tuple[int, int, int]], *, buffer_blocks: int, rng: np.random.Generator | None, augment: bool) -> Iterator[StateBlock]:
-    """Buffers of ``buffer_blocks`` blocks, in ``rng`` order with states shuffled inside (no shuffling when rng is None)."""
+def run_order(n: int, run_states: int, rng: np.random.Generator) -> np.ndarray:
+    """A permutation of positions 0..n-1 that shuffles runs of ``run_states`` consecutive positions (1: single positions)."""
+    starts = np.arange(0, n, run_states)[rng.permutation(-(-n // run_states))]
+    return np.concatenate([np.arange(s, min(s + run_states, n)) for s in starts]) if n else np.zeros(0, dtype=np.int64)
+
+
+def frame_keys(block: StateBlock) -> np.ndarray:
+    """(B, 3) int64 keys equal exactly where two states use the same stored frame (dataset, frame row)."""
+    return block.dataset[:, None] * (1 << 40) + block.frame_rows
+
+
+def stream(datasets: Sequence, blocks: Sequence[tuple[int, int, int]], *, buffer_blocks: int, rng: np.random.Generator | None, augment: bool,
+           run_states: int = 1) -> Iterator[StateBlock]:
+    """Buffers of ``buffer_blocks`` blocks, in ``rng`` order, shuffled inside by runs of ``run_states`` consecutive
+    states (1: single states; no shuffling when rng is None). A buffer holds its states in (dataset, row) order, so a
+    run is consecutive control steps (only a run at an episode's end continues into the next episode), whose frames
+    overlap: the states t..t+15 with stride D use 16 + 2D distinct frames, not 48 (``StudentNet.encode_shared``)."""
     order = rng.permutation(len(blocks)) if rng is not None else np.arange(len(blocks))
     for k in range(0, len(order), buffer_blocks):
         parts = []
@@ -213,4 +232,4 @@ def stream(datasets: Sequence, blocks: Sequence[tuple[int, int, int]], *, buffer
             rows = np.concatenate([np.arange(start, stop) for dd, start, stop in chosen if dd == d])
             parts.append(load_states(datasets[d], rows, augment=augment, dataset_index=d))
         buf = concat(parts)
-        yield buf.take(rng.permutation(len(buf))) if rng is not None else buf
+        yield buf.take(run_order(len(buf), run_states, rng)) if rng is not None else buf

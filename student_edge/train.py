@@ -81,6 +81,9 @@ class TrainConfig:
     """Consecutive rows read at once from a store."""
     buffer_blocks: int = 8
     """Blocks whose states are shuffled together."""
+    run_states: int = 16
+    """States are shuffled in runs of this many consecutive ones, so the states of a batch share frames and each
+    distinct frame is encoded once (``StudentNet.encode_shared``); 1 = single states (published)."""
     threads: int = 0
     """torch CPU threads (0: torch's default)."""
     device: str = "cpu"
@@ -120,7 +123,7 @@ class TrainConfig:
     the robot frame when visible; MSE each); 0 = no auxiliary heads (published)."""
 
     def __post_init__(self) -> None:
-        for name in ("epochs", "batch_states", "block_rows", "buffer_blocks"):
+        for name in ("epochs", "batch_states", "block_rows", "buffer_blocks", "run_states"):
             if getattr(self, name) < 1:
                 raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
         if not self.lr > 0.0 or self.weight_decay < 0.0 or self.vis_weight < 0.0:
@@ -226,15 +229,15 @@ def student_config_for(datasets, overrides: dict, aux: bool = False) -> StudentC
 
 
 class TrainStep(torch.nn.Module):
-    """One forward of a batch: frames encoded once per state, the action head on every sample (the safe-set head
+    """One forward of a batch: each distinct frame encoded once, the action head on every sample (the safe-set head
     once per state, its projection per sample), the visibility and auxiliary heads per state (what DDP wraps)."""
 
     def __init__(self, net: StudentNet):
         super().__init__()
         self.net = net
 
-    def forward(self, frames, speed, u, sample_state):
-        feats = self.net.encode(frames)
+    def forward(self, frames, speed, u, sample_state, frame_key):
+        feats = self.net.encode_shared(frames, frame_key)
         if self.net.config.head == "safe-set":
             pred = self.net.safe_set(feats, speed)
             per_sample = SafeSet(pred.normal[sample_state], pred.offset[sample_state], pred.omega_fallback[sample_state])
@@ -280,10 +283,11 @@ def training_loss(outputs, t: dict, grid_z: torch.Tensor, config: TrainConfig) -
 
 
 def _to(block: sdata.StateBlock, targets: dict, device: str):
-    """(frames, speed, u, sample_state) inputs and the target tensors of a batch, on ``device``."""
+    """(frames, speed, u, sample_state, frame keys) inputs and the target tensors of a batch, on ``device``."""
     t = {k: torch.from_numpy(np.ascontiguousarray(v)).to(device) for k, v in targets.items()}
     t["visible"] = torch.from_numpy(block.visible.astype(np.float32)).to(device)
-    inputs = (torch.from_numpy(block.frames).to(device), torch.from_numpy(block.speed).to(device)[:, None], t["u"], t["sample_state"])
+    keys = torch.from_numpy(sdata.frame_keys(block)).to(device)
+    inputs = (torch.from_numpy(block.frames).to(device), torch.from_numpy(block.speed).to(device)[:, None], t["u"], t["sample_state"], keys)
     return inputs, t
 
 
@@ -434,7 +438,7 @@ def train(
         mine = _my_blocks(blocks, rng, dist)
         limit = _common_steps(mine, config, dist)
         total = limit if limit is not None else _estimated_steps(mine, config)
-        batches = (b for buf in sdata.stream(datasets, mine, buffer_blocks=config.buffer_blocks, rng=rng, augment=stored_augment) for b in buf.batches(config.batch_states))
+        batches = (b for buf in sdata.stream(datasets, mine, buffer_blocks=config.buffer_blocks, rng=rng, augment=stored_augment, run_states=config.run_states) for b in buf.batches(config.batch_states))
         sums = np.zeros(3)
         n_states = n_samples = 0
         t0 = time.perf_counter()

@@ -86,3 +86,56 @@ def test_without_augmentation_only_the_logged_command(tmp_path):
     block = sdata.load_states(ds, rows, augment=False)
     assert np.array_equal(block.u, ds.read("u_nom", rows)) and np.array_equal(block.sample_state, rows)
     assert sdata.load_states(ds, rows, augment=True).n_samples == 4 * 12
+
+
+def test_frame_sharing_batches_give_the_loss_of_per_state_encoding(tmp_path):
+    """A batch built from runs of consecutive states: encoding each distinct frame once (``encode_shared``) gives the
+    loss and gradients of encoding every state's three frames (``encode``), while encoding far fewer frames."""
+    import torch
+    from student_synthetic import write_wall_dataset
+
+    from student_edge import labels
+    from student_edge.model import StudentConfig, StudentNet
+    from student_edge.train import TrainConfig, TrainStep, _to, training_loss
+    from teacher_drake.dataset.store import open_dataset
+
+    ds = open_dataset(write_wall_dataset(tmp_path / "wall", n_episodes=3, steps=40, seed=2))
+    blocks = sdata.episode_blocks(ds, range(3), 64)
+    buf = next(sdata.stream([ds], blocks, buffer_blocks=2, rng=np.random.default_rng(0), augment=False, run_states=16))
+    batch = next(buf.batches(48))
+    keys = sdata.frame_keys(batch)
+    assert np.unique(keys).size < 0.5 * keys.size  # the batch shares frames
+    torch.manual_seed(0)
+    net = StudentNet(StudentConfig(image_height=16, image_width=32, width=8, hidden=32, vis_hidden=16, head="safe-set", aux_rays=8, aux_human=True))
+    with torch.no_grad():
+        for p in net.parameters():
+            p.add_(torch.randn(p.shape) * 0.05)
+    config = TrainConfig()
+    targets = labels.batch_targets(batch, [labels.teacher_rows_for(ds)], np.zeros((4, 2)), np.random.default_rng(1), fresh=7, infeasible="fallback",
+                                   logged_share=0.5, decisive_weight=4.0, rest_weight=0.25, u_min=np.array([-2.0, -1.5]), u_max=np.array([1.0, 1.5]))
+    inputs, t = _to(batch, targets, "cpu")
+    grid_z = torch.tensor([[-0.5, 0.0], [0.5, 0.5], [0.0, -0.9], [0.9, 0.9]])
+    step = TrainStep(net)
+    shared, _ = training_loss(step(*inputs), t, grid_z, config)
+    grads_shared = torch.autograd.grad(shared, list(net.parameters()), allow_unused=True)
+    per_state_keys = torch.arange(3 * len(batch)).reshape(-1, 3)  # every frame of every state distinct
+    per_state, _ = training_loss(step(*inputs[:4], per_state_keys), t, grid_z, config)
+    grads_per_state = torch.autograd.grad(per_state, list(net.parameters()), allow_unused=True)
+    assert torch.allclose(net.encode_shared(inputs[0], inputs[4]), net.encode(inputs[0]), atol=1e-6)
+    assert shared.item() == pytest.approx(per_state.item(), rel=1e-6)
+    for a, b in zip(grads_shared, grads_per_state):
+        if a is not None:
+            assert torch.allclose(a, b, atol=1e-6, rtol=1e-4)
+
+
+def test_run_order_shuffles_runs_and_keeps_them_whole():
+    order = sdata.run_order(50, 16, np.random.default_rng(0))
+    assert sorted(order.tolist()) == list(range(50))
+    i = 0
+    while i < 50:  # the order is the runs [0, 16), [16, 32), [32, 48), [48, 50), each whole, in some order
+        start = int(order[i])
+        n = min(16, 50 - start)
+        assert start % 16 == 0 and np.array_equal(order[i : i + n], np.arange(start, start + n))
+        i += n
+    assert not np.array_equal(order, np.arange(50))
+    assert np.array_equal(sdata.run_order(20, 1, np.random.default_rng(3)), np.random.default_rng(3).permutation(20))
