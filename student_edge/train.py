@@ -2,19 +2,28 @@
 
 1. Config: ``TrainConfig`` (one field per knob, with its unit).
 2. Data: every dataset's episodes split into training and held-out episodes
-   (``data.split_episodes``: whole episodes, per nominal/rollout group, seeded), the
-   training episodes optionally filtered by source and subsampled (``data_fraction``,
-   for the data-size ablation; the held-out episodes stay the same). Batches hold
-   whole states with all their samples (logged command + augmented candidates).
-3. Model: ``StudentNet`` sized from the datasets (camera size, action box, period).
-4. Loop: L = mean_samples ||u^ - u_safe||^2 + vis_weight * BCE(c^, c) (0.05 as published).
-   Both action axes span 3 units over the default box (a in [-2, 1] m/s^2, omega in
-   [-1.5, 1.5] rad/s), so the unscaled squared error already weighs them equally per
-   range; no per-axis scale is applied. Adam, cosine learning-rate decay to 10 %.
+   (``data.split_episodes``: whole episodes, per nominal/rollout group, seeded by the trial, so the
+   split does not depend on the order the datasets are listed in), the training episodes optionally
+   filtered by source and subsampled (``data_fraction``, for the data-size ablation; the held-out
+   episodes stay the same). Batches hold runs of consecutive states (``run_states``), so states share
+   frames and each distinct frame is encoded once.
+3. Targets (``student_edge.labels``): the teacher's rows of every training state computed once and
+   cached; the logged u_nom and ``fresh_candidates`` new candidates per state every epoch labelled by
+   the batched QP (or the stored samples), infeasible states labelled with the teacher's fallback
+   (``infeasible='drop'``: discarded), the admissible grid for the set loss, sample and state weights,
+   the privileged auxiliary targets.
+4. Model: ``StudentNet`` sized from the datasets (camera size, action box, period; ``model['head']``).
+   Loss: sum_p w_p ||u^_p - u_safe_p||^2 / sum_p w_p (the logged command carries ``logged_share`` of its
+   state's weight; decisive states ``decisive_weight``, states at rest ``rest_weight``) + vis_weight *
+   BCE(c^, c) (0.05 as published) + set_weight * the set loss (safe-set head) + aux_weight * the
+   auxiliary MSEs. The mlp head fits its unclipped output, the safe-set head its exact projection.
+   Both action axes span 3 units over the default box (a in [-2, 1] m/s^2, omega in [-1.5, 1.5]
+   rad/s), so the unscaled squared error already weighs them equally per range. Adam, cosine
+   learning-rate decay to 10 %.
 5. Each epoch: held-out metrics (``evaluate.evaluate``), CSV (``metrics.csv``) and
    TensorBoard (``tb/``) logs, ``last.pt`` (with the optimiser state, for ``--resume``) and
-   ``best.pt`` (lowest held-out loss). At the end ``student.pt``: the best weights with the
-   training report (``report.json`` too).
+   ``best.pt`` (lowest ``evaluate.selection_score``: the held-out logged commands' MSE and the boundary
+   IoU). At the end ``student.pt``: the best weights with the training report (``report.json`` too).
 
 Determinism: the split, the initial weights and the order of every epoch derive from the
 seed (epoch order from (seed, epoch)), so a run resumed after epoch k repeats the run that
@@ -563,7 +572,7 @@ def _fmt(x) -> str:
 
 
 def _sizes(datasets, split: Split, train_rows, val_rows, config: TrainConfig) -> dict:
-    """Episode, state and sample counts of the training and held-out parts."""
+    """Episode, state and sample counts of the training (per epoch) and held-out (stored samples) parts."""
     def n_samples(rows_list, augment):
         total = 0
         for ds, rows in zip(datasets, rows_list):
@@ -572,12 +581,17 @@ def _sizes(datasets, split: Split, train_rows, val_rows, config: TrainConfig) ->
                 total += len(ds.samples(chunk)["state"]) if augment else int(ds.read("feasible", chunk).sum())
         return total
 
+    if config.augment and config.fresh_candidates:  # every kept state carries its logged command and the fresh candidates
+        kept = sum(int(ds.read("feasible", rows).sum()) if config.infeasible == "drop" else rows.size for ds, rows in zip(datasets, train_rows))
+        train_samples = kept * (1 + config.fresh_candidates)
+    else:
+        train_samples = n_samples(train_rows, config.augment)
     return {
         "train_episodes": int(sum(len(e) for e in split.train_episodes)),
         "val_episodes": int(sum(len(e) for e in split.val_episodes)),
         "train_states": int(sum(r.size for r in train_rows)),
         "val_states": int(sum(r.size for r in val_rows)),
-        "train_samples": n_samples(train_rows, config.augment),
+        "train_samples": train_samples,
         "val_samples": n_samples(val_rows, True),
     }
 

@@ -105,6 +105,17 @@ def random_checkpoint(tmp_path_factory, tiny_dataset):
 
 
 @pytest.fixture(scope="session")
+def random_safe_set_checkpoint(tmp_path_factory, tiny_dataset):
+    """A default-architecture safe-set student with random weights (its half-planes cut the box), as a checkpoint."""
+    from teacher_drake.dataset.store import open_dataset
+
+    ds = open_dataset(tiny_dataset)
+    net = random_student(0, head="safe-set")
+    path = tmp_path_factory.mktemp("ckpt-safe") / "random-safe-set.pt"
+    return save_checkpoint(path, net, model_config=net.config, dataset_meta=dataset_meta_of(ds.meta, config_hash=ds.config_hash), report={"purpose": "export tests: random weights"})
+
+
+@pytest.fixture(scope="session")
 def exported(tmp_path_factory, random_checkpoint, tiny_dataset):
     """export_student of the random checkpoint with both variants: (ExportResult, folder)."""
     from export import export_student

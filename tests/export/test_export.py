@@ -66,16 +66,11 @@ def test_round_trip_matches_pytorch_on_random_and_dataset_states(exported, rando
     assert inside.mean() > 0.5
 
 
-def test_safe_set_student_round_trip_matches_pytorch_and_names_its_head(tmp_path, tiny_dataset, exported):
+def test_safe_set_student_round_trip_matches_pytorch_and_names_its_head(tmp_path, tiny_dataset, exported, random_safe_set_checkpoint):
     """The safe-set graph (projection included) through export_student: parity 1e-4 on random and dataset states,
     ``head`` in the metadata for both heads, and the projection actually moves commands (the half-planes cut the box)."""
-    from conftest import random_student
-
-    from student_edge.checkpoint import dataset_meta_of, save_checkpoint
-
-    ds = open_dataset(tiny_dataset)
-    net = random_student(0, head="safe-set")
-    ckpt = save_checkpoint(tmp_path / "safe.pt", net, model_config=net.config, dataset_meta=dataset_meta_of(ds.meta, config_hash=ds.config_hash), report={})
+    ckpt = random_safe_set_checkpoint
+    net, _ = load_student(ckpt)
     report = export_student(ckpt, tmp_path / "safe.onnx", dataset=tiny_dataset).reports["fp32"]
     assert report.against == "pytorch" and max(report.max_abs_err.values()) <= 1e-4
     heads = {name: {p.key: p.value for p in onnx.load(str(path)).metadata_props}["head"] for name, path in (("safe-set", report.path), ("mlp", exported[0].reports["fp32"].path))}
