@@ -16,9 +16,11 @@ computed once and cached (``TeacherRows``); from them, per batch:
 - **weights**: the logged command carries ``logged_share`` of its state's action weight and the other
   candidates share the rest (the closed loop only ever asks about the logged command); states are
   weighted (not resampled, so every state is still seen once an epoch): ``decisive_weight`` for a state
-  where the teacher brakes hard (a <= a_min / 2), steers hard (|omega| >= 2/3 omega_max), changes the
-  logged command, finds no feasible command, or where the robot moves (v > 0.3 m/s) with a ray hit within
-  1.5 m; ``rest_weight`` for a state at rest (v < 0.05 m/s) that is none of these; 1 otherwise.
+  where the robot moves (v > 0.3 m/s) and the teacher brakes hard (a <= a_min / 2) or an obstacle is
+  ahead (a ray within 20 deg of the heading hits within 1.5 m), or where the teacher changes the yaw
+  rate by at least 2/3 omega_max; ``rest_weight`` for a state at rest (v < 0.05 m/s) that is not
+  decisive; 1 otherwise. (A constraint is active in over half of the logged lobby states, so "the teacher
+  changes the command" cannot mark the rare ones; lobby: 7.8 % decisive states, 33 % at rest.)
 - **privileged auxiliary targets**: log ray range per bearing (ranges clipped to [0.05, 10] m; no hit =
   10 m), and, where the human is in view at t, its position (m) and velocity (m/s) in the robot frame
   (x forward, y left; velocity from the last two track points).
@@ -33,13 +35,13 @@ import numpy as np
 DECISIVE_BRAKE = 0.5
 """A label brakes hard when a <= DECISIVE_BRAKE * a_min."""
 DECISIVE_STEER = 2.0 / 3.0
-"""A label steers hard when |omega| >= DECISIVE_STEER * omega_max."""
-CHANGE_EPS = 0.05
-"""The teacher changes a command when ||u_safe - u|| > CHANGE_EPS (``metrics.EPS``)."""
+"""The teacher steers hard when it changes the yaw rate by at least DECISIVE_STEER * omega_max."""
 NEAR_SPEED = 0.3
-"""Moving, m/s (with a ray hit within NEAR_RANGE: a decisive state)."""
+"""Moving, m/s (braking hard or with an obstacle ahead within NEAR_RANGE: a decisive state)."""
 NEAR_RANGE = 1.5
-"""An obstacle within this range, m."""
+"""An obstacle ahead within this range, m."""
+AHEAD_RAD = np.deg2rad(20.0)
+"""Ahead: ray bearings within this angle of the heading, rad."""
 REST_SPEED = 0.05
 """At rest below this speed, m/s."""
 RANGE_MIN, RANGE_MAX = 0.05, 10.0
@@ -80,6 +82,7 @@ class TeacherRows:
         self.human_track = np.asarray(ds.read("human_track", every), dtype=np.float64)[:, 0]
         self.human_seen = np.asarray(ds.read("human_visible", every), dtype=bool)[:, 0, 2]
         self.stride_s = ds.history_stride * float(ds.meta["control_period_s"])
+        self.ahead = np.abs(np.asarray(ds.meta["ray_bearings"], dtype=np.float64)) <= AHEAD_RAD
         self._done = np.zeros(n, dtype=bool)
         self._G = np.zeros((n, m, 2))
         self._b = np.full((n, m), -np.inf)
@@ -162,13 +165,19 @@ def admissible_grid(rows: StateRows, grid: np.ndarray) -> tuple[np.ndarray, np.n
     return ok & inside, inside
 
 
-def state_weights(rows: StateRows, speed: np.ndarray, u_nom: np.ndarray, logged_label: np.ndarray, ray_ranges: np.ndarray,
+def state_weights(rows: StateRows, speed: np.ndarray, u_nom: np.ndarray, logged_label: np.ndarray, ray_ranges: np.ndarray, ahead: np.ndarray,
                   a_min: float, omega_max: float, decisive_weight: float, rest_weight: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(B,) weights and the (B,) bool decisive / at-rest masks (see the module docstring)."""
-    hard = (logged_label[:, 0] <= DECISIVE_BRAKE * a_min) | (np.abs(logged_label[:, 1]) >= DECISIVE_STEER * omega_max)
-    changed = np.linalg.norm(logged_label - u_nom, axis=1) > CHANGE_EPS
-    near = (speed > NEAR_SPEED) & (np.min(np.where(np.isfinite(ray_ranges), ray_ranges, np.inf), axis=1, initial=np.inf) < NEAR_RANGE)
-    decisive = hard | changed | ~rows.feasible | near
+    """(B,) weights and the (B,) bool decisive / at-rest masks (see the module docstring).
+
+    Args:
+        ray_ranges: (B, N) m (inf = no hit); ahead: (N,) bool, the bearings within ``AHEAD_RAD`` of the heading.
+    """
+    moving = speed > NEAR_SPEED
+    brake = logged_label[:, 0] <= DECISIVE_BRAKE * a_min
+    steer = np.abs(logged_label[:, 1] - u_nom[:, 1]) >= DECISIVE_STEER * omega_max
+    hits = np.where(np.isfinite(ray_ranges[:, ahead]), ray_ranges[:, ahead], np.inf)
+    near = np.min(hits, axis=1, initial=np.inf) < NEAR_RANGE
+    decisive = (moving & (brake | near)) | steer
     rest = (speed < REST_SPEED) & ~decisive
     return np.where(decisive, decisive_weight, np.where(rest, rest_weight, 1.0)), decisive, rest
 
@@ -247,7 +256,8 @@ def batch_targets(batch, tables: list[TeacherRows], grid: np.ndarray, rng: np.ra
     logged_label = np.asarray(u_nom, dtype=np.float64).copy()
     has = counts > 0
     logged_label[has] = u_safe[first[has]]
-    weight, decisive, rest = state_weights(rows, cols["speed"], u_nom, logged_label, cols["ray_ranges"], float(u_min[0]), float(u_max[1]), decisive_weight, rest_weight)
+    weight, decisive, rest = state_weights(rows, cols["speed"], u_nom, logged_label, cols["ray_ranges"], tables[0].ahead,
+                                           float(u_min[0]), float(u_max[1]), decisive_weight, rest_weight)
     if infeasible == "drop":
         weight = np.where(rows.feasible, weight, 0.0)
     n_s = counts[state]

@@ -118,8 +118,8 @@ class TrainConfig:
     """Share of a state's action weight on its logged u_nom (the rest split over its other candidates): 0.5 =
     the logged command weighs as much as all the augmented ones together; 0 = every sample alike (published)."""
     decisive_weight: float = 4.0
-    """Weight of a decisive state (hard braking or steering, the teacher changes u_nom, infeasible, moving near
-    an obstacle: ``labels.state_weights``); 1 with ``rest_weight`` 1 = states weighed by frequency (published)."""
+    """Weight of a decisive state (moving and braking hard or near an obstacle ahead, or steered hard by the teacher:
+    ``labels.state_weights``); 1 with ``rest_weight`` 1 = states weighed by frequency (published)."""
     rest_weight: float = 0.25
     """Weight of a state at rest (v < 0.05 m/s) that is not decisive."""
     set_weight: float = 1.0

@@ -45,7 +45,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--infeasible", choices=("fallback", "drop"), default="fallback", help="QP-infeasible states: train on the teacher's fallback (default) or drop them (published)")
     parser.add_argument("--fresh-candidates", type=int, default=7, help="new candidates per state every epoch, labelled by the batched QP (default 7; 0 = the stored augmented samples)")
     parser.add_argument("--logged-share", type=float, default=0.5, help="share of a state's weight on its logged command (default 0.5; 0 = every sample alike, published)")
-    parser.add_argument("--decisive-weight", type=float, default=4.0, help="weight of decisive states: hard braking/steering, intervened, infeasible, moving near an obstacle (default 4)")
+    parser.add_argument("--decisive-weight", type=float, default=4.0, help="weight of decisive states: moving and braking hard or near an obstacle ahead, or steered hard by the teacher (default 4)")
     parser.add_argument("--rest-weight", type=float, default=0.25, help="weight of non-decisive states at rest (default 0.25)")
     parser.add_argument("--set-weight", type=float, default=1.0, help="weight of the safe-set head's set loss (default 1; 0 = projection loss only)")
     parser.add_argument("--aux-weight", type=float, default=0.5, help="weight of the privileged auxiliary targets, ray log-ranges and the human (default 0.5; 0 = none)")

@@ -178,3 +178,20 @@ def test_train_cli_takes_the_head_and_the_infeasible_policy(tmp_path, wall, caps
     cfg = meta["report"]["train_config"]
     assert net.config.head == "safe-set" and net.config.aux_rays == 0
     assert (cfg["infeasible"], cfg["fresh_candidates"], cfg["aux_weight"]) == ("drop", 3, 0.0)
+
+
+def test_state_weights_on_hand_built_states():
+    """Six states, one per clause: moving + hard braking, moving + obstacle ahead, hard steering (decisive, 4); at rest
+    (0.25); moving with an obstacle only to the side, and slow with hard braking (neither, 1)."""
+    n = 6
+    rows = labels.StateRows(np.zeros((n, 1, 2)), np.full((n, 1), -np.inf), np.zeros((n, 2)), np.ones((n, 2)), np.ones(n, bool), np.full((n, 2), np.nan))
+    speed = np.array([0.5, 0.5, 0.1, 0.0, 0.5, 0.2])
+    u_nom = np.array([[0.5, 0.0], [0.5, 0.0], [0.0, 0.0], [0.5, 0.0], [0.5, 0.0], [0.0, 0.0]])
+    label = np.array([[-1.0, 0.0], [0.0, 0.0], [0.0, 1.0], [0.0, 0.0], [0.5, 0.0], [-2.0, 0.0]])
+    ranges = np.full((n, 3), np.inf)
+    ranges[1, 1] = 1.4  # ahead
+    ranges[4, 0] = 0.5  # to the side
+    ahead = np.array([False, True, False])
+    w, decisive, rest = labels.state_weights(rows, speed, u_nom, label, ranges, ahead, -2.0, 1.5, 4.0, 0.25)
+    assert w.tolist() == [4.0, 4.0, 4.0, 0.25, 1.0, 1.0]
+    assert decisive.tolist() == [True, True, True, False, False, False] and rest.tolist() == [False, False, False, True, False, False]
