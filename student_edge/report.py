@@ -17,7 +17,9 @@ def held_out_rows(meta: dict, ds) -> tuple[np.ndarray, str]:
     train_config = meta.get("report", {}).get("train_config")
 
     def split_of(d: int) -> list[int]:  # the split is a function of each episode's trial (data.split_episodes)
-        return split_episodes(ds.episodes, float(train_config["val_fraction"]), int(train_config["split_seed"]) + 1000 * d)[1]
+        # students trained before issue 23's fix seeded dataset d with split_seed + 1000 d (its place in the list)
+        offset = 0 if meta.get("split_by_trial") else 1000 * d
+        return split_episodes(ds.episodes, float(train_config["val_fraction"]), int(train_config["split_seed"]) + offset)[1]
 
     recollected = _same_folder(ds.folder, meta.get("datasets") or []) if train_config else None
     if ds.config_hash in hashes and (meta.get("val_episodes") or train_config):

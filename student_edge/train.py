@@ -423,7 +423,7 @@ def train(
         step_fn = torch.nn.parallel.DistributedDataParallel(step_fn, device_ids=None if config.device == "cpu" else [torch.device(device).index])
 
     dataset_meta = dataset_meta_of(datasets[0].meta, config_hash=hashes[0] if len(hashes) == 1 else _combined_hash(hashes))
-    dataset_meta.update(dataset_config_hashes=hashes, datasets=dataset_paths, val_episodes=split.val_episodes)
+    dataset_meta.update(dataset_config_hashes=hashes, datasets=dataset_paths, val_episodes=split.val_episodes, split_by_trial=True)
     sizes = _sizes(datasets, split, train_rows, val_rows, config)
     if dist.main:
         out.mkdir(parents=True, exist_ok=True)
