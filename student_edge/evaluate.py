@@ -178,7 +178,7 @@ def evaluate(
             if filter_name == "student":
                 logged_pred.append(_student_logged(net, block, lu, device)[keep])
             else:
-                logged_pred.append((lu if filter_name == "passthrough" else ll)[keep])
+                logged_pred.append((lu if filter_name == "passthrough" else ll)[keep])  # the teacher: its own label (and fallback)
             sel = np.flatnonzero(np.isin(chunk, list(grid_rows)))
             if sel.size:
                 grid = metrics.action_grid(np.asarray(teacher.config.u_min), np.asarray(teacher.config.u_max), config.grid)

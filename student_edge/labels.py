@@ -23,7 +23,7 @@ computed once and cached (``TeacherRows``); from them, per batch:
   changes the command" cannot mark the rare ones; lobby: 7.8 % decisive states, 33 % at rest.)
 - **privileged auxiliary targets**: log ray range per bearing (ranges clipped to [0.05, 10] m; no hit =
   10 m), and, where the human is in view at t, its position (m) and velocity (m/s) in the robot frame
-  (x forward, y left; velocity from the last two track points).
+  (x forward, y left; velocity from the last two track points), divided by 5 m and 1.5 m/s.
 """
 
 from __future__ import annotations
@@ -44,6 +44,8 @@ AHEAD_RAD = np.deg2rad(20.0)
 """Ahead: ray bearings within this angle of the heading, rad."""
 REST_SPEED = 0.05
 """At rest below this speed, m/s."""
+HUMAN_SCALE = np.array([5.0, 5.0, 1.5, 1.5])
+"""Scale of the human target: position (x, y) m, velocity (x, y) m/s (a lobby is ~10 m across, people walk <= 1.5 m/s)."""
 RANGE_MIN, RANGE_MAX = 0.05, 10.0
 """Ray ranges are clipped to [RANGE_MIN, RANGE_MAX] m for the log-range target (no hit: RANGE_MAX)."""
 
@@ -189,7 +191,8 @@ def log_ranges(ray_ranges: np.ndarray) -> np.ndarray:
 
 
 def human_in_robot_frame(x: np.ndarray, track: np.ndarray, stride_s: float) -> np.ndarray:
-    """(B, 4) the human's position p_RH (m) and velocity (m/s) in the robot frame R (x forward, y left) at t.
+    """(B, 4) the human's position p_RH and velocity in the robot frame R (x forward, y left) at t, divided by
+    ``HUMAN_SCALE`` (5 m, 5 m, 1.5 m/s, 1.5 m/s), so the target's squared error is of the order of the other losses'.
 
     Args:
         x: (B, 4) robot state (px, py, psi, v) in W. track: (B, 4, 2) the human's positions in W at t-3D .. t.
@@ -199,7 +202,7 @@ def human_in_robot_frame(x: np.ndarray, track: np.ndarray, stride_s: float) -> n
     R_RW = np.stack([np.stack([c, s], 1), np.stack([-s, c], 1)], 1)  # rotates W vectors into R
     p_RH = np.einsum("bij,bj->bi", R_RW, track[:, -1] - x[:, :2])
     v_R = np.einsum("bij,bj->bi", R_RW, (track[:, -1] - track[:, -2]) / stride_s)
-    return np.concatenate([p_RH, v_R], axis=1).astype(np.float32)
+    return (np.concatenate([p_RH, v_R], axis=1) / HUMAN_SCALE).astype(np.float32)
 
 
 def _gather(tables: list[TeacherRows], dataset: np.ndarray, rows: np.ndarray) -> tuple[StateRows, dict[str, np.ndarray]]:

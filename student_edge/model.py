@@ -63,7 +63,7 @@ N_FRAMES = 3
 HEADS = ("mlp", "safe-set")
 """Action heads (``StudentConfig.head``)."""
 AUX_HUMAN = 4
-"""Outputs of the human auxiliary head: position (x forward, y left) m and velocity m/s, in the robot frame."""
+"""Outputs of the human auxiliary head: position (x forward, y left) / 5 m and velocity / 1.5 m/s, in the robot frame."""
 
 
 class SafeSet(NamedTuple):
@@ -321,7 +321,7 @@ class StudentNet(nn.Module):
 
     def aux_outputs(self, features: torch.Tensor) -> dict[str, torch.Tensor]:
         """Training-only privileged predictions from (B, 60) image features: 'log_range' (B, aux_rays) log(m),
-        'human' (B, 4) position m and velocity m/s in the robot frame; the heads the config has."""
+        'human' (B, 4) position / 5 m and velocity / 1.5 m/s in the robot frame (``labels.HUMAN_SCALE``); the heads the config has."""
         out = {}
         if self.config.aux_rays:
             out["log_range"] = self.range_head(features)

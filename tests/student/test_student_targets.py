@@ -195,3 +195,11 @@ def test_state_weights_on_hand_built_states():
     w, decisive, rest = labels.state_weights(rows, speed, u_nom, label, ranges, ahead, -2.0, 1.5, 4.0, 0.25)
     assert w.tolist() == [4.0, 4.0, 4.0, 0.25, 1.0, 1.0]
     assert decisive.tolist() == [True, True, True, False, False, False] and rest.tolist() == [False, False, False, True, False, False]
+
+
+def test_human_target_in_the_robot_frame_by_hand():
+    """Robot at (1, 2) heading +y (psi = pi/2); human at (1, 5) moving +x at 1 m/s (0.1 m per 0.1 s stride):
+    in R it is 3 m ahead (x forward) and moves to the robot's right (-y), scaled by 5 m and 1.5 m/s."""
+    x = np.array([[1.0, 2.0, np.pi / 2, 0.0]])
+    track = np.array([[[0.7, 5.0], [0.8, 5.0], [0.9, 5.0], [1.0, 5.0]]])
+    np.testing.assert_allclose(labels.human_in_robot_frame(x, track, 0.1)[0], [3.0 / 5.0, 0.0, 0.0, -1.0 / 1.5], atol=1e-6)
