@@ -127,9 +127,11 @@ def main(argv: list[str] | None = None) -> int:
         cache = out / f"closed_loop_seed{args.eval_seed}_{args.trials}.json"
         done = json.loads(cache.read_text()) if cache.exists() else {}
         filters = {"none": "none", "teacher": "teacher", **{n: f"onnx:{files[n]}" for n in names}}
-        todo = [label for label in filters if label not in done]
-        if todo:
-            results = closed_loop_eval(args.scene, [n.strip() for n in args.nominals.split(",")], [filters[label] for label in todo], trials=args.trials, seed=args.eval_seed, num_workers=1, quiet=True)
+        for nominal in [n.strip() for n in args.nominals.split(",")]:  # run only the (nominal, filter) cells not cached
+            todo = [label for label in filters if nominal not in done.get(label, {})]
+            if not todo:
+                continue
+            results = closed_loop_eval(args.scene, [nominal], [filters[label] for label in todo], trials=args.trials, seed=args.eval_seed, num_workers=1, quiet=True)
             by_filter = {filters[label]: label for label in todo}
             for r in results:
                 done.setdefault(by_filter[r.filter], {})[r.nominal] = {"rates": rates(r.per_trial), "m": r.metrics.get("m"), "T": r.metrics.get("T")}
