@@ -75,6 +75,12 @@ def test_safe_set_student_round_trip_matches_pytorch_and_names_its_head(tmp_path
     assert report.against == "pytorch" and max(report.max_abs_err.values()) <= 1e-4
     heads = {name: {p.key: p.value for p in onnx.load(str(path)).metadata_props}["head"] for name, path in (("safe-set", report.path), ("mlp", exported[0].reports["fp32"].path))}
     assert heads == {"safe-set": "safe-set", "mlp": "mlp"}
+    def relabel_head(model):
+        next(p for p in model.metadata_props if p.key == "head").value = "mlp"
+
+    mislabelled = _copy_with(report.path, tmp_path, "mislabelled.onnx", relabel_head)
+    with pytest.raises(OnnxCheckError, match="head"):
+        check_student_onnx(mislabelled, ckpt)
     inputs = random_inputs(report.spec, 64, seed=2)
     boxed = net.clip_to_box(torch.from_numpy(inputs["u_nom"]), torch.from_numpy(inputs["speed"])).numpy()
     moved = np.abs(_session(report.path).run(["u_safe"], inputs)[0] - boxed).max(axis=1) > 1e-3
