@@ -189,10 +189,8 @@ def _meta_problems(spec: FilterSpec, meta: dict[str, Any], config) -> list[str]:
         "a_max": config.a_max,
         "omega_max": config.omega_max,
     }
-    from export.writer import head_of
-
     expected["v_max"] = config.v_max
-    expected["head"] = head_of(config)
+    expected["head"] = config.head
     for key in ("history_stride", "control_period_s", "fov_deg"):
         if key in meta:
             expected[key] = meta[key]
@@ -287,9 +285,6 @@ def check_student_onnx(
     if checkpoint is not None:
         net, meta = _load_net(checkpoint)
         meta_problems = _meta_problems(spec, meta, net.config)
-        head = {p.key: p.value for p in model.metadata_props}.get("head")
-        if head is not None and head != net.config.head:
-            meta_problems.append(f"metadata head={head!r} but the checkpoint's head is {net.config.head!r}")
         if meta_problems:
             raise OnnxCheckError(path, meta_problems)
         against, reference_fn = "pytorch", _torch_fn(net)

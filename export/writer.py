@@ -71,17 +71,12 @@ def filter_spec(meta: dict[str, Any], config) -> FilterSpec:
         max_frame_gap_s=MAX_FRAME_GAP_PERIODS * period,
         stamp_tolerance_s=STAMP_TOLERANCE_PERIODS * period,
         max_stale_s=MAX_STALE_PERIODS * period,
-        head=head_of(config),
+        head=config.head,
         dataset_config_hash=str(meta.get("dataset_config_hash") or "none"),
         package_version=str(meta.get("package_version") or "unknown"),
         schema_version=SCHEMA_VERSION,
         trained=bool(meta.get("trained")),
     )
-
-
-def head_of(config) -> str:
-    """The student's action head: its config's ``head`` where it has one, else 'mlp' (the only head so far)."""
-    return str(getattr(config, "head", None) or "mlp")
 
 
 @contextlib.contextmanager
@@ -138,7 +133,7 @@ def write_onnx(net, spec: FilterSpec, out: str | Path) -> Path:
             verbose=False,
         )
     model = onnx.load(str(out))
-    set_metadata(model, spec, {"model_config": json.dumps(cfg.to_dict(), sort_keys=True), "precision": "fp32", "head": cfg.head})
+    set_metadata(model, spec, {"model_config": json.dumps(cfg.to_dict(), sort_keys=True), "precision": "fp32"})
     onnx.save(model, str(out))
     return out
 

@@ -45,6 +45,15 @@ def _reference(u, G, b, lo, hi):
     return res.ok[0], res.u[0]
 
 
+def _decided(G, b, lo, hi, margin: float = 1e-6) -> bool:
+    """Whether emptiness is clear beyond solver tolerance: the set stays (non-)empty with every row and box side
+    moved by ``margin`` either way. A set thinner than that (two near-parallel rows meeting at a box edge) is
+    empty in exact arithmetic where the reference QP, at its 1e-8 tolerance, may call it feasible."""
+    tight = _reference(np.zeros(2), G, b + margin, lo + margin, hi - margin)[0] if np.all(hi - lo > 2 * margin) else False
+    loose = _reference(np.zeros(2), G, b - margin, lo - margin, hi + margin)[0]
+    return bool(tight) == bool(loose)
+
+
 def _expected_fallback(lo, hi, omega):
     return np.array([lo[0], min(max(omega, lo[1]), hi[1])])
 
@@ -53,6 +62,7 @@ def _expected_fallback(lo, hi, omega):
 @given(problems())
 def test_projection_equals_the_reference_qp(problem):
     u, G, b, lo, hi, omega = problem
+    assume(_decided(G, b, lo, hi))
     ok, ref = _reference(u, G, b, lo, hi)
     out = _torch_project(u, G, b, lo, hi, omega)
     if ok:
@@ -129,7 +139,7 @@ def _well_conditioned(G: np.ndarray) -> bool:
 @given(problems(max_rows=4))
 def test_onnx_projection_equals_the_reference_qp(projection_session, problem):
     u, G, b, lo, hi, omega = problem
-    assume(_well_conditioned(G))
+    assume(_well_conditioned(G) and _decided(G, b, lo, hi))
     # pad to the graph's four rows with rows that always hold (0 . u >= -1)
     pad = 4 - G.shape[0]
     Gp = np.vstack([G, np.zeros((pad, 2))]).astype(np.float32)
