@@ -4,7 +4,7 @@
 policies) < ``dataset`` / ``baselines`` (distillation datasets; visual-CBF baselines) < ``evaluation``
 (closed loop, the filter registry, the demo) < ``commands`` / ``cli`` (the ``dcbf`` console script).
 The shared small pieces every wing may import sit at this root: ``config`` (frozen-dataclass loading),
-``seeds`` (trial-seed namespaces), ``progress``, ``provenance`` (file hashes), ``limits`` (the robot's
-bounds and its realisable action box), ``observation`` (what the student sees and what only the teacher
+``seeds`` (trial-seed namespaces), ``progress``, ``parallel`` (the Ray session), ``provenance`` (file
+hashes), ``limits`` (the robot's bounds and its realisable action box), ``observation`` (what the student sees and what only the teacher
 sees) and ``policy`` (the nominal-policy, safety-filter and filter-source interfaces). The layering is a
 contract that import-linter checks (``[tool.importlinter]`` in pyproject.toml)."""

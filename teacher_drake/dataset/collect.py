@@ -430,19 +430,12 @@ def _run_ray(config: CollectConfig, filters: FilterSource | None, jobs: list, wo
     import ray
     from ray.util import ActorPool
 
-    started = not ray.is_initialized()
-    if started:
-        if address is None:
-            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING)
-        else:
-            ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING)
-    try:
+    from teacher_drake.parallel import ray_session
+
+    with ray_session(workers, address):
         actor = ray.remote(num_cpus=1)(CollectRunner)
         pool = ActorPool([actor.remote(config, filters) for _ in range(min(workers, len(jobs)))])
         yield from pool.map(lambda a, job: a.run.remote(job), jobs)
-    finally:
-        if started:
-            ray.shutdown()
 
 
 def _report(folder: Path, new_episodes: int, new_rows: int, time_s: float, first: tuple[float, int]) -> CollectReport:

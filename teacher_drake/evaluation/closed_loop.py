@@ -172,12 +172,7 @@ def evaluate(
     # Trial-major: consecutive episodes share the trial's human, whose body meshes the world then keeps
     # (``DrakeScene.set_human_body``: rebuilding them cost as much as ~30 control steps). Results are keyed, not ordered.
     jobs = [(n, f, t) for t in trial_set for n in nominals for f in filters]
-    workers = min(workers, len(jobs))
-    if workers == 1 and address is None:
-        runner = TrialRunner(scene, world_config)
-        outputs = [runner.run(*job) for job in progress(jobs, desc=f"eval {scene}", quiet=quiet)]
-    else:
-        outputs = _run_ray(scene, world_config, jobs, workers, quiet, address)
+    outputs = run_trials(scene, world_config, jobs, workers, desc=f"eval {scene}", quiet=quiet, address=address)
     by_pair: dict[tuple[str, str], dict[int, Any]] = {}
     for nominal, filter_name, index, result in outputs:
         by_pair.setdefault((nominal, filter_name), {})[index] = result
@@ -204,24 +199,23 @@ def pair_result(scene: str, nominal: str, filter_name: str, seed: int, episodes:
     return EvalResult(scene, nominal, filter_name, len(episodes), seed, summary, [trial_summary(e) for e in episodes], tuple(episodes))
 
 
-def _run_ray(scene: str, world_config, jobs: list, workers: int, quiet: bool, address: str | None = None) -> list:
+def run_trials(scene, world_config, jobs: list, workers: int, *, desc: str, quiet: bool = False, address: str | None = None) -> list:
+    """``TrialRunner.run(*job)`` of every job, in this process (one worker, no cluster) or on ``workers`` Ray actors
+    (local, or the cluster at ``address``); outputs in no particular order (each names its nominal, filter and trial)."""
+    workers = min(workers, len(jobs))
+    if workers == 1 and address is None:
+        runner = TrialRunner(scene, world_config)
+        return [runner.run(*job) for job in progress(jobs, desc=desc, quiet=quiet)]
     import ray
     from ray.util import ActorPool
 
-    started = not ray.is_initialized()
-    if started:
-        if address is None:
-            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING)
-        else:
-            ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING)
-    try:
+    from teacher_drake.parallel import ray_session
+
+    with ray_session(workers, address):
         remote_runner = ray.remote(num_cpus=1)(TrialRunner)
         pool = ActorPool([remote_runner.remote(scene, world_config) for _ in range(workers)])
         stream = pool.map_unordered(lambda actor, job: actor.run.remote(*job), jobs)
-        return list(progress(stream, total=len(jobs), desc=f"eval {scene} ({workers} workers)", quiet=quiet))
-    finally:
-        if started:
-            ray.shutdown()
+        return list(progress(stream, total=len(jobs), desc=f"{desc} ({workers} workers)", quiet=quiet))
 
 
 def markdown_table(results: Sequence[EvalResult]) -> str:

@@ -318,7 +318,7 @@ def validate_on_trials(onnx_file: Path, config: DistillConfig, round_index: int,
     evaluation or collection trial. Returns {'SR', 'CFR' (pooled over nominals, in [0, 1]), 'rows' (one
     ``EvalResult.to_json`` per nominal, per-trial records kept)}.
     """
-    from teacher_drake.evaluation.closed_loop import TrialRunner, pair_result
+    from teacher_drake.evaluation.closed_loop import pair_result, run_trials
     from teacher_drake.seeds import validation_trial_seed
     from teacher_drake.world.scenarios import sample_trials
     from teacher_drake.world.simulation import WorldConfig
@@ -328,11 +328,7 @@ def validate_on_trials(onnx_file: Path, config: DistillConfig, round_index: int,
     trials = sample_trials(config.scene, validation_trial_seed(config.seed), config.validation_trials, world.limits)
     jobs = [(n, spec, t) for n in config.nominals for t in trials]
     desc = f"validate round {round_index}"
-    if workers == 1:
-        runner = TrialRunner(config.scene, world)
-        outputs = [runner.run(*job) for job in progress(jobs, desc=desc, quiet=quiet)]
-    else:
-        outputs = _ray_trials(config.scene, world, jobs, workers, desc, quiet)
+    outputs = run_trials(config.scene, world, jobs, workers, desc=desc, quiet=quiet)
     by = {(n, i): r for n, _, i, r in outputs}
     rows = [pair_result(str(config.scene), n, STUDENT_NAME, config.seed, [by[(n, t.index)] for t in trials], world.time_limit_s) for n in config.nominals]
     k = len(rows)
@@ -342,24 +338,6 @@ def validate_on_trials(onnx_file: Path, config: DistillConfig, round_index: int,
         "trials": k * config.validation_trials,
         "rows": [{key: v for key, v in r.to_json().items() if key != "nominal_file"} for r in rows],
     }
-
-
-def _ray_trials(scene: str, world, jobs: list, workers: int, desc: str, quiet: bool) -> list:
-    import ray
-    from ray.util import ActorPool
-
-    from teacher_drake.evaluation.closed_loop import TrialRunner
-
-    started = not ray.is_initialized()
-    if started:
-        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING)
-    try:
-        actor = ray.remote(num_cpus=1)(TrialRunner)
-        pool = ActorPool([actor.remote(scene, world) for _ in range(min(workers, len(jobs)))])
-        return list(progress(pool.map_unordered(lambda a, job: a.run.remote(*job), jobs), total=len(jobs), desc=desc, quiet=quiet))
-    finally:
-        if started:
-            ray.shutdown()
 
 
 def better(candidate: dict, previous: dict) -> bool:
