@@ -35,15 +35,14 @@ import argparse
 import dataclasses
 import json
 import os
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
+import baseline_tree  # benchmarks/, the script's own folder
+from baseline_tree import BASELINE, ROOT
+
 PUBLISHED_TRANSITIONS = 1_500_000
-BASELINE = "dd8e449"
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def _config(spec: dict):
@@ -107,18 +106,7 @@ def measure(spec: dict) -> dict:
 
 def run_in(tree: Path, spec: dict) -> dict:
     """``measure(spec)`` in a fresh process whose ``teacher_drake`` is ``tree``'s."""
-    env = {**os.environ, "PYTHONPATH": str(tree)}
-    done = subprocess.run([sys.executable, __file__, "--measure", json.dumps(spec)], env=env, capture_output=True, text=True, cwd=tree)
-    if done.returncode != 0:
-        raise RuntimeError(f"measurement in {tree} failed:\n{done.stderr[-3000:]}")
-    return json.loads(done.stdout.strip().splitlines()[-1])
-
-
-def baseline_tree(commit: str, parent: Path) -> Path:
-    """A detached ``git worktree`` of ``commit`` under ``parent`` (removed by the caller)."""
-    tree = parent / f"baseline-{commit}"
-    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tree), commit], check=True, capture_output=True)
-    return tree
+    return baseline_tree.run_in(__file__, tree, spec)
 
 
 def main() -> None:
@@ -137,22 +125,18 @@ def main() -> None:
         return
     spec = {"scene": args.scene, "nominals": args.nominal.split(","), "rollouts": ["nominal", "teacher"], "episodes": args.episodes,
             "seed": args.seed, "time_limit_s": args.time_limit, "rest_stop_s": None}
-    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    commit = baseline_tree.head_commit()
     results = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        base = baseline_tree(args.baseline, Path(tmp))
-        try:
-            rounds: dict[str, list] = {"baseline_1": [], "new_1": []}
-            for _ in range(args.rounds):  # one worker: best of the rounds (the machine's load moves single runs)
-                rounds["baseline_1"].append(run_in(base, {**spec, "workers": 1}))
-                rounds["new_1"].append(run_in(ROOT, {**spec, "workers": 1}))
-            for key, runs in rounds.items():
-                results[key] = {**min(runs, key=lambda r: r["cpu_ms_per_transition"]), "transitions_per_s": max(r["transitions_per_s"] for r in runs),
-                                "rounds": [(r["transitions_per_s"], r["cpu_ms_per_transition"]) for r in runs]}
-            results["baseline_2"] = run_in(base, {**spec, "workers": 2})
-            results["new_2"] = run_in(ROOT, {**spec, "workers": 2})
-        finally:
-            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(base)], capture_output=True)
+    with baseline_tree.baseline_worktree(args.baseline) as base:
+        rounds: dict[str, list] = {"baseline_1": [], "new_1": []}
+        for _ in range(args.rounds):  # one worker: best of the rounds (the machine's load moves single runs)
+            rounds["baseline_1"].append(run_in(base, {**spec, "workers": 1}))
+            rounds["new_1"].append(run_in(ROOT, {**spec, "workers": 1}))
+        for key, runs in rounds.items():
+            results[key] = {**min(runs, key=lambda r: r["cpu_ms_per_transition"]), "transitions_per_s": max(r["transitions_per_s"] for r in runs),
+                            "rounds": [(r["transitions_per_s"], r["cpu_ms_per_transition"]) for r in runs]}
+        results["baseline_2"] = run_in(base, {**spec, "workers": 2})
+        results["new_2"] = run_in(ROOT, {**spec, "workers": 2})
     results["new_1_at_rest"] = run_in(ROOT, {**spec, "workers": 1, "rest_stop_s": 3.0})
     rate = {k: v["transitions_per_s"] for k, v in results.items()}
     cpu = {k: v["cpu_ms_per_transition"] for k, v in results.items() if "cpu_ms_per_transition" in v}

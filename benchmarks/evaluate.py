@@ -16,14 +16,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
-import sys
-import tempfile
 import time
 from pathlib import Path
 
-BASELINE = "dd8e449"
-ROOT = Path(__file__).resolve().parents[1]
+import baseline_tree  # benchmarks/, the script's own folder
+from baseline_tree import BASELINE, ROOT
 
 
 def measure(spec: dict) -> dict:
@@ -55,11 +52,8 @@ def measure(spec: dict) -> dict:
 
 
 def run_in(tree: Path, spec: dict) -> dict:
-    done = subprocess.run([sys.executable, __file__, "--measure", json.dumps(spec)], env={**os.environ, "PYTHONPATH": str(tree)},
-                          capture_output=True, text=True, cwd=tree)
-    if done.returncode != 0:
-        raise RuntimeError(f"measurement in {tree} failed:\n{done.stderr[-3000:]}")
-    return json.loads(done.stdout.strip().splitlines()[-1])
+    """``measure(spec)`` in a fresh process whose ``teacher_drake`` is ``tree``'s."""
+    return baseline_tree.run_in(__file__, tree, spec)
 
 
 def main() -> None:
@@ -77,17 +71,12 @@ def main() -> None:
         print(json.dumps(measure(json.loads(args.measure))))
         return
     spec = {"scene": args.scene, "nominals": args.nominals.split(","), "filters": args.filters.split(","), "trials": args.trials, "seed": args.seed}
-    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    commit = baseline_tree.head_commit()
     runs: dict[str, list] = {"baseline": [], "new": []}
-    with tempfile.TemporaryDirectory() as tmp:
-        base = Path(tmp) / f"baseline-{args.baseline}"
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(base), args.baseline], check=True, capture_output=True)
-        try:
-            for _ in range(args.rounds):
-                runs["baseline"].append(run_in(base, spec))
-                runs["new"].append(run_in(ROOT, spec))
-        finally:
-            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(base)], capture_output=True)
+    with baseline_tree.baseline_worktree(args.baseline) as base:
+        for _ in range(args.rounds):
+            runs["baseline"].append(run_in(base, spec))
+            runs["new"].append(run_in(ROOT, spec))
     same = all(r["outcomes"] == runs["baseline"][0]["outcomes"] for r in runs["baseline"] + runs["new"])
     best = {k: {"steps_per_s": max(r["steps_per_s"] for r in v), "cpu_ms_per_step": min(r["cpu_ms_per_step"] for r in v)} for k, v in runs.items()}
     summary = {"scene": args.scene, "baseline_commit": args.baseline, "new_commit": commit, "runs": runs, "best": best, "same_outcomes": same,

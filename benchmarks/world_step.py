@@ -22,14 +22,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
-import sys
-import tempfile
 import time
 from pathlib import Path
 
-BASELINE = "dd8e449"
-ROOT = Path(__file__).resolve().parents[1]
+import baseline_tree  # benchmarks/, the script's own folder
+from baseline_tree import BASELINE, ROOT
 
 
 def _drive(obs):
@@ -87,11 +84,7 @@ def engines() -> dict:
 
 def run_in(tree: Path, spec: dict, env: dict | None = None) -> dict:
     """``measure`` (or ``engines``) in a fresh process whose ``teacher_drake`` is ``tree``'s."""
-    done = subprocess.run([sys.executable, __file__, "--measure", json.dumps(spec)], env={**os.environ, "PYTHONPATH": str(tree), **(env or {})},
-                          capture_output=True, text=True, cwd=tree)
-    if done.returncode != 0:
-        raise RuntimeError(f"measurement in {tree} failed:\n{done.stderr[-3000:]}")
-    return json.loads(done.stdout.strip().splitlines()[-1])
+    return baseline_tree.run_in(__file__, tree, spec, env)
 
 
 def main() -> None:
@@ -107,18 +100,13 @@ def main() -> None:
         print(json.dumps(engines() if spec.get("engines") else measure(spec)))
         return
     steps = 300 if args.quick else args.steps
-    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    commit = baseline_tree.head_commit()
     results: dict = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        base = Path(tmp) / f"baseline-{args.baseline}"
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(base), args.baseline], check=True, capture_output=True)
-        try:
-            for variant, render in (("render", True), ("no_render", False)):
-                spec = {"scene": args.scene, "steps": steps, "render": render}
-                results[f"baseline_{variant}"] = run_in(base, spec)
-                results[f"new_{variant}"] = run_in(ROOT, spec)
-        finally:
-            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(base)], capture_output=True)
+    with baseline_tree.baseline_worktree(args.baseline) as base:
+        for variant, render in (("render", True), ("no_render", False)):
+            spec = {"scene": args.scene, "steps": steps, "render": render}
+            results[f"baseline_{variant}"] = run_in(base, spec)
+            results[f"new_{variant}"] = run_in(ROOT, spec)
     one_thread = run_in(ROOT, {"scene": args.scene, "steps": min(steps, 300), "render": True}, env={"LP_NUM_THREADS": "1"})
     renderer = {"render_ms": results["new_render"]["render_ms"], "render_ms_llvmpipe_1_thread": one_thread["render_ms"],
                 "steps_per_s_llvmpipe_1_thread": one_thread["steps_per_s"], **run_in(ROOT, {"engines": True})}
