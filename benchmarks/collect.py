@@ -113,13 +113,15 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--scene", default="lobby")
     parser.add_argument("--nominal", default="expert,il")
-    parser.add_argument("--episodes", type=int, default=3, help="episodes per (nominal, rollout) source")
+    parser.add_argument("--episodes", type=int, default=3, help="episodes per (nominal, rollout) source, >= 2 (the first of each source warms up)")
     parser.add_argument("--time-limit", type=float, default=20.0, help="episode time limit, s (shorter than 50 s keeps the run short)")
     parser.add_argument("--seed", type=int, default=900)
     parser.add_argument("--baseline", default=BASELINE, help="the commit measured as the baseline (default dd8e449)")
     parser.add_argument("--rounds", type=int, default=3, help="alternating baseline/new one-worker runs; the best of each is reported")
     parser.add_argument("--measure", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.episodes < 2:
+        parser.error("--episodes must be >= 2: the first episode of each source warms the caches up and is not timed")
     if args.measure is not None:
         print(json.dumps(measure(json.loads(args.measure))))
         return
