@@ -31,10 +31,13 @@ import numpy as np
 from teacher_drake.evaluation.filters import check_filter, check_filter_for_scene, make_filter
 from teacher_drake.evaluation.metrics import RATE_KEYS, format_rate, rate_intervals
 from teacher_drake.progress import progress
+from teacher_drake.seeds import eval_trial_seed, validation_trial_seed
 
 _log = logging.getLogger(__name__)
 
 METRIC_KEYS = ("SR", "CFR", "margin_m", "T_s", "S", "D", "TO")
+TRIAL_SETS = {"eval": eval_trial_seed, "validation": validation_trial_seed}
+"""Trial sets ``evaluate`` draws from: the seed's trial seed in the evaluation or the validation namespace (``teacher_drake.seeds``)."""
 
 
 @dataclass(frozen=True)
@@ -55,6 +58,8 @@ class EvalResult:
     """The ``episode.EpisodeResult`` of every trial, in trial-index order (paths for videos and plots; not in the JSON)."""
     nominal_file: dict[str, str] | None = None
     """Which policy file the nominal ran (``nominal.registry.nominal_provenance``: file, sha256, source); None for expert, forward, random."""
+    trial_set: str = "eval"
+    """Whose trials ``seed`` drew (``TRIAL_SETS``): 'eval', the trials tables report, or 'validation', the ones a filter is chosen on."""
 
     @property
     def intervals(self) -> dict[str, tuple[float, float]]:
@@ -62,9 +67,10 @@ class EvalResult:
         return rate_intervals(self.metrics, self.trials) if self.trials > 0 else {}
 
     def to_json(self) -> dict[str, Any]:
-        """The JSON object: scene, nominal, nominal_file, filter, trials, seed, the metrics at top level,
+        """The JSON object: scene, nominal, nominal_file, filter, trials, seed, trial_set, the metrics at top level,
         ``ci95`` (rate -> [lower, upper], the 95 % Wilson interval), per_trial."""
-        head = {"scene": self.scene, "nominal": self.nominal, "nominal_file": self.nominal_file, "filter": self.filter, "trials": self.trials, "seed": self.seed}
+        head = {"scene": self.scene, "nominal": self.nominal, "nominal_file": self.nominal_file, "filter": self.filter, "trials": self.trials, "seed": self.seed,
+                "trial_set": self.trial_set}
         ci95 = {key: list(bounds) for key, bounds in self.intervals.items()}
         return {**head, **self.metrics, "ci95": ci95, "per_trial": self.per_trial}
 
@@ -133,6 +139,7 @@ def evaluate(
     world_config=None,
     quiet: bool = False,
     address: str | None = None,
+    trial_set: str = "eval",
 ) -> list[EvalResult]:
     """Run every (nominal, filter) pair on ``trials`` seeded trials of ``scene``.
 
@@ -147,6 +154,8 @@ def evaluate(
         quiet: no progress output.
         address: a Ray cluster address (``ray.init(address=...)``, e.g. ``auto`` or ``head:6379``): episodes run on its
             workers (``num_workers`` actors) even with one worker; None runs locally (Ray only for > 1 worker).
+        trial_set: 'eval' draws the evaluation trials of ``seed`` (``seeds.eval_trial_seed``: what tables report),
+            'validation' the validation trials (``seeds.validation_trial_seed``: what a filter that ships is chosen on).
 
     Returns one ``EvalResult`` per pair, in the order nominals x filters.
     """
@@ -154,7 +163,6 @@ def evaluate(
 
     from teacher_drake.nominal.registry import check_nominal, nominal_provenance
     from teacher_drake.world.scenarios import sample_trials
-    from teacher_drake.seeds import eval_trial_seed
     from teacher_drake.world.simulation import WorldConfig
 
     _check_names(nominals, filters)
@@ -163,15 +171,18 @@ def evaluate(
     workers = num_workers if num_workers is not None else os.cpu_count() or 1
     if workers < 1:
         raise ValueError(f"num_workers must be >= 1, got {workers}")
-    trial_set = sample_trials(scene, eval_trial_seed(seed), trials)
+    trial_seed = TRIAL_SETS[trial_set](seed) if trial_set in TRIAL_SETS else None
+    if trial_seed is None:
+        raise ValueError(f"trial_set must be one of {sorted(TRIAL_SETS)}, got {trial_set!r}")
+    trial_list = sample_trials(scene, trial_seed, trials)
     for nominal in nominals:  # fail here, not inside a worker
         check_nominal(nominal, scene)
     for name in filters:
-        check_filter_for_scene(name, trial_set[0].scene)
+        check_filter_for_scene(name, trial_list[0].scene)
     provenance = {nominal: nominal_provenance(nominal, scene) for nominal in nominals}
     # Trial-major: consecutive episodes share the trial's human, whose body meshes the world then keeps
     # (``DrakeScene.set_human_body``: rebuilding them cost as much as ~30 control steps). Results are keyed, not ordered.
-    jobs = [(n, f, t) for t in trial_set for n in nominals for f in filters]
+    jobs = [(n, f, t) for t in trial_list for n in nominals for f in filters]
     outputs = run_trials(scene, world_config, jobs, workers, desc=f"eval {scene}", quiet=quiet, address=address)
     by_pair: dict[tuple[str, str], dict[int, Any]] = {}
     for nominal, filter_name, index, result in outputs:
@@ -179,8 +190,9 @@ def evaluate(
     time_limit_s = (world_config if world_config is not None else WorldConfig()).time_limit_s
     return [
         replace(
-            pair_result(str(scene), nominal, filter_name, seed, [by_pair[(nominal, filter_name)][t.index] for t in trial_set], time_limit_s),
+            pair_result(str(scene), nominal, filter_name, seed, [by_pair[(nominal, filter_name)][t.index] for t in trial_list], time_limit_s),
             nominal_file=provenance[nominal],
+            trial_set=trial_set,
         )
         for nominal in nominals
         for filter_name in filters

@@ -55,6 +55,20 @@ def test_eval_same_seed_same_trials_for_every_policy_and_filter(tiny_run):
     assert other_seed.per_trial[0]["start"] != tiny_run[2].per_trial[0]["start"]
 
 
+def test_eval_validation_trials_are_the_validation_namespace_never_the_reported_ones(tiny_run):
+    from teacher_drake.seeds import validation_trial_seed
+    from teacher_drake.world.scenarios import sample_trials
+
+    validation = evaluate(SCENE, ["forward"], ["none"], trials=2, seed=5, num_workers=1, quiet=True, trial_set="validation")[0]
+    expected = sample_trials(SCENE, validation_trial_seed(5), 2)
+    assert [tuple(t["start"]) for t in validation.per_trial] == [tuple(float(v) for v in t.start) for t in expected]
+    assert validation.per_trial[0]["start"] != tiny_run[2].per_trial[0]["start"]
+    assert (validation.trial_set, tiny_run[0].trial_set) == ("validation", "eval")
+    assert validation.to_json()["trial_set"] == "validation"
+    with pytest.raises(ValueError, match="trial_set"):
+        evaluate(SCENE, ["forward"], ["none"], trials=1, seed=5, num_workers=1, quiet=True, trial_set="train")
+
+
 def test_eval_markdown_table_shows_percent_like_the_paper():
     metrics = {"SR": 0.5, "CFR": 0.75, "margin_m": 0.123, "T_s": 31.25, "S": 0.125, "D": 0.125, "TO": 0.25}
     table = markdown_table([EvalResult("lobby", "expert", "teacher", 8, 0, metrics, [])])
