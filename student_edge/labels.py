@@ -108,6 +108,16 @@ class TeacherRows:
             self._done[todo] = True
         return StateRows(self._G[rows], self._b[rows], self._lo[rows], self._hi[rows], self._feasible[rows], self._fallback[rows])
 
+    def fill(self, rows: np.ndarray, chunk: int = 8192, quiet: bool = True) -> None:
+        """Compute the rows of states ``rows`` now, in sorted chunks: the store then reads each chunk once in
+        order, where the batches' random rows decompress the same store chunk again for every batch (a lobby
+        epoch's first pass spent a fifth of its time there). The rows are the ones ``get`` computes per batch."""
+        from teacher_drake.progress import progress
+
+        todo = np.unique(np.asarray(rows, dtype=np.int64))
+        for start in progress(range(0, todo.size, chunk), desc="teacher rows", quiet=quiet):
+            self.get(todo[start:start + chunk])
+
 
 def fallback_labels(teacher, constraints, u_nom: np.ndarray, feasible: np.ndarray) -> np.ndarray:
     """(B, 2) the teacher's executed fallback where ``feasible`` is False (NaN elsewhere): ``braking_fallback`` over the

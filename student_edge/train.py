@@ -433,6 +433,8 @@ def train(
         _log.info("training on %d states (%d samples), validating on %d states of %d held-out episodes", sizes["train_states"], sizes["train_samples"], sizes["val_states"], sizes["val_episodes"])
 
     tables = [labels.teacher_rows_for(ds) for ds in datasets]
+    for d, table in enumerate(tables):  # every state this rank trains or validates on
+        table.fill(np.concatenate([train_rows[d], val_rows[d]]), quiet=quiet or not dist.main)
     u_box_min, u_box_max = np.asarray(student_config.u_min), np.asarray(student_config.u_max)
     grid = metrics.action_grid(u_box_min, u_box_max, config.set_grid)
     grid_z = torch.from_numpy(((grid - 0.5 * (u_box_min + u_box_max)) / (0.5 * (u_box_max - u_box_min))).astype(np.float32)).to(device)

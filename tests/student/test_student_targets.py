@@ -203,3 +203,17 @@ def test_human_target_in_the_robot_frame_by_hand():
     x = np.array([[1.0, 2.0, np.pi / 2, 0.0]])
     track = np.array([[[0.7, 5.0], [0.8, 5.0], [0.9, 5.0], [1.0, 5.0]]])
     np.testing.assert_allclose(labels.human_in_robot_frame(x, track, 0.1)[0], [3.0 / 5.0, 0.0, 0.0, -1.0 / 1.5], atol=1e-6)
+
+
+def test_filled_teacher_rows_equal_the_rows_computed_per_batch(wall):
+    ds = open_dataset(wall[0])
+    n = ds.n_transitions
+    rows = np.random.default_rng(3).permutation(n)[: n // 2]
+    per_batch, filled = labels.teacher_rows_for(ds), labels.teacher_rows_for(ds)
+    filled.fill(rows, chunk=7)
+    assert filled._done.sum() == np.unique(rows).size  # exactly the rows asked for, nothing else
+    for batch in np.array_split(rows, 5):
+        a, b = per_batch.get(batch), filled.get(batch)
+        for name in ("G", "b", "u_lo", "u_hi", "feasible", "fallback"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    assert (~filled.get(rows).feasible).any() and filled.get(rows).feasible.any()  # both kinds of state compared
