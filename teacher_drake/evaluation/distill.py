@@ -95,6 +95,8 @@ class DistillConfig:
     """Collection, augmentation, training, validation and evaluation seed."""
     threads: int = 1
     """Torch threads of training (1 is fastest on a shared machine)."""
+    head: str = "mlp"
+    """The student's action head (``StudentConfig.head``): 'mlp' (published) or 'safe-set' (half-planes + exact projection)."""
     budget_minutes: float | None = None
     """The wall-time budget the sizes were planned for, min (None: sizes as given)."""
 
@@ -107,6 +109,8 @@ class DistillConfig:
         if self.rounds and len(self.nominals) * self.round_episodes < 2:
             raise ValueError(f"distill: a round's dataset needs >= 2 episodes (training holds one out): {len(self.nominals)} nominal(s) x "
                              f"{self.round_episodes} round-episodes; raise --round-episodes")
+        if self.head not in ("mlp", "safe-set"):
+            raise ValueError(f"distill: head must be 'mlp' or 'safe-set', got {self.head!r}")
         if not self.nominals or len(set(self.nominals)) != len(self.nominals):
             raise ValueError(f"distill: nominal policies must be given once each, got {self.nominals}")
         if not (self.lr > 0 and self.round_lr > 0 and self.time_limit_s > 0):
@@ -403,7 +407,7 @@ class _Run:
     def train(self, datasets: list[Path], folder: Path, **kwargs) -> dict:
         from student_edge.train import TrainConfig, train
 
-        config = TrainConfig(seed=self.config.seed, threads=self.config.threads, **kwargs)
+        config = TrainConfig(seed=self.config.seed, threads=self.config.threads, model={"head": self.config.head}, **kwargs)
         if not (folder / "report.json").is_file():  # train writes it last, after student.pt
             train(datasets, folder, config, resume=(folder / "last.pt").is_file(), quiet=self.quiet)
         report = json.loads((folder / "report.json").read_text())
@@ -494,7 +498,7 @@ def main(
         elif name == "augment":
             run.stage(name, name, _pick(c, "per_state", "seed"), lambda f: run.augment(data))
         elif name == "train":
-            current = run.stage(name, name, _pick(c, "epochs", "lr", "seed", "threads", "rounds", "validation_trials"), lambda f: _train0(run, f, data))
+            current = run.stage(name, name, _pick(c, "epochs", "lr", "seed", "threads", "head", "rounds", "validation_trials"), lambda f: _train0(run, f, data))
         elif name.startswith("round"):
             r = int(name.removeprefix("round"))
             keys = ("round_episodes", "round_epochs", "round_lr", "per_state", "validation_trials", "seed", "threads")

@@ -63,11 +63,24 @@ def test_round_choice_by_sr_plus_cfr():
 @pytest.mark.parametrize(
     ("change", "match"),
     [({"rounds": -1}, "rounds"), ({"episodes": 0}, "episodes"), ({"nominals": ("forward",), "round_episodes": 1}, "round-episodes"),
-     ({"nominals": ("expert", "expert")}, "once each"), ({"seed": 10**6}, "seed"), ({"round_lr": 0.0}, "round-lr")],
+     ({"nominals": ("expert", "expert")}, "once each"), ({"seed": 10**6}, "seed"), ({"round_lr": 0.0}, "round-lr"), ({"head": "cnn"}, "head")],
 )
 def test_bad_configs_are_refused(change, match):
     with pytest.raises(ValueError, match=match):
         replace(BASE, **change)
+
+
+def test_the_head_reaches_every_training_of_the_run(tmp_path, monkeypatch):
+    import student_edge.train as train_module
+    from teacher_drake.evaluation import distill
+
+    seen = []
+    monkeypatch.setattr(train_module, "train", lambda datasets, folder, config, **kw: seen.append(config) or (_ for _ in ()).throw(RuntimeError("stop")))
+    run = distill._Run(replace(BASE, head="safe-set"), tmp_path, 1, None, True, None, None)
+    for kwargs in ({"epochs": 2}, {"epochs": 1, "init": "x.pt"}):  # round 0 and a round's fine-tuning
+        with pytest.raises(RuntimeError, match="stop"):
+            run.train([tmp_path / "data"], tmp_path / "student", **kwargs)
+    assert [c.model["head"] for c in seen] == ["safe-set", "safe-set"]
 
 
 def test_cli_reports_bad_input_without_a_traceback(tmp_path, capsys):
