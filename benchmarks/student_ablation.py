@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import time
 from pathlib import Path
 
@@ -45,22 +44,14 @@ HELD_OUT_KEYS = (
 )
 
 
-def wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
-    """95 % Wilson score interval of k successes in n trials (as fractions)."""
-    if n == 0:
-        return (0.0, 1.0)
-    p = k / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return (max(0.0, centre - half), min(1.0, centre + half))
-
-
 def rates(per_trial: list[dict]) -> dict:
-    """SR, CFR, D, S with their Wilson intervals, in %."""
+    """SR, CFR, D, S with their 95 % Wilson intervals (``teacher_drake.evaluation.metrics``), in %."""
+    from teacher_drake.evaluation.metrics import wilson_interval
+
     outcomes = [t["outcome"] for t in per_trial]
     n = len(outcomes)
     counts = {"SR": outcomes.count("success"), "CFR": sum(o not in ("S", "D") for o in outcomes), "D": outcomes.count("D"), "S": outcomes.count("S")}
-    return {k: {"pct": 100.0 * c / n, "ci95": [100.0 * x for x in wilson(c, n)], "count": c, "trials": n} for k, c in counts.items()}
+    return {k: {"pct": 100.0 * c / n, "ci95": [100.0 * x for x in wilson_interval(c, n)], "count": c, "trials": n} for k, c in counts.items()}
 
 
 def train_variant(name: str, datasets: list[str], out: Path, epochs: int, threads: int, max_minutes: float | None) -> Path:
