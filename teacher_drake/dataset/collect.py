@@ -45,6 +45,7 @@ from teacher_drake.config import to_dict
 from teacher_drake.dataset.store import OUTCOMES, ROLLOUTS, DatasetWriter, EpisodeData, open_dataset
 from teacher_drake.limits import STOPPED_SPEED_MPS
 from teacher_drake.observation import HISTORY_LENGTH
+from teacher_drake.parallel import one_torch_thread
 from teacher_drake.policy import FilterSource
 from teacher_drake.progress import progress
 from teacher_drake.world.simulation import WorldConfig
@@ -292,7 +293,8 @@ class CollectRunner:
         student = self.student() if rollout == "student" else None
         recorder = _Recorder(self.teacher, cfg.world.history.stride_steps, rollout, student)
         at_rest = None if cfg.rest_stop_s is None else AtRest(cfg.rest_stop_s, cfg.world.history.control_period_s)
-        result = run_episode(self.world, trial, self.nominal(nominal), recorder, stop_when=at_rest)
+        with one_torch_thread():
+            result = run_episode(self.world, trial, self.nominal(nominal), recorder, stop_when=at_rest)
         steps = recorder.arrays()
         if not len(steps.get("speed", ())):
             raise RuntimeError(f"trial {index} ended before its first step (start within the goal tolerance); it cannot be logged")

@@ -30,6 +30,7 @@ import numpy as np
 
 from teacher_drake.evaluation.filters import check_filter, check_filter_for_scene, make_filter
 from teacher_drake.evaluation.metrics import RATE_KEYS, format_rate, rate_intervals
+from teacher_drake.parallel import one_torch_thread
 from teacher_drake.progress import progress
 from teacher_drake.seeds import eval_trial_seed, validation_trial_seed
 
@@ -118,7 +119,8 @@ class TrialRunner:
         """One episode: (nominal, filter, trial index, ``episode.EpisodeResult``), keyed for collecting parallel results."""
         from teacher_drake.world.episode import run_episode
 
-        return nominal, filter_name, trial.index, run_episode(self.world, trial, self.nominal(nominal), self.safety_filter(filter_name))
+        with one_torch_thread():
+            return nominal, filter_name, trial.index, run_episode(self.world, trial, self.nominal(nominal), self.safety_filter(filter_name))
 
 
 def _check_names(nominals: Sequence[str], filters: Sequence[str]) -> None:
