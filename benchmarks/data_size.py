@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
 import time
 from pathlib import Path
@@ -49,6 +50,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only-train", type=float, default=None, help="train this one share and stop (to run the shares in parallel)")
     parser.add_argument("--out", default="runs/data_size")
     args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     fractions = [float(f) for f in args.fractions.split(",") if f.strip()]
     if not fractions or any(not 0.0 < f <= 1.0 for f in fractions):
         parser.error(f"fractions must lie in (0, 1], got {args.fractions}")

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from teacher_drake.evaluation.closed_loop import EvalResult, evaluate, markdown_table, write_json
+from teacher_drake.evaluation.closed_loop import EvalResult, evaluate, markdown_table, read_json, write_json
 from teacher_drake.evaluation.metrics import format_rate, pooled_interval
 
 SCENES = ("outside", "lobby", "library")
@@ -87,6 +87,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0, help="evaluation trial seed")
     parser.add_argument("--workers", type=int, default=None, help="parallel episodes (default all cores)")
     parser.add_argument("--out", default="runs/benchmarks/main_table", help="output folder")
+    parser.add_argument("--reuse", action="append", default=[], metavar="JSON",
+                        help="an earlier main_table.json (or `dcbf eval --json` file) whose cells of the same scene, nominal, filter, trials and seed "
+                             "are taken instead of rerun (named in the output); repeatable. Not for 'student' after the shipped student changed")
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
@@ -94,13 +97,26 @@ def main(argv: list[str] | None = None) -> int:
     filters = args.filters.split(",") + (["safer-splat", "nerf-cbf"] if args.baselines else [])
     out = Path(args.out)
     start = time.perf_counter()
+    reusable = {(r.scene, r.nominal, r.filter, r.trials, r.seed): r for path in args.reuse for r in read_json(path) if r.trial_set == "eval"}
     results: list[EvalResult] = []
+    reused = []
     for scene in args.scenes.split(","):
-        results += evaluate(scene, nominals, filters, trials=args.trials, seed=args.seed, num_workers=args.workers, quiet=args.quiet)
+        cached = {(n, f): reusable.get((scene, n, f, args.trials, args.seed)) for n in nominals for f in filters}
+        todo = [f for f in filters if any(cached[(n, f)] is None for n in nominals)]
+        fresh = evaluate(scene, nominals, todo, trials=args.trials, seed=args.seed, num_workers=args.workers, quiet=args.quiet) if todo else []
+        by_pair = {(r.nominal, r.filter): r for r in fresh}
+        for n in nominals:
+            for f in filters:
+                if f in todo:
+                    results.append(by_pair[(n, f)])
+                else:
+                    results.append(cached[(n, f)])
+                    reused.append(f"{scene}/{n}/{f}")
     wall = time.perf_counter() - start
     write_json(results, out / "main_table.json")
     # Episodes dominate the wall time, so it scales with the trial count (start-up, a few seconds per scene, aside).
-    summary = {"trials": args.trials, "seed": args.seed, "wall_s": wall, "projected_wall_s_100_trials": wall * 100 / args.trials, **summarise(results)}
+    summary = {"trials": args.trials, "seed": args.seed, "wall_s": wall, "projected_wall_s_100_trials": wall * 100 / args.trials, "reused_cells": reused,
+               "reused_from": args.reuse, **summarise(results)}
     table = markdown_table(results) + "\n\n" + means_table(summary)
     (out / "main_table.md").write_text(table + "\n")
     print(table, file=sys.stderr)
@@ -112,7 +128,8 @@ def main(argv: list[str] | None = None) -> int:
         for f, v in m.items()
     )
     gap = f"; student gap SR {summary['student_gap_SR_points']:.1f} / CFR {summary['student_gap_CFR_points']:.1f} points (published 2.8 / 5.4)" if "student_gap_SR_points" in summary else ""
-    print(f"main table, {summary['cells']} cells x {args.trials} trials in {wall:.0f} s (100 trials: ~{summary['projected_wall_s_100_trials'] / 3600:.1f} h): {line}{gap}")
+    again = f" ({len(reused)} cells reused from {', '.join(args.reuse)}, wall time of the rest)" if reused else ""
+    print(f"main table, {summary['cells']} cells x {args.trials} trials in {wall:.0f} s{again} (100 trials: ~{summary['projected_wall_s_100_trials'] / 3600:.1f} h): {line}{gap}")
     return 0
 
 

@@ -254,6 +254,17 @@ def write_json(results: Sequence[EvalResult], path: str | Path) -> Path:
     return path
 
 
+def from_json(record: dict[str, Any]) -> EvalResult:
+    """The ``EvalResult`` of one ``EvalResult.to_json`` object (without the episodes, which the JSON does not hold)."""
+    return EvalResult(record["scene"], record["nominal"], record["filter"], record["trials"], record["seed"], {k: record[k] for k in METRIC_KEYS},
+                      record["per_trial"], nominal_file=record["nominal_file"], trial_set=record.get("trial_set", "eval"))
+
+
+def read_json(path: str | Path) -> list[EvalResult]:
+    """The results ``write_json`` wrote to ``path``, in its order."""
+    return [from_json(record) for record in json.loads(Path(path).read_text())]
+
+
 def pick_intervention_trial(unfiltered: EvalResult, filtered: EvalResult) -> int | None:
     """The trial to film: one where the filter intervened, preferring a human collision it turned into a success.
 

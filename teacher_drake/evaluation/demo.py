@@ -160,12 +160,11 @@ def run_full_demo(scene: str = "lobby", *, out: str | Path | None = None, config
     Writes the distill run folder (``collect/``, ``train/``, ``round1/``, ..., ``filter.onnx``, ``report.md``,
     ``report.json``, ``boundary.png``) into ``out`` (default ``runs/demo/<scene>-full``); a rerun resumes it.
     """
-    from teacher_drake.evaluation.closed_loop import METRIC_KEYS
+    from teacher_drake.evaluation.closed_loop import from_json
     from teacher_drake.evaluation.distill import main
 
     folder = Path(out) if out is not None else Path("runs") / "demo" / f"{Path(scene).name}-full"
     report = json.loads(main(replace(config, scene=scene, seed=seed), folder, workers=workers, quiet=quiet).read_text())
-    results = [EvalResult(r["scene"], r["nominal"], r["filter"], r["trials"], r["seed"], {k: r[k] for k in METRIC_KEYS}, r["per_trial"], nominal_file=r["nominal_file"])
-               for r in report["evaluation"]]
+    results = [from_json(r) for r in report["evaluation"]]
     boundary = folder / report["boundary"] if report["boundary"] else None
     return DemoReport(folder, markdown_table(results), results, folder / report["filter"]["path"], None, 0, [], boundary)

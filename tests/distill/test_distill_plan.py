@@ -133,3 +133,4 @@ def test_each_shipped_student_names_the_distill_command_of_its_recipe(scene):
     assert config.rounds == rounds and config.seed == train["seed"] and config.per_state == 8
     assert (config.round_epochs, config.round_lr) == (train["epochs"], train["lr"]) if rounds else (config.epochs, config.lr) == (train["epochs"], train["lr"])
     assert sorted(given) == sorted(["episodes", "epochs"] + (["round_episodes", "round_epochs"] if rounds else []))
+    assert config.head == record["model_config"].get("head", "mlp") == train["model"].get("head", "mlp")

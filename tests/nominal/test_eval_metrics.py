@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from teacher_drake.cli import main
-from teacher_drake.evaluation.closed_loop import EvalResult, evaluate, markdown_table, pick_intervention_trial, write_json
+from teacher_drake.evaluation.closed_loop import EvalResult, evaluate, markdown_table, pick_intervention_trial, read_json, write_json
 
 SCENE = "lobby"  # the built-in scene of the conftest fixtures
 
@@ -21,6 +21,9 @@ def tiny_run():
 def test_eval_json_keys_and_metric_arithmetic(tiny_run, tmp_path):
     path = write_json(tiny_run, tmp_path / "r.json")
     loaded = json.loads(path.read_text())
+    again = read_json(path)  # the inverse of write_json, for tables that reuse cells
+    assert [(r.scene, r.nominal, r.filter, r.trials, r.seed, r.metrics, r.per_trial, r.trial_set) for r in again] == [
+        (r.scene, r.nominal, r.filter, r.trials, r.seed, r.metrics, r.per_trial, r.trial_set) for r in tiny_run]
     assert [(r["nominal"], r["filter"]) for r in loaded] == [("expert", "none"), ("expert", "teacher"), ("forward", "none"), ("forward", "teacher")]
     for r in loaded:
         assert KEYS <= set(r)
