@@ -192,25 +192,25 @@ def evaluate(
     time_limit_s = (world_config if world_config is not None else WorldConfig()).time_limit_s
     return [
         replace(
-            pair_result(str(scene), nominal, filter_name, seed, [by_pair[(nominal, filter_name)][t.index] for t in trial_list], time_limit_s),
+            pair_result(str(scene), nominal, filter_name, seed, [by_pair[(nominal, filter_name)][t.index] for t in trial_list], time_limit_s, trial_set),
             nominal_file=provenance[nominal],
-            trial_set=trial_set,
         )
         for nominal in nominals
         for filter_name in filters
     ]
 
 
-def pair_result(scene: str, nominal: str, filter_name: str, seed: int, episodes: Sequence, time_limit_s: float) -> EvalResult:
+def pair_result(scene: str, nominal: str, filter_name: str, seed: int, episodes: Sequence, time_limit_s: float, trial_set: str = "eval") -> EvalResult:
     """The ``EvalResult`` of one pair from its episodes (``episode.EpisodeResult``, in trial-index order).
 
-    ``time_limit_s``: the episodes' world time limit, s; failed trials count at it in T_s.
+    ``time_limit_s``: the episodes' world time limit, s; failed trials count at it in T_s. ``trial_set``: whose
+    trials they were (``TRIAL_SETS``).
     """
     from teacher_drake.world.episode import episode_metrics
 
     metrics = episode_metrics(episodes, time_limit_s)
     summary = {key: float(metrics[key]) for key in METRIC_KEYS}
-    return EvalResult(scene, nominal, filter_name, len(episodes), seed, summary, [trial_summary(e) for e in episodes], tuple(episodes))
+    return EvalResult(scene, nominal, filter_name, len(episodes), seed, summary, [trial_summary(e) for e in episodes], tuple(episodes), trial_set=trial_set)
 
 
 def run_trials(scene, world_config, jobs: list, workers: int, *, desc: str, quiet: bool = False, address: str | None = None) -> list:

@@ -47,7 +47,7 @@ from teacher_drake.progress import progress
 
 _log = logging.getLogger(__name__)
 
-STAGE_VERSIONS = {"probe": 1, "collect": 1, "augment": 1, "train": 1, "round": 1, "export": 1, "evaluate": 1}
+STAGE_VERSIONS = {"probe": 1, "collect": 1, "augment": 1, "train": 2, "round": 2, "export": 1, "evaluate": 1}
 """Bump a stage's version when its code changes what it writes: the next run redoes it and every later stage."""
 STAGE_JSON = "stage.json"
 DONE_JSON = "done.json"
@@ -334,7 +334,8 @@ def validate_on_trials(onnx_file: Path, config: DistillConfig, round_index: int,
     desc = f"validate round {round_index}"
     outputs = run_trials(config.scene, world, jobs, workers, desc=desc, quiet=quiet)
     by = {(n, i): r for n, _, i, r in outputs}
-    rows = [pair_result(str(config.scene), n, STUDENT_NAME, config.seed, [by[(n, t.index)] for t in trials], world.time_limit_s) for n in config.nominals]
+    rows = [pair_result(str(config.scene), n, STUDENT_NAME, config.seed, [by[(n, t.index)] for t in trials], world.time_limit_s, "validation")
+            for n in config.nominals]
     k = len(rows)
     return {
         "SR": sum(r.metrics["SR"] for r in rows) / k,

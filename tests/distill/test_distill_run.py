@@ -74,7 +74,7 @@ def test_validation_runs_real_episodes_on_the_validation_trial_seeds(tiny):
     trial = sample_trial(TINY.scene, validation_trial_seed(TINY.seed), 0)
     for stage in ("train", "round1", "round2"):
         rows = json.loads((folder / stage / "validation.json").read_text())["rows"]
-        assert [(r["nominal"], r["trials"]) for r in rows] == [("forward", TINY.validation_trials)]
+        assert [(r["nominal"], r["trials"], r["trial_set"]) for r in rows] == [("forward", TINY.validation_trials, "validation")]
         assert rows[0]["per_trial"][0]["start"] == [float(v) for v in trial.start]
 
 
