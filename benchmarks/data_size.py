@@ -6,7 +6,8 @@ teacher rows on the same trials); the published student was trained on 1.5 M tra
 
 For each share f of the training episodes (``TrainConfig.data_fraction``: nested subsets, the held-out episodes
 the same for every share) a student is trained with the same compute: epochs = round(budget / training states),
-so every share sees about ``--state-visits`` states in all and the curve measures data, not training time. Each
+so every share sees about ``--state-visits`` states in all and the curve measures data, not training time
+(``--epochs N`` instead trains every share for N epochs: the recipe as it is, on less data). Each
 student is exported (checked) and run through the ONNX runtime in closed loop with every nominal policy on the
 same ``--trials`` evaluation trials (seed ``--seed``), beside none and the teacher. Run folders are reused
 (``dcbf train --resume``) when they hold the same training config, so an interrupted run continues.
@@ -36,11 +37,19 @@ def epochs_for(state_visits: int, train_states: int) -> int:
     return max(1, round(state_visits / train_states))
 
 
+def _same_recipe(train_config: dict) -> dict:
+    """A training config as JSON with the model's head spelled out ('mlp' when not given, as ``StudentConfig``)."""
+    record = json.loads(json.dumps(train_config))
+    record["model"] = {"head": "mlp", **record.get("model", {})}
+    return record
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("dataset", help="a collected (and augmented) dataset folder")
     parser.add_argument("--fractions", default="0.1,0.3,1", help="shares of the training episodes, comma-separated")
     parser.add_argument("--state-visits", type=int, default=420_000, help="training states seen per share, in all (sets the epochs)")
+    parser.add_argument("--epochs", type=int, default=None, help="the same epochs for every share instead (the recipe as it is, on less data)")
     parser.add_argument("--head", choices=("mlp", "safe-set"), default="safe-set")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--nominals", default="expert,il,rl,forward")
@@ -69,10 +78,11 @@ def main(argv: list[str] | None = None) -> int:
         probe = TrainConfig(data_fraction=f)
         split = make_split(datasets, probe)
         train_states = int(sum(r.size for r in split.rows(datasets, "train")))
-        config = TrainConfig(data_fraction=f, epochs=epochs_for(args.state_visits, train_states), threads=args.threads, model={"head": args.head})
+        epochs = args.epochs if args.epochs is not None else epochs_for(args.state_visits, train_states)
+        config = TrainConfig(data_fraction=f, epochs=epochs, threads=args.threads, model={"head": args.head})
         folder = out / f"f{f:g}"
         recorded = folder / "config.json"
-        if recorded.is_file() and json.loads(recorded.read_text())["train"] != json.loads(json.dumps(config.to_dict())):
+        if recorded.is_file() and _same_recipe(json.loads(recorded.read_text())["train"]) != _same_recipe(config.to_dict()):
             raise SystemExit(f"{folder} holds a run of another config; remove it or choose another --out")
         checkpoint = train([args.dataset], folder, config, resume=(folder / "last.pt").is_file(), quiet=False)
         runs[f] = {"folder": folder, "checkpoint": checkpoint, "epochs": config.epochs, "train_states": train_states}
