@@ -84,7 +84,8 @@ def main(argv: list[str] | None = None) -> int:
         recorded = folder / "config.json"
         if recorded.is_file() and _same_recipe(json.loads(recorded.read_text())["train"]) != _same_recipe(config.to_dict()):
             raise SystemExit(f"{folder} holds a run of another config; remove it or choose another --out")
-        checkpoint = train([args.dataset], folder, config, resume=(folder / "last.pt").is_file(), quiet=False)
+        finished = (folder / "report.json").is_file() and (folder / "student.pt").is_file()  # train writes the report last
+        checkpoint = folder / "student.pt" if finished else train([args.dataset], folder, config, resume=(folder / "last.pt").is_file(), quiet=False)
         runs[f] = {"folder": folder, "checkpoint": checkpoint, "epochs": config.epochs, "train_states": train_states}
     if args.only_train is not None:
         return 0
@@ -112,7 +113,8 @@ def main(argv: list[str] | None = None) -> int:
                 "ci95": {k: list(pooled_interval((r.metrics[k], r.trials) for r in cells)) for k in ("SR", "CFR")},
                 "per_nominal": {r.nominal: r.to_json() for r in cells},
             }
-    summary = {"dataset": args.dataset, "scene": scene, "head": args.head, "state_visits": args.state_visits, "trials": args.trials, "seed": args.seed,
+    summary = {"dataset": args.dataset, "scene": scene, "head": args.head, "state_visits": None if args.epochs is not None else args.state_visits,
+               "epochs": args.epochs, "trials": args.trials, "seed": args.seed,
                "rows": rows, "closed_loop": closed_loop, "wall_s": time.perf_counter() - start}
     out.mkdir(parents=True, exist_ok=True)
     (out / "data_size.json").write_text(json.dumps(summary, indent=1))
@@ -131,7 +133,8 @@ def main(argv: list[str] | None = None) -> int:
     label = {r["fraction"]: f"f{r['fraction']:g}" for r in rows}
     line = ", ".join(f"{r['train_states']} states IoU {r['held_out']['boundary_iou']:.2f}"
                      + (f" CFR {100 * closed_loop[label[r['fraction']]]['CFR']:.0f}" if closed_loop else "") for r in rows)
-    print(f"data size in {scene} ({args.head}, ~{args.state_visits} state visits each, baseline the smallest share; {time.perf_counter() - start:.0f} s): {line}")
+    budget = f"{args.epochs} epochs each" if args.epochs is not None else f"~{args.state_visits} state visits each"
+    print(f"data size in {scene} ({args.head}, {budget}, baseline the smallest share; {time.perf_counter() - start:.0f} s): {line}")
     return 0
 
 
