@@ -399,11 +399,17 @@ def family_case(seed: int) -> tuple[RoomSpec, WalkSpec]:
 
 
 def issue_case() -> tuple[RoomSpec, WalkSpec]:
-    """The room of issue 15: 9 x 6.5 m, six boxes, a 0.30 m marker on the floor, phone at 1.4 m on an S-walk, 240 frames."""
+    """The room of issue 15: 9 x 6.5 m, six boxes, different random textures on every surface (none repeats), a 0.30 m
+    marker on the floor, phone at 1.4 m on an S-walk, 240 frames.
+
+    The textures' seed, contrast and the walk's jitter come from family room 1, but not its repeating floor tiles and
+    wallpaper: with its 2.39 m wallpaper the first leg of the S-walk was mapped one wallpaper period to the side
+    (88 cm median camera error in the issue-26 family run), a failure of the repeating-texture rooms, not of the issue's room.
+    """
     room, walk = family_case(1)
     boxes = []
     rng = np.random.default_rng(15)
-    room = replace(room, half_x=4.5, half_y=3.25, marker="floor", marker_size_m=0.30)
+    room = replace(room, half_x=4.5, half_y=3.25, marker="floor", marker_size_m=0.30, floor_tile_m=0.0, wall_tile_m=0.0)
     walk = replace(walk, pattern="s_walk", num_frames=240, height_m=1.4, tilt_deg=20.0, fps=30.0)
     X_WC = walk_poses(walk, room)
     path = X_WC[:, :2, 3]
@@ -449,8 +455,8 @@ def hard_case(index: int) -> tuple[RoomSpec, WalkSpec]:
     1 near_walls (family room 4, loop): the shelf, a drum, a box and a tall box 0.15-0.25 m from the walls;
     2 never_behind (family room 2, out and back): the shelf, a box and a drum on one side of the walk, which never
       passes behind them;
-    3 issue_room: the issue's own 9 x 6.5 m room, six boxes, S-walk, 240 frames (with the shelf in place of its
-      largest box its SfM model broke: 88 cm median camera error, so the shelf is tested in rooms 0-2 only).
+    3 issue_room: the issue's own 9 x 6.5 m room (:func:`issue_case`), six boxes, S-walk, 240 frames (the shelf is
+      tested in rooms 0-2).
     """
     name = HARD_CASES[index]
     rng = np.random.default_rng(26_000 + index)

@@ -83,6 +83,9 @@ def test_issue_room_is_the_reported_one():
     assert len(room.objects) == 6 and {ob.shape for ob in room.objects} == {"box"}
     assert room.marker == "floor" and room.marker_size_m == 0.30
     assert (walk.pattern, walk.num_frames, walk.height_m) == ("s_walk", 240, 1.4)
+    # "Different random textures on every surface": no repeating floor tiles or wallpaper (family room 1's, which the
+    # room is drawn from, folded its SfM model by one wallpaper period in the issue-26 family run).
+    assert (room.floor_tile_m, room.wall_tile_m) == (0.0, 0.0)
 
 
 def test_bad_specs_are_refused(tmp_path):
