@@ -40,7 +40,7 @@ from scipy.spatial import ConvexHull, QhullError
 from reconstruct.config import ObstaclesConfig
 from reconstruct.errors import ReconstructionError
 
-STAGE_VERSION = 3
+STAGE_VERSION = 4
 """Bumped when the stage's output changes for the same inputs: an older geometry.json is recomputed, not reused
 (version 2: free-space carving, one-sided completion, the ``coverage`` record of the missed-obstacle gate;
 version 3: footprints from the fused dense depth by default, ``observed`` shares, ``source``)."""
@@ -153,11 +153,16 @@ def reliable_points(points: np.ndarray, track_lengths: np.ndarray, errors: np.nd
     return ok
 
 
-def find_walls(points: np.ndarray, centers: np.ndarray, conf: ObstaclesConfig) -> tuple[list[Wall], np.ndarray]:
+def find_walls(points: np.ndarray, centers: np.ndarray, conf: ObstaclesConfig, merge_within_m: float = 0.0) -> tuple[list[Wall], np.ndarray]:
     """Vertical planes with >= 95 % of the cameras on one side, long and well supported.
 
     Args:
         points: (P, 3) points above the floor, W, m. centers: (N, 3) camera centres, W, m.
+        merge_within_m: a plane parallel (within 10 deg) to a wall found before, with its middle within this distance
+            (m) of that wall's plane, is the same wall's surface, thicker than the inlier distance (the depth noise of
+            fused dense depth): its points go to that wall and it takes none of the ``conf.max_walls`` places, which
+            would otherwise go to the copies of the best-seen walls before a wall seen at grazing angles is tried.
+            0: every accepted plane is a wall (the sparse points).
     Returns:
         the walls and a boolean mask of the points on or behind a wall.
     """
@@ -182,6 +187,11 @@ def find_walls(points: np.ndarray, centers: np.ndarray, conf: ObstaclesConfig) -
             continue
         foot = -offset * normal
         p1, p2 = foot + lo * direction, foot + hi * direction
+        mid = 0.5 * (p1[:2] + p2[:2])
+        same = [w for w in walls if abs(np.dot(w.normal, normal[:2])) > np.cos(np.radians(10)) and abs(np.dot(mid - np.asarray(w.p1), w.normal)) < merge_within_m]
+        if same:
+            on_wall[inliers] = True
+            continue
         walls.append(Wall(tuple(p1[:2].tolist()), tuple(p2[:2].tolist()), tuple((normal[:2] / np.linalg.norm(normal[:2])).tolist()), float(np.percentile(points[inliers, 2], 99)), len(inliers)))
         behind = (points @ normal + offset < conf.wall_inlier_m) & _within(points, direction, lo - 0.2, hi + 0.2)
         on_wall |= behind
@@ -788,18 +798,6 @@ def opaque_walls(walls: list[Wall], points: np.ndarray, behind_m: float = 0.3, m
     return kept
 
 
-def merge_parallel_walls(walls: list[Wall], within_m: float) -> list[Wall]:
-    """The walls without those parallel to (within 10 deg) and within ``within_m`` of a better-supported one: the
-    second plane RANSAC finds in one wall's surface points thicker than the inlier distance."""
-    kept: list[Wall] = []
-    for w in sorted(walls, key=lambda w: -w.inliers):
-        mid = 0.5 * (np.asarray(w.p1) + np.asarray(w.p2))
-        if any(abs(np.dot(w.normal, k.normal)) > np.cos(np.radians(10)) and abs(np.dot(mid - np.asarray(k.p1), k.normal)) < within_m for k in kept):
-            continue
-        kept.append(w)
-    return kept
-
-
 def build_geometry_dense(conf: ObstaclesConfig, fusion_conf, world_model, depth_frames) -> tuple[dict, np.ndarray]:
     """Walls, footprints, navigable region and free space from the depth maps fused into an occupied / free / unknown grid.
 
@@ -837,8 +835,8 @@ def build_geometry_dense(conf: ObstaclesConfig, fusion_conf, world_model, depth_
     above = surface[:, 2] >= conf.dense_min_height_m
     wall_surface = fused.surface_points(far=True)[0]
     wall_surface = wall_surface[wall_surface[:, 2] >= conf.dense_min_height_m]
-    walls, _ = find_walls(wall_surface, centers, replace(conf, wall_inlier_m=conf.dense_wall_inlier_m))
-    walls = join_walls(merge_parallel_walls(opaque_walls(walls, wall_surface), 2 * conf.dense_wall_clearance_m))
+    walls, _ = find_walls(wall_surface, centers, replace(conf, wall_inlier_m=conf.dense_wall_inlier_m), merge_within_m=2 * conf.dense_wall_clearance_m)
+    walls = join_walls(opaque_walls(walls, wall_surface))
     low_camera = float(centers[:, 2].max())
     walls = [replace(w, height=max(w.height, conf.wall_height_min_m)) if w.height < low_camera else w for w in walls]
     wall_top_seen = [bool(w.height >= low_camera) for w in walls]
