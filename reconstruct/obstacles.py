@@ -40,10 +40,14 @@ from scipy.spatial import ConvexHull, QhullError
 from reconstruct.config import ObstaclesConfig
 from reconstruct.errors import ReconstructionError
 
-STAGE_VERSION = 4
+STAGE_VERSION = 5
 """Bumped when the stage's output changes for the same inputs: an older geometry.json is recomputed, not reused
 (version 2: free-space carving, one-sided completion, the ``coverage`` record of the missed-obstacle gate;
-version 3: footprints from the fused dense depth by default, ``observed`` shares, ``source``)."""
+version 3: footprints from the fused dense depth by default, ``observed`` shares, ``source``; version 4: copies of a
+wall take no wall place; version 5: the voxel grid reaches as far as the dense depth)."""
+DENSE_GRID_REACH_M = 3.0
+"""The fused voxel grid extends at most this far beyond the sparse floor points and the cameras (m): it bounds the
+grid's memory whatever the depth maps' outliers."""
 from reconstruct.geometry import ransac_plane
 
 _log = logging.getLogger(__name__)
@@ -826,6 +830,12 @@ def build_geometry_dense(conf: ObstaclesConfig, fusion_conf, world_model, depth_
                                   "(film slowly with the floor in view)")
     lo = np.minimum(np.percentile(points[floor, :2], 0.5, axis=0), centers[:, :2].min(axis=0)) - 0.5
     hi = np.maximum(np.percentile(points[floor, :2], 99.5, axis=0), centers[:, :2].max(axis=0)) + 0.5
+    # The grid reaches as far as the dense depth does (all but its 0.1 % outliers on each side, at most
+    # DENSE_GRID_REACH_M beyond the sparse floor): a wall seen only at grazing angles has few sparse floor points
+    # in front of it, and a grid that ends short of it can never find it.
+    seen = np.vstack([depth_frames.points(i, stride=4)[0][:, :2] for i in range(len(depth_frames.names))] + [lo[None], hi[None]])
+    lo = np.maximum(np.minimum(lo, np.percentile(seen, 0.1, axis=0) - 2 * fusion_conf.voxel_m), lo - DENSE_GRID_REACH_M)
+    hi = np.minimum(np.maximum(hi, np.percentile(seen, 99.9, axis=0) + 2 * fusion_conf.voxel_m), hi + DENSE_GRID_REACH_M)
     vgrid = fusion.grid_around(lo, hi, fusion_conf)
     grid = Grid(vgrid.x0, vgrid.y0, vgrid.voxel, (vgrid.shape[1], vgrid.shape[0]))
     fused = fusion.fuse(depth_frames, vgrid, fusion_conf)

@@ -229,3 +229,13 @@ def test_a_drum_seen_along_an_arc_gives_its_disc_and_faces_give_none():
     face = np.column_stack([np.full(400, 1.0), rng.uniform(-0.3, 0.3, 400), z]) + rng.normal(0, 0.005, (400, 3)) * [1, 1, 0]
     corner = np.vstack([face[:200], np.column_stack([rng.uniform(1.0, 1.5, 200), np.full(200, -0.3), z[:200]])])
     assert arc_disc(face, ObstaclesConfig()) is None and arc_disc(corner, ObstaclesConfig()) is None
+
+
+def test_a_wall_beyond_the_sparse_floor_points_is_inside_the_grid_and_found():
+    """The sparse floor stops 2 m short of the far wall (x = 4; a wall seen at grazing angles has few floor points
+    before it): the grid still reaches it through the dense depth, and the wall is found there."""
+    frames, model = scene(one_sided_cameras())
+    model.points = model.points[model.points[:, 0] < 2.0]
+    geometry, _ = build_geometry_dense(ObstaclesConfig(), FusionConfig(), model, frames)
+    far = [w for w in geometry["walls"] if abs(w["normal"][0]) > 0.98 and abs(w["p1"][0] - ROOM) < 0.1 and abs(w["p2"][0] - ROOM) < 0.1]
+    assert len(far) == 1, geometry["walls"]
