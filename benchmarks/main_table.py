@@ -104,14 +104,9 @@ def main(argv: list[str] | None = None) -> int:
         cached = {(n, f): reusable.get((scene, n, f, args.trials, args.seed)) for n in nominals for f in filters}
         todo = [f for f in filters if any(cached[(n, f)] is None for n in nominals)]
         fresh = evaluate(scene, nominals, todo, trials=args.trials, seed=args.seed, num_workers=args.workers, quiet=args.quiet) if todo else []
-        by_pair = {(r.nominal, r.filter): r for r in fresh}
-        for n in nominals:
-            for f in filters:
-                if f in todo:
-                    results.append(by_pair[(n, f)])
-                else:
-                    results.append(cached[(n, f)])
-                    reused.append(f"{scene}/{n}/{f}")
+        cached.update({(r.nominal, r.filter): r for r in fresh})
+        results += [cached[(n, f)] for n in nominals for f in filters]
+        reused += [f"{scene}/{n}/{f}" for n in nominals for f in filters if f not in todo]
     wall = time.perf_counter() - start
     write_json(results, out / "main_table.json")
     # Episodes dominate the wall time, so it scales with the trial count (start-up, a few seconds per scene, aside).

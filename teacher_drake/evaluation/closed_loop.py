@@ -173,10 +173,9 @@ def evaluate(
     workers = num_workers if num_workers is not None else os.cpu_count() or 1
     if workers < 1:
         raise ValueError(f"num_workers must be >= 1, got {workers}")
-    trial_seed = TRIAL_SETS[trial_set](seed) if trial_set in TRIAL_SETS else None
-    if trial_seed is None:
+    if trial_set not in TRIAL_SETS:
         raise ValueError(f"trial_set must be one of {sorted(TRIAL_SETS)}, got {trial_set!r}")
-    trial_list = sample_trials(scene, trial_seed, trials)
+    trial_list = sample_trials(scene, TRIAL_SETS[trial_set](seed), trials)
     for nominal in nominals:  # fail here, not inside a worker
         check_nominal(nominal, scene)
     for name in filters:
