@@ -4,7 +4,9 @@ Both are black boxes to the world. A nominal policy maps an observation to
 u_nom = (a m/s^2, omega rad/s); RGB policies must read only ``obs.robot``
 (the privileged part is there for the expert planner alone). A safety filter
 maps (observation, u_nom) to u_safe; the teacher reads ``obs.privileged``, the
-student only ``obs.robot.frames`` and ``obs.robot.speed``. A ``FilterSource`` builds
+student only ``obs.robot.frames`` and ``obs.robot.speed``. Either may declare
+``reads_frames = False`` (it never reads ``obs.robot.frames``): an episode in which
+nothing reads them is not rendered (``reads_frames``). A ``FilterSource`` builds
 filters from specs (``teacher_drake.evaluation.filters.REGISTRY``); a lower layer that must run
 a filter it is handed by spec (collection's student rollouts) takes one as an argument.
 """
@@ -53,3 +55,12 @@ class FilterSource(Protocol):
 
     def file(self, spec: str, scene_name: str) -> Path | None:
         """The file the filter ``spec`` runs for ``scene_name`` (None when it runs none)."""
+
+
+def reads_frames(policy_or_filter: Any) -> bool:
+    """Whether ``policy_or_filter`` reads ``obs.robot.frames``: its ``reads_frames`` attribute, True when it has none.
+
+    Only an explicit ``reads_frames = False`` lets an episode skip rendering; anything that does not say
+    (a wrapper that records observations, a user's policy) gets its frames. None (no filter) reads nothing.
+    """
+    return policy_or_filter is not None and bool(getattr(policy_or_filter, "reads_frames", True))

@@ -144,6 +144,7 @@ class NerfCBFFilter:
     """
 
     name = "nerf-cbf"
+    reads_frames = False
 
     def __init__(self, scene: Scene, camera: CameraConfig, config: NerfCBFConfig = NerfCBFConfig()) -> None:
         from teacher_drake.world.depth_render import DepthRenderer

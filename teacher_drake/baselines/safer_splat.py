@@ -124,6 +124,7 @@ class SaferSplatFilter:
     """
 
     name = "safer-splat"
+    reads_frames = False
 
     def __init__(self, scene: Scene, config: SaferSplatConfig = SaferSplatConfig()) -> None:
         self.config = config

@@ -465,6 +465,7 @@ class TeacherFilter:
     """The teacher as a ``teacher_drake.policy.SafetyFilter``: reads ``obs.privileged`` only."""
 
     name = "teacher"
+    reads_frames = False
 
     def __init__(self, config: TeacherConfig = TeacherConfig()) -> None:
         self.teacher = Teacher(config)

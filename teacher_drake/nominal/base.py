@@ -52,6 +52,7 @@ class ForwardPolicy:
     """
 
     name = "forward"
+    reads_frames = False
 
     def __init__(self, v_target: float = 0.75, tau_s: float = 0.1, limits: RobotLimits = RobotLimits()):
         if not 0.0 < v_target <= limits.v_max:
@@ -77,6 +78,7 @@ class RandomPolicy:
     """
 
     name = "random"
+    reads_frames = False
 
     def __init__(self, hold_steps: int = 2, limits: RobotLimits = RobotLimits(), seed: int = 0):
         if hold_steps < 1:

@@ -51,6 +51,7 @@ class ExpertPolicy:
     """Privileged planner + tracker. ``scene`` defaults to the trial's scene, loaded by name at reset."""
 
     name = "expert"
+    reads_frames = False
 
     def __init__(self, config: ExpertConfig = ExpertConfig(), limits: RobotLimits = RobotLimits(), scene: Scene | None = None):
         self.config = config

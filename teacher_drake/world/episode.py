@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from teacher_drake.policy import NominalPolicy, SafetyFilter
+from teacher_drake.policy import NominalPolicy, SafetyFilter, reads_frames
 from teacher_drake.world.scenarios import Trial
 from teacher_drake.world.simulation import StepRecord, World
 
@@ -98,11 +98,14 @@ def run_episode(
         safety_filter: filters the nominal command; None runs the nominal policy alone.
         record: keep every StepRecord (frames included) in the result.
         on_step: called with each StepRecord (live views, video).
+        Frames are rendered when the policy or the filter reads them (``policy.reads_frames``) or
+        when ``record`` or ``on_step`` may; otherwise the episode's frames stay black, unrendered
+        (the same episode: nothing that acts reads them).
         stop_when: an extra ending, asked after the episode's own rules (``step_outcome``) found none:
             a returned label ends the episode with that outcome (collection's 'at_rest'); None goes on.
     """
     cfg = world.config
-    obs = world.reset(trial)
+    obs = world.reset(trial, render=record or on_step is not None or reads_frames(policy) or reads_frames(safety_filter))
     policy.reset(trial)
     if safety_filter is not None:
         safety_filter.reset(trial)

@@ -136,11 +136,17 @@ class World:
         self._style = RenderStyle()
         self.drake = DrakeScene(self.scene, self.folder, robot_radius=config.limits.radius, human=HumanBody())
         self.trial: Trial | None = None
+        self._render = config.render
 
     # -- episode -----------------------------------------------------------------------------------
 
-    def reset(self, trial: Trial) -> Observation:
-        """Start ``trial``: robot at rest at ``trial.start``, the human at its route's start. Returns the first observation."""
+    def reset(self, trial: Trial, *, render: bool = True) -> Observation:
+        """Start ``trial``: robot at rest at ``trial.start``, the human at its route's start. Returns the first observation.
+
+        ``render=False`` leaves this episode's frames black, unrendered, as ``WorldConfig.render = False``
+        does for every episode (for an episode in which nothing reads them; ``episode.run_episode``
+        decides). Nothing else about the episode changes.
+        """
         if trial.scene != self.scene.name:
             raise ValueError(f"trial is for scene {trial.scene!r}, this world holds {self.scene.name!r}")
         dr = self.config.randomization
@@ -155,6 +161,7 @@ class World:
         self.x = np.array([*trial.start, 0.0], float)
         self.walker = HumanWalker(trial.human, self.footprints)
         self.steps = 0
+        self._render = self.config.render and render
         self._frames: dict[int, np.ndarray] = {}
         """Control step -> camera frame; only the last 2D + 1 are kept."""
         self._human_track: list[np.ndarray] = []
@@ -218,9 +225,9 @@ class World:
         return robot_camera_pose(*self.x[:3], cam.mount_forward_m, cam.mount_height_m, np.deg2rad(cam.pitch_deg))
 
     def render_frame(self) -> np.ndarray:
-        """The robot camera's RGB frame now, uint8 (H, W, 3) (black when rendering is off)."""
+        """The robot camera's RGB frame now, uint8 (H, W, 3) (black when rendering is off for this episode)."""
         cam = self.camera
-        if not self.config.render:
+        if not self._render:
             return np.zeros((cam.height, cam.width, 3), np.uint8)
         frame = self.drake.render(self.camera_pose(), cam.width, cam.height, self._fov_y)
         std = self._noise_std
@@ -251,7 +258,7 @@ class World:
         return bool(hit >= dist)
 
     def _observe(self) -> None:
-        if self.config.render:
+        if self._render:
             self._sync_drake()
         self._frames[self.steps] = self.render_frame()
         self._frames.pop(self.steps - (HISTORY_LENGTH - 1) * self.config.history.stride_steps - 1, None)

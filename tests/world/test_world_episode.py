@@ -119,3 +119,77 @@ def test_meshcat_view_follows_the_episode(world):
         pytest.skip(f"Meshcat could not start: {err}")
     result = watch_episode(view, world, _trial((1.0, 2.0)), GoToGoal(), realtime=False)
     assert result.outcome == "success" and view.url().startswith("http")
+
+
+class BlindGoToGoal(GoToGoal):
+    """GoToGoal declaring that it never reads the frames (as the expert and ``forward`` do)."""
+
+    reads_frames = False
+
+
+class BlindBrake(Brake):
+    reads_frames = False
+
+
+@pytest.fixture(scope="module")
+def rendering_world(tmp_path_factory):
+    return World((SCENE, tmp_path_factory.mktemp("yard-rgb")), WorldConfig(time_limit_s=2.0))
+
+
+def _counting_renders(world, monkeypatch) -> list:
+    calls = []
+    render = world.drake.render
+    monkeypatch.setattr(world.drake, "render", lambda *a, **k: calls.append(1) or render(*a, **k))
+    return calls
+
+
+@pytest.mark.parametrize(
+    ("policy", "safety_filter", "kwargs", "renders"),
+    [
+        (BlindGoToGoal(), None, {}, False),  # nothing reads the frames: none rendered
+        (BlindGoToGoal(), BlindBrake(), {}, False),
+        (GoToGoal(), None, {}, True),  # a policy that does not say gets its frames
+        (BlindGoToGoal(), Brake(), {}, True),  # so does a filter
+        (BlindGoToGoal(), None, {"record": True}, True),  # the records hold frames
+        (BlindGoToGoal(), None, {"on_step": lambda rec: None}, True),  # a video or live view may read them
+    ],
+)
+def test_an_episode_renders_only_when_something_reads_the_frames(rendering_world, monkeypatch, policy, safety_filter, kwargs, renders):
+    calls = _counting_renders(rendering_world, monkeypatch)
+    result = run_episode(rendering_world, _trial((3.0, 2.0)), policy, safety_filter, **kwargs)
+    steps = len(result.u_nom)
+    assert steps > 0 and len(calls) == (steps + 1 if renders else 0)
+    if kwargs.get("record"):
+        assert result.records[-1].observation.robot.frames.std() > 5.0
+
+
+def test_an_unrendered_episode_is_the_same_episode(rendering_world):
+    walker = HumanBehavior(kind="crossing", waypoints=((0.0, -2.0), (0.0, 2.0)), start_delay_s=0.0, speed_mps=1.2)
+    seen = run_episode(rendering_world, _trial((3.0, 2.0), human=walker), GoToGoal())
+    blind = run_episode(rendering_world, _trial((3.0, 2.0), human=walker), BlindGoToGoal())
+    assert blind.outcome == seen.outcome and blind.time_s == seen.time_s
+    np.testing.assert_array_equal(blind.path, seen.path)
+    np.testing.assert_array_equal(blind.human_path, seen.human_path)
+    np.testing.assert_array_equal(blind.u_nom, seen.u_nom)
+    # the next episode renders again: the flag is per episode, not left behind by the last one
+    again = run_episode(rendering_world, _trial((3.0, 2.0)), BlindGoToGoal(), record=True)
+    assert again.records[0].observation.robot.frames.std() > 5.0
+
+
+def test_which_shipped_policies_and_filters_read_the_frames():
+    from teacher_drake.baselines.nerf_cbf import NerfCBFFilter
+    from teacher_drake.baselines.safer_splat import SaferSplatFilter
+    from teacher_drake.cbf.teacher import TeacherFilter
+    from teacher_drake.evaluation.onnx_filter import OnnxWorldFilter
+    from teacher_drake.nominal.base import ForwardPolicy, RandomPolicy
+    from teacher_drake.nominal.expert import ExpertPolicy
+    from teacher_drake.nominal.il import ILPolicy
+    from teacher_drake.nominal.rl import RLPolicy
+    from teacher_drake.nominal.vint import VintPolicy
+    from teacher_drake.policy import reads_frames
+
+    # privileged or blind: an episode of these alone is not rendered
+    assert not any(reads_frames(c) for c in (ExpertPolicy, ForwardPolicy, RandomPolicy, TeacherFilter, SaferSplatFilter, NerfCBFFilter))
+    # RGB-only: they get every frame
+    assert all(reads_frames(c) for c in (ILPolicy, RLPolicy, VintPolicy, OnnxWorldFilter))
+    assert not reads_frames(None)
