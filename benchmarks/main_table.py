@@ -12,6 +12,7 @@ adds a ViNT-style nominal policy.
 
   python benchmarks/main_table.py                        # 10 trials per cell, seed 0
   python benchmarks/main_table.py --trials 100 --baselines
+  python benchmarks/main_table.py --trials 100 --baselines --baseline-trials 30   # as the README's table
 
 Every rate carries its 95 % Wilson interval (``teacher_drake.evaluation.metrics``): per cell as in
 `dcbf eval`, and for each filter's mean over the cells from the pooled trials (every cell has the
@@ -37,6 +38,7 @@ from teacher_drake.evaluation.closed_loop import EvalResult, evaluate, markdown_
 from teacher_drake.evaluation.metrics import format_rate, pooled_interval
 
 SCENES = ("outside", "lobby", "library")
+BASELINES = ("safer-splat", "nerf-cbf")
 
 
 def summarise(results: list[EvalResult]) -> dict:
@@ -84,6 +86,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--baselines", action="store_true", help="add safer-splat and nerf-cbf")
     parser.add_argument("--vint", default=None, help="a ViNT-style model file: adds vint:MODEL to the nominal policies")
     parser.add_argument("--trials", type=int, default=10, help="trials per cell (published: 100)")
+    parser.add_argument("--baseline-trials", type=int, default=None,
+                        help="trials per cell for safer-splat and nerf-cbf (default --trials; their episodes cost 2-3x the others')")
     parser.add_argument("--seed", type=int, default=0, help="evaluation trial seed")
     parser.add_argument("--workers", type=int, default=None, help="parallel episodes (default all cores)")
     parser.add_argument("--out", default="runs/benchmarks/main_table", help="output folder")
@@ -92,25 +96,31 @@ def main(argv: list[str] | None = None) -> int:
                              "are taken instead of rerun (named in the output); repeatable. Not for 'student' after the shipped student changed")
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.WARNING)
+    logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    logging.getLogger("dcbf.progress").setLevel(logging.INFO)  # a log (not a terminal) still shows how far each scene got
     nominals = args.nominals.split(",") + ([f"vint:{args.vint}"] if args.vint else [])
-    filters = args.filters.split(",") + (["safer-splat", "nerf-cbf"] if args.baselines else [])
+    filters = args.filters.split(",") + (list(BASELINES) if args.baselines else [])
+    trials = {f: args.baseline_trials if f in BASELINES and args.baseline_trials else args.trials for f in filters}
     out = Path(args.out)
     start = time.perf_counter()
     reusable = {(r.scene, r.nominal, r.filter, r.trials, r.seed): r for path in args.reuse for r in read_json(path) if r.trial_set == "eval"}
     results: list[EvalResult] = []
     reused = []
     for scene in args.scenes.split(","):
-        cached = {(n, f): reusable.get((scene, n, f, args.trials, args.seed)) for n in nominals for f in filters}
+        cached = {(n, f): reusable.get((scene, n, f, trials[f], args.seed)) for n in nominals for f in filters}
         todo = [f for f in filters if any(cached[(n, f)] is None for n in nominals)]
-        fresh = evaluate(scene, nominals, todo, trials=args.trials, seed=args.seed, num_workers=args.workers, quiet=args.quiet) if todo else []
-        cached.update({(r.nominal, r.filter): r for r in fresh})
+        for count in sorted({trials[f] for f in todo}, reverse=True):
+            group = [f for f in todo if trials[f] == count]
+            fresh = evaluate(scene, nominals, group, trials=count, seed=args.seed, num_workers=args.workers, quiet=args.quiet)
+            cached.update({(r.nominal, r.filter): r for r in fresh})
         results += [cached[(n, f)] for n in nominals for f in filters]
         reused += [f"{scene}/{n}/{f}" for n in nominals for f in filters if f not in todo]
     wall = time.perf_counter() - start
     write_json(results, out / "main_table.json")
-    # Episodes dominate the wall time, so it scales with the trial count (start-up, a few seconds per scene, aside).
-    summary = {"trials": args.trials, "seed": args.seed, "wall_s": wall, "projected_wall_s_100_trials": wall * 100 / args.trials, "reused_cells": reused,
+    # Episodes dominate the wall time, so it scales with the trial count (start-up, a few seconds per scene, aside);
+    # with two trial counts the filters' episode costs differ and no single factor projects it.
+    projected = wall * 100 / args.trials if len(set(trials.values())) == 1 else None
+    summary = {"trials": args.trials, "baseline_trials": trials.get(BASELINES[0], args.trials), "seed": args.seed, "wall_s": wall, "projected_wall_s_100_trials": projected, "reused_cells": reused,
                "reused_from": args.reuse, **summarise(results)}
     table = markdown_table(results) + "\n\n" + means_table(summary)
     (out / "main_table.md").write_text(table + "\n")
@@ -124,7 +134,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     gap = f"; student gap SR {summary['student_gap_SR_points']:.1f} / CFR {summary['student_gap_CFR_points']:.1f} points (published 2.8 / 5.4)" if "student_gap_SR_points" in summary else ""
     again = f" ({len(reused)} cells reused from {', '.join(args.reuse)}, wall time of the rest)" if reused else ""
-    print(f"main table, {summary['cells']} cells x {args.trials} trials in {wall:.0f} s{again} (100 trials: ~{summary['projected_wall_s_100_trials'] / 3600:.1f} h): {line}{gap}")
+    counts = f"{args.trials} trials" + (f" ({summary['baseline_trials']} for the baselines)" if projected is None else "")
+    scale = f" (100 trials: ~{projected / 3600:.1f} h)" if projected is not None else ""
+    print(f"main table, {summary['cells']} cells x {counts} in {wall:.0f} s{again}{scale}: {line}{gap}")
     return 0
 
 
