@@ -6,8 +6,9 @@ contrast, 2-6 box / cylinder / prism obstacles, marker on the floor, on a wall o
 none, phone height and tilt, walk pattern loop / S-walk / out and back / turn on
 the spot, and 48, 72 or 96 rendered frames over the same walk, of which the
 pipeline keeps 48), plus the hard rooms of issue 26 (reconstruct.synthetic.hard_case,
-named ``hard0``-``hard3``: tall and thin obstacles, obstacles near walls, a walk that
-never goes behind anything, the issue's own room at 240 frames, 120 kept). Each room is
+named ``hard0``-``hard4``: tall and thin obstacles, obstacles near walls, a walk that
+never goes behind anything, the issue's own room at 240 frames, 120 kept, and a walk round each
+of three obstacles at 120 frames, all kept). Each room is
 reconstructed with the whole pipeline per config:
 
 - ``after``: the default ReconstructConfig (walls and footprints from dense depth fused
@@ -36,7 +37,7 @@ issue-15 targets hold (95 % registered, 5 cm, 2 deg, 3 % with a marker, IoU 0.5;
 a refused twin counts as handled when it misses them). A refused twin is then
 rebuilt with ``accept_low_quality`` so its numbers still appear.
 
-    python benchmarks/reconstruct_family.py                 # rooms 0-7 and hard0-hard3, before and after
+    python benchmarks/reconstruct_family.py                 # rooms 0-7 and hard0-hard4, before and after
     python benchmarks/reconstruct_family.py --seeds 0 3 --hard --configs after
     python benchmarks/reconstruct_family.py --keep /tmp/family   # keep videos and twins (reruns reuse them)
 
@@ -128,8 +129,9 @@ def seen_close(X_WC, footprint, focal_px: float, max_distance_m: float = 3.0, mi
 
 
 def kept_frames(room_id: str) -> int:
-    """Frames the pipeline keeps: KEPT_FRAMES, but 120 (of 240) in the issue's room (hard3), as in the issue."""
-    return 120 if room_id == "hard3" else KEPT_FRAMES
+    """Frames the pipeline keeps: KEPT_FRAMES, but 120 (of 240) in the issue's room (hard3), as in the issue, and all
+    120 in the circling room (hard4: at 48, its turns round the obstacles would move 24 deg from one frame to the next)."""
+    return 120 if room_id in ("hard3", "hard4") else KEPT_FRAMES
 
 
 def room_case(room_id: str):
@@ -310,7 +312,7 @@ def table(rows: list[dict]) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, nargs="*", default=list(range(8)), help="family rooms (default 0-7)")
-    parser.add_argument("--hard", type=int, nargs="*", default=[0, 1, 2, 3], help="hard rooms of issue 26 (reconstruct.synthetic.hard_case; default 0-3)")
+    parser.add_argument("--hard", type=int, nargs="*", default=[0, 1, 2, 3, 4], help="hard rooms of issue 26 (reconstruct.synthetic.hard_case; default 0-4)")
     parser.add_argument("--configs", nargs="+", default=["before", "after"], choices=CONFIGS)
     parser.add_argument("--threads", type=int, default=2, help="pycolmap threads (default 2)")
     parser.add_argument("--keep", type=Path, help="keep videos and twins here (a rerun reuses them) instead of a temporary folder")

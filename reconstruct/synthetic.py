@@ -82,6 +82,8 @@ class WalkSpec:
     """Phone pitched down by this much, deg."""
     seed: int = 0
     """Jitter seed."""
+    orbits: tuple[tuple[float, float, float], ...] = ()
+    """Pattern 'circling' only: the circles walked, in order, each (x, y, radius) of the body in W, m (:func:`circling_path`)."""
 
 
 @dataclass(frozen=True)
@@ -259,14 +261,15 @@ def phone_pose(p_WC: np.ndarray, heading: float, tilt_rad: float, roll_rad: floa
 def _segments_path(segments: list[tuple], speed_mps: float, turn_rad_s: float, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Body position (N, 2) and heading (N,) at phase ``u`` in [0, 1] along segments walked at constant speed.
 
-    Segments: ('line', p0, p1) walked looking ahead; ('arc', centre, radius, a0, sweep)
-    walked looking along the tangent; ('spin', p, heading0, sweep) turned on the spot.
+    Segments: ('line', p0, p1) walked looking ahead, or ('line', p0, p1, heading) looking along ``heading`` the whole
+    way; ('arc', centre, radius, a0, sweep) walked looking along the tangent; ('orbit', centre,
+    radius, a0, sweep) walked looking at the centre; ('spin', p, heading0, sweep) turned on the spot.
     """
     durations = []
     for seg in segments:
         if seg[0] == "line":
             durations.append(np.linalg.norm(np.subtract(seg[2], seg[1])) / speed_mps)
-        elif seg[0] == "arc":
+        elif seg[0] in ("arc", "orbit"):
             durations.append(abs(seg[2] * seg[4]) / speed_mps)
         else:
             durations.append(abs(seg[3]) / turn_rad_s)
@@ -278,11 +281,13 @@ def _segments_path(segments: list[tuple], speed_mps: float, turn_rad_s: float, u
         seg = segments[k]
         if seg[0] == "line":
             a, b = np.asarray(seg[1], float), np.asarray(seg[2], float)
-            p[i], heading[i] = a + f * (b - a), np.arctan2(b[1] - a[1], b[0] - a[0])
-        elif seg[0] == "arc":
+            p[i] = a + f * (b - a)
+            heading[i] = seg[3] if len(seg) == 4 else np.arctan2(b[1] - a[1], b[0] - a[0])
+        elif seg[0] in ("arc", "orbit"):
             _, c, r, a0, sweep = seg
             a = a0 + f * sweep
-            p[i], heading[i] = np.asarray(c) + r * np.array([np.cos(a), np.sin(a)]), a + np.sign(sweep) * np.pi / 2
+            look = np.pi if seg[0] == "orbit" else np.sign(sweep) * np.pi / 2
+            p[i], heading[i] = np.asarray(c) + r * np.array([np.cos(a), np.sin(a)]), a + look
         else:
             _, q, h0, sweep = seg
             p[i], heading[i] = q, h0 + f * sweep
@@ -318,12 +323,44 @@ def body_path(pattern: str, hx: float, hy: float, u: np.ndarray) -> tuple[np.nda
     return _segments_path(segments, 0.5, 0.8, u)
 
 
+def circling_path(orbits: tuple[tuple[float, float, float], ...], u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Body position (N, 2, m) and viewing heading (N, rad) at walk phase ``u`` in [0, 1] of a walk round each of
+    ``orbits`` ((x, y, radius) of the body in W, m) in turn, counter-clockwise, looking at its centre.
+
+    From one circle to the next the walk follows their outer tangent on the right of the way (so it cuts through
+    neither circle) with the heading it had where it left the circle (the phone keeps facing the obstacles, no turn
+    on the spot). Each circle is walked from where the walk joins it to where it leaves, counter-clockwise, at least
+    half a turn (a whole turn more when the two points are closer than that); the first and the last a whole turn.
+    The walks to and from a circle see its obstacle from the side the circle leaves out.
+    """
+    centres = np.array([o[:2] for o in orbits], float)
+    radii = np.array([o[2] for o in orbits], float)
+    # Angle (from each circle's centre) of the tangent points between circle k and k + 1: n . (c1 - c0) = r0 - r1.
+    leave = []
+    for k in range(len(orbits) - 1):
+        d = centres[k + 1] - centres[k]
+        leave.append(float(np.arctan2(d[1], d[0]) - np.arccos(np.clip((radii[k] - radii[k + 1]) / np.linalg.norm(d), -1.0, 1.0))))
+    segments: list[tuple] = []
+    for k in range(len(orbits)):
+        enter = leave[k - 1] if k > 0 else leave[0] if leave else -np.pi / 2
+        exit_ = leave[k] if k < len(leave) else enter
+        sweep = float(np.mod(exit_ - enter, 2 * np.pi))
+        if sweep < np.pi:
+            sweep += 2 * np.pi
+        if k > 0:
+            a = leave[k - 1]
+            n = np.array([np.cos(a), np.sin(a)])
+            segments.append(("line", tuple(centres[k - 1] + radii[k - 1] * n), tuple(centres[k] + radii[k] * n), a + np.pi))
+        segments.append(("orbit", tuple(centres[k]), float(radii[k]), enter, sweep))
+    return _segments_path(segments, 0.5, 0.8, u)
+
+
 def walk_poses(walk: WalkSpec, room: RoomSpec) -> np.ndarray:
     """(N, 4, 4) X_WC of the phone along ``walk`` in ``room``: held HAND_FORWARD_M ahead of the body, with seeded jitter
     (height 3 cm, heading 2 deg, tilt 2 deg, roll 1.5 deg) like a hand-held phone."""
     rng = np.random.default_rng(walk.seed)
     u = np.arange(walk.num_frames) / (walk.num_frames if walk.pattern == "loop" else walk.num_frames - 1)
-    body, heading = body_path(walk.pattern, room.half_x, room.half_y, u)
+    body, heading = circling_path(walk.orbits, u) if walk.pattern == "circling" else body_path(walk.pattern, room.half_x, room.half_y, u)
     heading = heading + np.radians(2.0) * rng.standard_normal(len(u))
     poses = []
     for (x, y), h in zip(body, heading):
@@ -426,7 +463,7 @@ def issue_case() -> tuple[RoomSpec, WalkSpec]:
     return replace(room, objects=tuple(boxes), marker_xy=(float(xy[0]), float(xy[1]))), walk
 
 
-HARD_CASES = ("tall_thin", "near_walls", "never_behind", "issue_room")
+HARD_CASES = ("tall_thin", "near_walls", "never_behind", "issue_room", "circling")
 """The hard rooms of issue 26 (:func:`hard_case`), by index."""
 SHELF = dict(shape="box", height=1.6, size=(1.6, 0.45))
 """The issue's 1.6 m tall, 1.6 x 0.45 m shelf."""
@@ -456,12 +493,15 @@ def hard_case(index: int) -> tuple[RoomSpec, WalkSpec]:
     2 never_behind (family room 2, out and back): the shelf, a box and a drum on one side of the walk, which never
       passes behind them;
     3 issue_room: the issue's own 9 x 6.5 m room (:func:`issue_case`), six boxes, S-walk, 240 frames (the shelf is
-      tested in rooms 0-2).
+      tested in rooms 0-2);
+    4 circling (:func:`circling_case`): three obstacles, each walked round at 1.3-1.5 m, 120 frames (all kept).
     """
     name = HARD_CASES[index]
     rng = np.random.default_rng(26_000 + index)
     if name == "issue_room":
         return issue_case()  # the room of the issue, as it is: 240 frames, the pipeline keeps 120
+    if name == "circling":
+        return circling_case(rng)
     room, walk = family_case({"tall_thin": 8, "near_walls": 4, "never_behind": 2}[name])
     X = walk_poses(walk, room)
     path = np.vstack([X[:, :2, 3], body_path(walk.pattern, room.half_x, room.half_y, np.linspace(0, 1, 200))[0]])
@@ -496,6 +536,56 @@ def hard_case(index: int) -> tuple[RoomSpec, WalkSpec]:
         cands = grid[(grid[:, 1] > y_walk + 0.9) & (grid[:, 1] < y_walk + 1.6)]
         objects = [_place(ob, cands, path, placed, room) for ob in specs]
     return replace(room, objects=tuple(objects)), walk
+
+
+CIRCLED = (
+    (Obstacle(name="shelf", shape="box", height=1.5, size=(1.1, 0.45)), 1.8),
+    (Obstacle(name="drum", shape="cylinder", height=1.0, radius=0.3), 1.6),
+    (Obstacle(name="crate", shape="prism", height=0.6, vertices=tuple((0.35 * np.cos(a), 0.35 * np.sin(a)) for a in np.arange(5) * 2 * np.pi / 5 + 0.3)), 1.8),
+)
+"""The obstacles of the circling room (prism vertices about its centre, m) and the radius of the body's circle round each, m."""
+CIRCLED_AT = np.array([[-2.4, -0.9], [0.0, 0.9], [2.4, -0.9]])
+"""Where the CIRCLED obstacles stand before the seeded jitter (m): 3 m apart, so no circle comes within 0.5 m of another obstacle."""
+
+
+def circling_case(rng: np.random.Generator, num_frames: int = 120) -> tuple[RoomSpec, WalkSpec]:
+    """A room whose walk goes round each obstacle (:func:`circling_path`), so each is seen from every side at 1-2 m.
+
+    Family room 0's textures (none repeating) and wall marker in a 10 x 7 m room; the CIRCLED obstacles (a 1.5 m
+    box, a 1.0 m drum, a 0.6 m pentagonal prism) at seeded places near CIRCLED_AT (seeded yaw), 1 m or more from the
+    walls, each circled at its body radius (the phone, held HAND_FORWARD_M ahead, 1.3-1.5 m from its centre), in
+    CIRCLED's order, the walk staying 0.5 m clear of every obstacle and of the walls. The phone is held at 1.6 m,
+    tilted 18 deg down, so the top of the 1.5 m box is in view and the low prism's top from 1.1 m on.
+    """
+    from teacher_drake.world.scene_geometry import footprint_polygon
+
+    room, _ = family_case(0)
+    room = replace(room, half_x=5.0, half_y=3.5, objects=())
+    walk = WalkSpec(pattern="circling", num_frames=num_frames, fps=10.0, height_m=1.6, tilt_deg=18.0, seed=26_004)
+    hx, hy = room.half_x, room.half_y
+    for _ in range(500):
+        # Corners of a triangle, jittered and mirrored at random, walked in CIRCLED's order.
+        centres = (CIRCLED_AT + rng.uniform(-0.25, 0.25, CIRCLED_AT.shape)) * [1.0, rng.choice([-1.0, 1.0])]
+        objects = []
+        for (ob, _), c in zip(CIRCLED, centres):
+            yaw = float(rng.uniform(-np.pi, np.pi))
+            if ob.shape == "prism":
+                objects.append(replace(ob, vertices=tuple((float(c[0] + x), float(c[1] + y)) for x, y in ob.vertices)))
+            else:
+                objects.append(replace(ob, center=(float(c[0]), float(c[1])), yaw=yaw))
+        orbits = tuple((float(c[0]), float(c[1]), r) for c, (_, r) in zip(centres, CIRCLED))
+        walk = replace(walk, orbits=orbits)
+        path = np.vstack([walk_poses(walk, room)[:, :2, 3], circling_path(orbits, np.linspace(0, 1, 400))[0]])
+        inside = np.all(np.abs(path) < [hx - 0.5, hy - 0.5])  # the phone and the walks between the circles too
+        polys = [footprint_polygon(ob) for ob in objects]
+        reach = [float(np.max(np.linalg.norm(poly - c, axis=1))) for poly, c in zip(polys, centres)]
+        from_walls = all(np.all(np.abs(poly) < [hx - 1.0, hy - 1.0]) for poly in polys)
+        # Clear of the walk, and outside every other obstacle's circle (so no obstacle stands inside another's walk).
+        clear = all(_clear_of(c, d, path, [], 0.5) for c, d in zip(centres, reach))
+        outside = all(np.linalg.norm(centres[i] - centres[j]) >= orbits[j][2] for i in range(len(centres)) for j in range(len(centres)) if i != j)
+        if inside and from_walls and clear and outside:
+            return replace(room, objects=tuple(objects)), walk
+    raise ValueError("circling_case: no layout found")
 
 
 def render_case(folder: Path, room: RoomSpec, walk: WalkSpec, width: int = 640, height: int = 480, fov_y_deg: float = 50.0, reuse: bool = False) -> SyntheticVideo:

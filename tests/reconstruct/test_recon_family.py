@@ -124,3 +124,65 @@ def test_rendered_floor_marker_is_detected_where_it_projects(tmp_path):
     p_C = X[best][:3, :3].T @ (centre - X[best][:3, 3])
     expected = 0.5 * 480 / np.tan(np.radians(25)) * p_C[:2] / p_C[2] + [319.5, 239.5]
     np.testing.assert_allclose(found[MARKER_ID].mean(axis=0), expected, atol=3.0)
+
+
+def test_the_circling_room_walks_round_every_obstacle_and_sees_it_from_every_side():
+    """hard_case(4): 3 obstacles of different shapes and heights 1 m or more from the walls; the walk stays clear of
+    them and of the walls, and sees each from 1-2 m in 10+ frames whose directions round it leave no gap over 60 deg."""
+    from shapely.geometry import Point, Polygon
+
+    from reconstruct.synthetic import HARD_CASES, hard_case
+
+    assert HARD_CASES[4] == "circling" and hard_case(4) == hard_case(4)
+    room, walk = hard_case(4)
+    assert walk.pattern == "circling" and 96 <= walk.num_frames <= 120 and room.floor_tile_m == room.wall_tile_m == 0.0
+    assert len({ob.shape for ob in room.objects}) == len(room.objects) == 3
+    assert len({ob.height for ob in room.objects}) == 3 and all(0.5 <= ob.height <= 1.6 for ob in room.objects)
+    X = walk_poses(walk, room)
+    p = X[:, :3, 3]
+    assert (np.abs(p[:, 0]) < room.half_x - 0.5).all() and (np.abs(p[:, 1]) < room.half_y - 0.5).all()
+    body = body_of(X)
+    focal = 0.5 * 480 / np.tan(np.radians(25.0))
+    for ob in room.objects:
+        poly = footprint_polygon(ob)
+        assert (np.abs(poly) < [room.half_x - 1.0, room.half_y - 1.0]).all(), ob.name
+        shape = Polygon(poly)
+        assert min(shape.distance(Point(*q)) for q in np.vstack([p[:, :2], body])) > 0.5, ob.name
+        centre = np.append(poly.mean(axis=0), 0.5 * ob.height)
+        directions = []
+        for X_WC in X:
+            p_C = X_WC[:3, :3].T @ (centre - X_WC[:3, 3])
+            distance = np.linalg.norm(X_WC[:2, 3] - centre[:2])
+            if p_C[2] > 0.3 and np.all(np.abs(focal * p_C[:2] / p_C[2]) < [320, 240]) and 1.0 <= distance <= 2.0:
+                directions.append(np.degrees(np.arctan2(*(X_WC[:2, 3] - centre[:2])[::-1])))
+        assert len(directions) >= 10, ob.name
+        angles = np.sort(directions)
+        assert np.max(np.diff(np.append(angles, angles[0] + 360.0))) < 60.0, ob.name
+
+
+def body_of(X_WC):
+    """(N, 2) body positions under phone poses X_WC (N, 4, 4): HAND_FORWARD_M behind the phone along its heading."""
+    from reconstruct.synthetic import HAND_FORWARD_M
+
+    forward = X_WC[:, :2, 2] / np.linalg.norm(X_WC[:, :2, 2], axis=1, keepdims=True)
+    return X_WC[:, :2, 3] - HAND_FORWARD_M * forward
+
+
+def test_a_circling_walk_is_continuous_and_turns_once_round_each_circle():
+    """Two circles of radius 1.5 m, 4 m apart: the walk is continuous in place and heading, looks at the circle's
+    centre while on it, and turns 720 deg in all (a whole turn round each, along the tangent between them not at all)."""
+    from reconstruct.synthetic import circling_path
+
+    orbits = ((0.0, 0.0, 1.5), (4.0, 0.0, 1.5))
+    u = np.linspace(0, 1, 800)
+    xy, heading = circling_path(orbits, u)
+    step = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+    turn = np.angle(np.exp(1j * np.diff(heading)))
+    assert step.max() < 0.1 and np.abs(turn).max() < 0.1
+    assert np.degrees(turn.sum()) == pytest.approx(720, abs=1)
+    on_first = np.abs(np.linalg.norm(xy, axis=1) - 1.5) < 1e-9
+    look = np.column_stack([np.cos(heading), np.sin(heading)])
+    np.testing.assert_allclose(np.sum(look[on_first] * -xy[on_first] / 1.5, axis=1), 1.0, atol=1e-9)
+    # The walk between the circles runs along their tangent below them (y = -1.5), clear of both.
+    between = (xy[:, 0] > 0.5) & (xy[:, 0] < 3.5) & (np.linalg.norm(xy, axis=1) > 1.5 + 1e-6) & (np.linalg.norm(xy - [4.0, 0.0], axis=1) > 1.5 + 1e-6)
+    assert between.any() and np.allclose(xy[between, 1], -1.5)
