@@ -574,6 +574,23 @@ def navigable_region(floor_xy: np.ndarray, camera_xy: np.ndarray, walls: list[Wa
     return mask
 
 
+MIN_FLOOR_POINTS = 10
+"""Fewest sparse points on the fitted floor that the navigable region is bounded from."""
+
+
+def floor_points(points: np.ndarray, conf: ObstaclesConfig) -> np.ndarray:
+    """(P,) mask of the points (P, 3) m in W within ``conf.min_height_m`` of the floor z = 0.
+
+    Raises ReconstructionError when fewer than MIN_FLOOR_POINTS lie there: the model or its floor is wrong, and the
+    region the twin may drive in cannot be bounded.
+    """
+    floor = np.abs(points[:, 2]) < conf.min_height_m
+    if floor.sum() < MIN_FLOOR_POINTS:
+        raise ReconstructionError(f"obstacles: {int(floor.sum())} sparse points lie on the fitted floor (fewer than {MIN_FLOOR_POINTS}); "
+                                  "the model or its floor is wrong (film slowly with the floor in view)")
+    return floor
+
+
 def build_geometry(conf: ObstaclesConfig, world_model) -> tuple[dict, np.ndarray]:
     """Walls, footprints, navigable region and free space of a model already in W.
 
@@ -586,7 +603,7 @@ def build_geometry(conf: ObstaclesConfig, world_model) -> tuple[dict, np.ndarray
         mask on that grid (row 0 = lowest y).
     """
     points, centers = world_model.points, world_model.centers
-    floor = np.abs(points[:, 2]) < conf.min_height_m
+    floor = floor_points(points, conf)
     lo = np.minimum(np.percentile(points[floor, :2], 0.5, axis=0), centers[:, :2].min(axis=0)) - 0.5
     hi = np.maximum(np.percentile(points[floor, :2], 99.5, axis=0), centers[:, :2].max(axis=0)) + 0.5
     shape = tuple(np.ceil((hi - lo) / conf.cell_m).astype(int)[::-1].tolist())
@@ -824,10 +841,7 @@ def build_geometry_dense(conf: ObstaclesConfig, fusion_conf, world_model, depth_
     from reconstruct import fusion
 
     points, centers = world_model.points, world_model.centers
-    floor = np.abs(points[:, 2]) < conf.min_height_m
-    if floor.sum() < 10:
-        raise ReconstructionError("obstacles: no sparse points lie on the fitted floor; the model or its floor is wrong "
-                                  "(film slowly with the floor in view)")
+    floor = floor_points(points, conf)
     lo = np.minimum(np.percentile(points[floor, :2], 0.5, axis=0), centers[:, :2].min(axis=0)) - 0.5
     hi = np.maximum(np.percentile(points[floor, :2], 99.5, axis=0), centers[:, :2].max(axis=0)) + 0.5
     # The grid reaches as far as the dense depth does (all but its 0.1 % outliers on each side, at most

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from reconstruct.config import ObstaclesConfig
+from reconstruct.errors import ReconstructionError
 from reconstruct.evaluate import polygon_iou
 from reconstruct.obstacles import Grid, Wall, build_geometry, fit_footprint, join_walls, main, signed_area, split_convex, wall_loop
 
@@ -85,6 +86,15 @@ def test_obstacles_walls_and_free_space(room):
     obstacle_area = sum(signed_area(fp) for fp in footprints)
     assert geometry["free_area_m2"] == pytest.approx(signed_area(boundary) - obstacle_area, rel=0.05)
     assert free.sum() * 0.05**2 == pytest.approx(geometry["free_area_m2"])
+
+
+def test_a_model_with_no_floor_points_is_refused_with_the_reason(room):
+    """A broken SfM model whose fitted floor holds no points (a folded model; family room 1 on a bad day) ends in a
+    ReconstructionError that names the cause and the remedy, not an IndexError from inside numpy."""
+    _, model = room
+    lifted = SimpleNamespace(**{**vars(model), "points": model.points + [0.0, 0.0, 0.5]})  # nothing within 0.1 m of z = 0
+    with pytest.raises(ReconstructionError, match="points lie on the fitted floor.*film slowly with the floor in view"):
+        build_geometry(ObstaclesConfig(), lifted)
 
 
 def test_stage_skips_when_output_exists_from_this_stage_version_and_config(tmp_path):
