@@ -259,12 +259,12 @@ def braking_fallback(G: np.ndarray, b: np.ndarray, u_min: np.ndarray, u_max: np.
         ci, cj = np.meshgrid(c, c, indexing="ij")
         ki, kj = np.meshgrid(k, k, indexing="ij")
         dk = ki - kj
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # inf / nan are dropped next
             cross = (ci - cj) / dk
         cross = cross[(np.abs(dk) > 0.0) & np.isfinite(cross)]
         candidates.extend(cross[(cross >= lo[1]) & (cross <= hi[1])].tolist())
         # Where every row is met, the zero crossings bound the set of minimisers.
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             zero = c / k
         zero = zero[(k != 0.0) & np.isfinite(zero)]
         candidates.extend(zero[(zero >= lo[1]) & (zero <= hi[1])].tolist())

@@ -132,27 +132,3 @@ def untrained_file(tmp_path_factory):
     out = tmp_path_factory.mktemp("untrained") / "untrained.onnx"
     assert main(["export", "--untrained", "--out", str(out), "--quiet"]) == 0
     return out
-
-
-def offset_copy(src, out, offset: float):
-    """A copy of the filter file ``src`` whose command is moved by ``offset`` on both components, then clipped back into
-    the box: a file |offset| from its reference on every state inside the box (an oracle for the parity tolerances)."""
-    import onnx
-    from onnx import helper, numpy_helper
-
-    model = onnx.load(str(src))
-    graph = model.graph
-    for node in graph.node:
-        node.output[:] = ["u_raw" if o == "u_safe" else o for o in node.output]
-        node.input[:] = ["u_raw" if i == "u_safe" else i for i in node.input]
-    props = {p.key: p.value for p in model.metadata_props}
-    lo = np.array([float(props["a_min"]), -float(props["omega_max"])], np.float32)
-    hi = np.array([float(props["a_max"]), float(props["omega_max"])], np.float32)
-    graph.initializer.extend([numpy_helper.from_array(np.full(2, offset, np.float32), "probe_offset"), numpy_helper.from_array(lo, "probe_lo"), numpy_helper.from_array(hi, "probe_hi")])
-    graph.node.extend([
-        helper.make_node("Add", ["u_raw", "probe_offset"], ["u_moved"]),
-        helper.make_node("Max", ["u_moved", "probe_lo"], ["u_low"]),
-        helper.make_node("Min", ["u_low", "probe_hi"], ["u_safe"]),
-    ])
-    onnx.save(model, str(out))
-    return out
