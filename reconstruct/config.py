@@ -188,6 +188,12 @@ class ObstaclesConfig:
     """Occupied voxels whose surface point is lower than this are floor, m."""
     min_obstacle_voxels: int = 12
     """A connected set of occupied voxels with fewer voxels is noise."""
+    dense_min_column_voxels: int = 2
+    """An obstacle's surface point is kept for its footprint only when its voxel column (a 5 cm x-y cell of the voxel
+    grid) holds at least this many of the obstacle's occupied voxels, or when it lies in the obstacle's top two voxel
+    layers (reconstruct.obstacles.column_supported): a side face stacks voxels in every column it crosses and a top seen
+    from above is one voxel thick, while a stray hit at a face's foot sits alone in its column and pulls the hull out
+    (7-12 cm on the circling room's box). 1 keeps every point."""
     max_fill_m: float = 0.6
     """Unknown space behind an observed surface (swept away from its cameras) joins the obstacle up to this deep, m;
     the sweep stops sooner at the first cell seen free below the obstacle's top (a ray crossed it in a voxel layer

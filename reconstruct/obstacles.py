@@ -40,11 +40,12 @@ from scipy.spatial import ConvexHull, QhullError
 from reconstruct.config import ObstaclesConfig
 from reconstruct.errors import ReconstructionError
 
-STAGE_VERSION = 5
+STAGE_VERSION = 6
 """Bumped when the stage's output changes for the same inputs: an older geometry.json is recomputed, not reused
 (version 2: free-space carving, one-sided completion, the ``coverage`` record of the missed-obstacle gate;
 version 3: footprints from the fused dense depth by default, ``observed`` shares, ``source``; version 4: copies of a
-wall take no wall place; version 5: the voxel grid reaches as far as the dense depth)."""
+wall take no wall place; version 5: the voxel grid reaches as far as the dense depth; version 6: a dense footprint
+rests only on surface points with column support, :func:`column_supported`)."""
 DENSE_GRID_REACH_M = 3.0
 """The fused voxel grid extends at most this far beyond the sparse floor points and the cameras (m): it bounds the
 grid's memory whatever the depth maps' outliers."""
@@ -739,6 +740,24 @@ def sweep_behind(xy: np.ndarray, view: np.ndarray, seen_free: np.ndarray, blocke
     return out
 
 
+def column_supported(ijk: np.ndarray, z: np.ndarray, min_column_voxels: int, voxel_m: float) -> np.ndarray:
+    """Mask (M,) of one obstacle's surface points that its footprint may rest on: those whose voxel column holds at
+    least ``min_column_voxels`` of its points, and those in its top two voxel layers.
+
+    A side face seen by the cameras stacks occupied voxels in every column it crosses; a top seen from above is one
+    voxel thick but lies within ``2 * voxel_m`` of the top (the 97th percentile of ``z``). A stray hit at the foot of
+    a face (depth bled from the floor onto the face's edge) sits alone in a column beyond the face and would pull the
+    convex hull out; it is dropped. When fewer than 3 points would be left, all are kept (no footprint rests on less).
+
+    Args:
+        ijk: (M, 3) voxel indices (x, y, z) of the obstacle's occupied voxels, one surface point each.
+        z: (M,) the points' heights, m. voxel_m: voxel edge, m.
+    """
+    _, column, count = np.unique(ijk[:, :2], axis=0, return_inverse=True, return_counts=True)
+    keep = (count[column.reshape(-1)] >= min_column_voxels) | (z >= np.percentile(z, 97) - 2 * voxel_m)
+    return keep if keep.sum() >= 3 else np.ones(len(z), bool)
+
+
 def perimeter_share(polygon: np.ndarray, surface_xy: np.ndarray, walls: list[Wall], within_m: float, wall_gap_m: float = 0.35) -> tuple[float, float]:
     """Share of a footprint's perimeter (K, 2; m) within ``within_m`` of an observed surface point (M, 2) of the obstacle,
     and the perimeter counted, m. Perimeter closer than ``wall_gap_m`` to a wall is left out (no one walks behind it)."""
@@ -828,7 +847,8 @@ def build_geometry_dense(conf: ObstaclesConfig, fusion_conf, world_model, depth_
     are one obstacle. Each obstacle's cells are its observed columns, the unknown cells they
     enclose, and the unknown space swept behind its faces (:func:`sweep_behind`, at most
     ``max_fill_m``) until a cell is seen free below its top. Fragments whose cells then touch
-    are merged. Its height is the top of its surface points. The report keeps, per obstacle, the share of
+    are merged. Its footprint and height rest on its surface points with column support (:func:`column_supported`:
+    a stray hit alone in its voxel column below the top is dropped). Its height is the top of those points. The report keeps, per obstacle, the share of
     its perimeter that was observed and whether its back was inferred.
 
     Args:
@@ -941,6 +961,7 @@ def build_geometry_dense(conf: ObstaclesConfig, fusion_conf, world_model, depth_
         observed = np.logical_or.reduce([p["observed"] for p in members])
         enclosed = _fill_holes(observed.astype(np.uint8)).astype(bool) & ~observed
         swept = np.logical_or.reduce([p["swept"] for p in members]) & ~observed & ~enclosed
+        mine[mine] = column_supported(ijk[mine], surface[mine, 2], conf.dense_min_column_voxels, vgrid.voxel)
         pts_g = surface[mine]
         top_seen = _top_seen(observed, float(np.percentile(pts_g[:, 2], 97)), free3, zc, vgrid.voxel)
         disc = arc_disc(pts_g, conf)
