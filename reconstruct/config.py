@@ -194,6 +194,8 @@ class ObstaclesConfig:
     layers (reconstruct.obstacles.column_supported): a side face stacks voxels in every column it crosses and a top seen
     from above is one voxel thick, while a stray hit at a face's foot sits alone in its column and pulls the hull out
     (7-12 cm on the circling room's box). 1 keeps every point."""
+    view_max_distance_m: float = 6.0
+    """Farthest camera counted in an obstacle's ``frames_in_view`` (reconstruct.obstacles.frames_in_view), m."""
     max_fill_m: float = 0.6
     """Unknown space behind an observed surface (swept away from its cameras) joins the obstacle up to this deep, m;
     the sweep stops sooner at the first cell seen free below the obstacle's top (a ray crossed it in a voxel layer
@@ -259,6 +261,11 @@ class QualityConfig:
     """Lowest observed share of an obstacle's perimeter (perimeter near a wall not counted; dense footprints only)."""
     max_obstacle_tops_unseen: int = 0
     """Obstacles whose top was never in view (their height is only the highest part seen; dense footprints only)."""
+    min_obstacle_frames: int = 10
+    """Fewest registered frames an obstacle must be in view in, within ``ObstaclesConfig.view_max_distance_m``
+    (reconstruct.quality.observed_checks; dense footprints only): fewer, and its footprint rests on a few distant views
+    (the near_walls room: obstacles seen in 2-6 frames from across the room, footprint IoU 0.00-0.50). The benchmark
+    grades an obstacle at the same count."""
 
 
 @dataclass(frozen=True)

@@ -40,12 +40,13 @@ from scipy.spatial import ConvexHull, QhullError
 from reconstruct.config import ObstaclesConfig
 from reconstruct.errors import ReconstructionError
 
-STAGE_VERSION = 6
+STAGE_VERSION = 7
 """Bumped when the stage's output changes for the same inputs: an older geometry.json is recomputed, not reused
 (version 2: free-space carving, one-sided completion, the ``coverage`` record of the missed-obstacle gate;
 version 3: footprints from the fused dense depth by default, ``observed`` shares, ``source``; version 4: copies of a
 wall take no wall place; version 5: the voxel grid reaches as far as the dense depth; version 6: a dense footprint
-rests only on surface points with column support, :func:`column_supported`)."""
+rests only on surface points with column support, :func:`column_supported`; version 7: each dense obstacle records
+its ``frames_in_view``)."""
 DENSE_GRID_REACH_M = 3.0
 """The fused voxel grid extends at most this far beyond the sparse floor points and the cameras (m): it bounds the
 grid's memory whatever the depth maps' outliers."""
@@ -758,6 +759,28 @@ def column_supported(ijk: np.ndarray, z: np.ndarray, min_column_voxels: int, vox
     return keep if keep.sum() >= 3 else np.ones(len(z), bool)
 
 
+def frames_in_view(depth_frames, footprint: np.ndarray, height: float, max_distance_m: float) -> int:
+    """Registered frames that have an obstacle's footprint centre, at half its height, inside the image and within
+    ``max_distance_m`` of the camera (no occlusion test).
+
+    The reconstruction's own count of the views an obstacle was measured from: the benchmark grades an obstacle
+    only when the true one is in 10 or more such frames (within 6 m), and the quality gate holds the twin to the same.
+
+    Args:
+        depth_frames: reconstruct.dense.DepthFrames (cam_from_world in W, K and the image size of the depth maps).
+        footprint: (P, 2) polygon in W, m. height: the obstacle's height, m. max_distance_m: farthest view counted, m.
+    """
+    centre = np.append(np.mean(footprint, axis=0), 0.5 * height)
+    R, t = depth_frames.cam_from_world[:, :, :3], depth_frames.cam_from_world[:, :, 3]
+    p_C = np.einsum("nij,j->ni", R, centre) + t
+    h, w = depth_frames.depth.shape[1:]
+    z = p_C[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        uv = (depth_frames.K[:2, :2] @ (p_C[:, :2] / z[:, None]).T).T + depth_frames.K[:2, 2]
+    inside = (z > 0.3) & (np.linalg.norm(p_C, axis=1) < max_distance_m) & (uv[:, 0] >= -0.5) & (uv[:, 0] < w - 0.5) & (uv[:, 1] >= -0.5) & (uv[:, 1] < h - 0.5)
+    return int(inside.sum())
+
+
 def perimeter_share(polygon: np.ndarray, surface_xy: np.ndarray, walls: list[Wall], within_m: float, wall_gap_m: float = 0.35) -> tuple[float, float]:
     """Share of a footprint's perimeter (K, 2; m) within ``within_m`` of an observed surface point (M, 2) of the obstacle,
     and the perimeter counted, m. Perimeter closer than ``wall_gap_m`` to a wall is left out (no one walks behind it)."""
@@ -1018,6 +1041,8 @@ def build_geometry_dense(conf: ObstaclesConfig, fusion_conf, world_model, depth_
                             "inferred_area_m2": inferred, "enclosed_area_m2": float((enclosed & part).sum() * grid.cell**2),
                             "observed_area_m2": float((observed & part).sum() * grid.cell**2), "surface_points": int(in_part[: len(pts_g)].sum()),
                             "fragments": len(members), "top_seen": top_seen})
+    for fp, rec in zip(footprints, records):
+        rec["frames_in_view"] = frames_in_view(depth_frames, fp.polygon, fp.height, conf.view_max_distance_m)
     boundary = grid.contour_polygon(region)
     free = region.copy()
     for fp in footprints:

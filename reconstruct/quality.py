@@ -113,8 +113,10 @@ def observed_checks(conf: QualityConfig, geometry: dict) -> list[Check]:
     ``observed_boundary_share``: of the navigable region's boundary, the share next to an observed surface (a wall or
     an obstacle) rather than to space nobody looked at. ``observed_obstacle_surface``: the lowest observed perimeter
     share of an obstacle (perimeter within 0.35 m of a wall is not counted); the message names that obstacle, where it
-    is and how big, so the remedy can say which one to walk around. ``obstacle_tops_unseen``: obstacles whose top was
-    never in view (their height is a lower bound).
+    is and how big, so the remedy can say which one to walk around. ``obstacle_frames_in_view``: the fewest registered
+    frames an obstacle is in view in (within 6 m): a footprint measured from a few distant views is a guess even where
+    its perimeter counts as observed. ``obstacle_tops_unseen``: obstacles whose top was never in view (their height is a
+    lower bound).
     """
     observed = geometry["observed"]
     share = float(observed["boundary_share"])
@@ -125,19 +127,31 @@ def observed_checks(conf: QualityConfig, geometry: dict) -> list[Check]:
     obstacles = [(k, ob) for k, ob in enumerate(geometry["obstacles"]) if ob.get("observed_share") is not None]
     if obstacles:
         k, worst = min(obstacles, key=lambda item: item[1]["observed_share"])
-        fp = [tuple(p) for p in worst["footprint"]]
-        xs, ys = [p[0] for p in fp], [p[1] for p in fp]
-        where = f"obstacle_{k} ({max(xs) - min(xs):.2f} x {max(ys) - min(ys):.2f} m, {worst['height']:.2f} m tall, at x {sum(xs) / len(xs):.1f}, y {sum(ys) / len(ys):.1f} m)"
+        where = _where(k, worst)
         inferred = "; its back was inferred" if worst.get("back_inferred") else ""
         result.append(_check("observed_obstacle_surface", worst["observed_share"], conf.min_observed_obstacle_share, ">=",
                              f"{where}: only {100 * worst['observed_share']:.0f} % of its perimeter was seen{inferred}, so its footprint is partly a guess",
                              f"walk around {where.split(' (')[0]} (see map.png), or past it on two sides, keeping it in view from 1-3 m"))
+        viewed = [(k, ob) for k, ob in obstacles if ob.get("frames_in_view") is not None]
+        if viewed:
+            k, fewest = min(viewed, key=lambda item: item[1]["frames_in_view"])
+            n = fewest["frames_in_view"]
+            result.append(_check("obstacle_frames_in_view", n, conf.min_obstacle_frames, ">=",
+                                 f"{_where(k, fewest)} was in view in only {n} frames: its footprint rests on a few views, often from afar",
+                                 f"walk past obstacle_{k} (see map.png) within 1-3 m, keeping it in view for a few seconds"))
         unseen = [k for k, ob in obstacles if ob.get("top_seen") is False]
         names = ", ".join(f"obstacle_{k} (seen up to {geometry['obstacles'][k]['height']:.2f} m)" for k in unseen)
         result.append(_check("obstacle_tops_unseen", len(unseen), conf.max_obstacle_tops_unseen, "<=",
                              f"the top of {names} was never in view: its height is only the highest part seen",
                              "film tall obstacles from 2-3 m away with the phone level, so their tops are in the frame"))
     return result
+
+
+def _where(k: int, obstacle: dict) -> str:
+    """'obstacle_K (W x D m, H m tall, at x X, y Y m)' for a geometry.json obstacle record."""
+    fp = [tuple(p) for p in obstacle["footprint"]]
+    xs, ys = [p[0] for p in fp], [p[1] for p in fp]
+    return f"obstacle_{k} ({max(xs) - min(xs):.2f} x {max(ys) - min(ys):.2f} m, {obstacle['height']:.2f} m tall, at x {sum(xs) / len(xs):.1f}, y {sum(ys) / len(ys):.1f} m)"
 
 
 def unexplained_check(conf: QualityConfig, coverage: dict) -> Check:

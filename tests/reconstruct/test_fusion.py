@@ -239,3 +239,30 @@ def test_a_wall_beyond_the_sparse_floor_points_is_inside_the_grid_and_found():
     geometry, _ = build_geometry_dense(ObstaclesConfig(), FusionConfig(), model, frames)
     far = [w for w in geometry["walls"] if abs(w["normal"][0]) > 0.98 and abs(w["p1"][0] - ROOM) < 0.1 and abs(w["p2"][0] - ROOM) < 0.1]
     assert len(far) == 1, geometry["walls"]
+
+
+def test_an_obstacle_in_view_in_too_few_frames_is_refused_by_the_gate_and_named():
+    """Six frames see the box (one side), twelve see it from all round: the gate needs ten (QualityConfig)."""
+    conf = QualityConfig()
+    frames, model = scene(one_sided_cameras())
+    geometry, _ = build_geometry_dense(ObstaclesConfig(), FusionConfig(), model, frames)
+    assert geometry["obstacles"][0]["frames_in_view"] == 6
+    gate = {c.name: c for c in observed_checks(conf, geometry)}["obstacle_frames_in_view"]
+    assert not gate.passed and gate.value == 6 and "obstacle_0" in gate.cause and "in only 6 frames" in gate.cause
+    assert "walk past obstacle_0" in gate.remedy
+    frames, model = scene(all_round_cameras())
+    geometry, _ = build_geometry_dense(ObstaclesConfig(), FusionConfig(), model, frames)
+    assert geometry["obstacles"][0]["frames_in_view"] == 12
+    assert {c.name: c for c in observed_checks(conf, geometry)}["obstacle_frames_in_view"].passed
+
+
+def test_frames_in_view_counts_the_frames_that_image_the_centre_within_reach():
+    from reconstruct.obstacles import frames_in_view
+
+    cameras = np.stack([look([0.0, 0.0, 1.4], [2.0, 0.0, 0.4]),  # looking at it, 2 m away
+                        look([0.0, 0.0, 1.4], [-2.0, 0.0, 0.4]),  # looking away
+                        look([0.0, 0.0, 1.4], [2.0, 3.0, 0.4]),  # the box 56 deg off the axis: outside the 67 deg-wide view
+                        look([-5.0, 0.0, 1.4], [2.0, 0.0, 0.4])])  # looking at it from 7 m
+    frames, _ = scene(cameras)
+    assert frames_in_view(frames, BOX, 0.8, 6.0) == 1
+    assert frames_in_view(frames, BOX, 0.8, 8.0) == 2
