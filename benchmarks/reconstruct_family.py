@@ -80,17 +80,18 @@ def configs(num_threads: int) -> dict:
 
 
 def frames_in_view(X_WC, footprint, height: float, focal_px: float, max_distance_m: float = 6.0) -> int:
-    """Frames (640 x 480) that have an obstacle's footprint centre at half its height in the image within ``max_distance_m`` (no occlusion test)."""
+    """Frames (640 x 480, principal point at the centre) that have an obstacle's footprint centre at half its height in
+    the image within ``max_distance_m``: the twin's own gate rule (``reconstruct.obstacles.frames_in_view``) on the true
+    obstacle and the true cameras X_WC (N, 4, 4)."""
     import numpy as np
 
-    centre = np.append(np.mean(footprint, axis=0), 0.5 * height)
-    frames = 0
-    for X in X_WC:
-        p_C = X[:3, :3].T @ (centre - X[:3, 3])
-        if 0.3 < p_C[2] and np.linalg.norm(p_C) < max_distance_m:
-            u, v = focal_px * p_C[:2] / p_C[2]
-            frames += abs(u) < 320 and abs(v) < 240
-    return int(frames)
+    from reconstruct.obstacles import frames_in_view as in_view
+
+    X_WC = np.asarray(X_WC, float)
+    R_CW = np.transpose(X_WC[:, :3, :3], (0, 2, 1))
+    cam_from_world = np.concatenate([R_CW, -np.einsum("nij,nj->ni", R_CW, X_WC[:, :3, 3])[:, :, None]], axis=2)
+    K = np.array([[focal_px, 0.0, 319.5], [0.0, focal_px, 239.5], [0.0, 0.0, 1.0]])
+    return in_view(cam_from_world, K, (640, 480), footprint, height, max_distance_m)
 
 
 def walls_found(report: dict, boundary, similarity) -> int:

@@ -759,24 +759,27 @@ def column_supported(ijk: np.ndarray, z: np.ndarray, min_column_voxels: int, vox
     return keep if keep.sum() >= 3 else np.ones(len(z), bool)
 
 
-def frames_in_view(depth_frames, footprint: np.ndarray, height: float, max_distance_m: float) -> int:
-    """Registered frames that have an obstacle's footprint centre, at half its height, inside the image and within
+def frames_in_view(cam_from_world: np.ndarray, K: np.ndarray, image_size: tuple[int, int], footprint: np.ndarray, height: float,
+                   max_distance_m: float) -> int:
+    """Frames that have an obstacle's footprint centre, at half its height, inside the image and within
     ``max_distance_m`` of the camera (no occlusion test).
 
-    The reconstruction's own count of the views an obstacle was measured from: the benchmark grades an obstacle
-    only when the true one is in 10 or more such frames (within 6 m), and the quality gate holds the twin to the same.
+    The reconstruction's own count of the views an obstacle was measured from (its registered frames), and the
+    benchmark's count on the true obstacle and cameras, by which it grades an obstacle (10 or more within 6 m): the
+    quality gate holds the twin to the same rule.
 
     Args:
-        depth_frames: reconstruct.dense.DepthFrames (cam_from_world in W, K and the image size of the depth maps).
-        footprint: (P, 2) polygon in W, m. height: the obstacle's height, m. max_distance_m: farthest view counted, m.
+        cam_from_world: (N, 3, 4) [R | t] into W, m. K: (3, 3) pinhole intrinsics, OpenCV pixels (top-left centre 0, 0).
+        image_size: (width, height), px. footprint: (P, 2) polygon in W, m. height: the obstacle's height, m.
+        max_distance_m: farthest view counted, m.
     """
     centre = np.append(np.mean(footprint, axis=0), 0.5 * height)
-    R, t = depth_frames.cam_from_world[:, :, :3], depth_frames.cam_from_world[:, :, 3]
+    R, t = cam_from_world[:, :, :3], cam_from_world[:, :, 3]
     p_C = np.einsum("nij,j->ni", R, centre) + t
-    h, w = depth_frames.depth.shape[1:]
+    w, h = image_size
     z = p_C[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
-        uv = (depth_frames.K[:2, :2] @ (p_C[:, :2] / z[:, None]).T).T + depth_frames.K[:2, 2]
+        uv = (K[:2, :2] @ (p_C[:, :2] / z[:, None]).T).T + K[:2, 2]
     inside = (z > 0.3) & (np.linalg.norm(p_C, axis=1) < max_distance_m) & (uv[:, 0] >= -0.5) & (uv[:, 0] < w - 0.5) & (uv[:, 1] >= -0.5) & (uv[:, 1] < h - 0.5)
     return int(inside.sum())
 
@@ -1041,8 +1044,9 @@ def build_geometry_dense(conf: ObstaclesConfig, fusion_conf, world_model, depth_
                             "inferred_area_m2": inferred, "enclosed_area_m2": float((enclosed & part).sum() * grid.cell**2),
                             "observed_area_m2": float((observed & part).sum() * grid.cell**2), "surface_points": int(in_part[: len(pts_g)].sum()),
                             "fragments": len(members), "top_seen": top_seen})
+    image_size = depth_frames.depth.shape[:0:-1]
     for fp, rec in zip(footprints, records):
-        rec["frames_in_view"] = frames_in_view(depth_frames, fp.polygon, fp.height, conf.view_max_distance_m)
+        rec["frames_in_view"] = frames_in_view(depth_frames.cam_from_world, depth_frames.K, image_size, fp.polygon, fp.height, conf.view_max_distance_m)
     boundary = grid.contour_polygon(region)
     free = region.copy()
     for fp in footprints:

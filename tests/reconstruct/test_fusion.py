@@ -264,5 +264,6 @@ def test_frames_in_view_counts_the_frames_that_image_the_centre_within_reach():
                         look([0.0, 0.0, 1.4], [2.0, 3.0, 0.4]),  # the box 56 deg off the axis: outside the 67 deg-wide view
                         look([-5.0, 0.0, 1.4], [2.0, 0.0, 0.4])])  # looking at it from 7 m
     frames, _ = scene(cameras)
-    assert frames_in_view(frames, BOX, 0.8, 6.0) == 1
-    assert frames_in_view(frames, BOX, 0.8, 8.0) == 2
+    size = frames.depth.shape[:0:-1]
+    assert frames_in_view(frames.cam_from_world, frames.K, size, BOX, 0.8, 6.0) == 1
+    assert frames_in_view(frames.cam_from_world, frames.K, size, BOX, 0.8, 8.0) == 2
