@@ -267,3 +267,33 @@ def test_frames_in_view_counts_the_frames_that_image_the_centre_within_reach():
     size = frames.depth.shape[:0:-1]
     assert frames_in_view(frames.cam_from_world, frames.K, size, BOX, 0.8, 6.0) == 1
     assert frames_in_view(frames.cam_from_world, frames.K, size, BOX, 0.8, 8.0) == 2
+
+
+def with_stray_hits(frames: DepthFrames, strays: np.ndarray) -> DepthFrames:
+    """``frames`` with every camera that sees a point of ``strays`` (S, 3) unoccluded reporting it in a 3 x 3 pixel block
+    (depth bled from the floor onto a face's edge, seen alike from several views, so fusion makes it occupied)."""
+    depth = frames.depth.copy()
+    for i in range(len(frames.names)):
+        p = strays @ frames.cam_from_world[i, :, :3].T + frames.cam_from_world[i, :, 3]
+        for x, y, z in p[p[:, 2] > 0]:
+            u, v = int(round(K[0, 0] * x / z + K[0, 2])), int(round(K[1, 1] * y / z + K[1, 2]))
+            if 1 <= u < W - 1 and 1 <= v < H - 1 and depth[i, v, u] > z:
+                depth[i, v - 1:v + 2, u - 1:u + 2] = z
+    return DepthFrames(frames.names, frames.K, frames.cam_from_world, depth, frames.score)
+
+
+def test_a_stray_hit_at_the_foot_of_a_box_does_not_pull_its_dense_footprint_out():
+    """The box seen from all round, with a stray surface hit 10 cm beyond its +x face, 15 cm up: alone in its voxel
+    column, it is dropped before the footprint is fitted (ObstaclesConfig.dense_min_column_voxels = 2); counted, as
+    with 1, it pulls the footprint out to it."""
+    from dataclasses import replace
+
+    frames, model = scene(all_round_cameras())
+    frames = with_stray_hits(frames, np.array([[BOX_HI[0] + 0.10, 0.0, 0.15]]))
+    geometry, _ = build_geometry_dense(ObstaclesConfig(), FusionConfig(), model, frames)
+    (ob,) = geometry["obstacles"]
+    fp = np.asarray(ob["footprint"])
+    assert polygon_iou(fp, BOX) > 0.97 and fp[:, 0].max() < BOX_HI[0] + 0.03
+    geometry, _ = build_geometry_dense(replace(ObstaclesConfig(), dense_min_column_voxels=1), FusionConfig(), model, frames)
+    (ob,) = geometry["obstacles"]
+    assert np.asarray(ob["footprint"])[:, 0].max() > BOX_HI[0] + 0.08  # the stray is in the fused grid
