@@ -194,6 +194,16 @@ class ObstaclesConfig:
     layers (reconstruct.obstacles.column_supported): a side face stacks voxels in every column it crosses and a top seen
     from above is one voxel thick, while a stray hit at a face's foot sits alone in its column and pulls the hull out
     (7-12 cm on the circling room's box). 1 keeps every point."""
+    dense_side_percentile: float = 85.0
+    """A dense footprint's outline goes to this percentile of the offsets of its face points from the hull
+    (reconstruct.obstacles.fit_to_faces; a box side by side): the hull lies on the outermost of them, 5-9 cm outside
+    the faces with the fused depth's spread; the median would be the face itself, the 85th percentile stays a little
+    outside it (chosen over the 75th on the test family, benchmarks/reconstruct_family.py: graded IoU 0.72 for both,
+    the least-covered true footprints 49 % instead of 46 % covered)."""
+    dense_side_band_m: float = 0.15
+    """Face points within this distance of a box's side (outside, and inside up to a quarter of its depth) are its, m."""
+    dense_side_min_points: int = 20
+    """A box side with fewer face points near it (an inferred back) keeps the hull's side."""
     view_max_distance_m: float = 6.0
     """Farthest camera counted in an obstacle's ``frames_in_view`` (reconstruct.obstacles.frames_in_view), m."""
     max_fill_m: float = 0.6

@@ -40,13 +40,13 @@ from scipy.spatial import ConvexHull, QhullError
 from reconstruct.config import ObstaclesConfig
 from reconstruct.errors import ReconstructionError
 
-STAGE_VERSION = 7
+STAGE_VERSION = 8
 """Bumped when the stage's output changes for the same inputs: an older geometry.json is recomputed, not reused
 (version 2: free-space carving, one-sided completion, the ``coverage`` record of the missed-obstacle gate;
 version 3: footprints from the fused dense depth by default, ``observed`` shares, ``source``; version 4: copies of a
 wall take no wall place; version 5: the voxel grid reaches as far as the dense depth; version 6: a dense footprint
 rests only on surface points with column support, :func:`column_supported`; version 7: each dense obstacle records
-its ``frames_in_view``)."""
+its ``frames_in_view``; version 8: a dense footprint sits on its face points, :func:`fit_to_faces`)."""
 DENSE_GRID_REACH_M = 3.0
 """The fused voxel grid extends at most this far beyond the sparse floor points and the cameras (m): it bounds the
 grid's memory whatever the depth maps' outliers."""
@@ -309,6 +309,87 @@ def fit_footprint(xy: np.ndarray, height: float) -> Footprint:
         corners = local @ np.array([[c, s], [-s, c]]) + [cx, cy]
         return Footprint("box", corners, height, center=(float(cx), float(cy)), size=(float(w), float(h)), yaw=yaw)
     return Footprint("prism", hull, height)
+
+
+def fit_box_sides(fp: Footprint, face_xy: np.ndarray, band_m: float, min_points: int, percentile: float) -> Footprint:
+    """A box footprint with each side moved in onto the face points seen along it (W, m).
+
+    The hull of noisy face points lies at their outermost point: with the fused dense depth's spread (a few cm each
+    way across a face) that is 5-9 cm outside the true face. A side with at least ``min_points`` points of
+    ``face_xy`` (M, 2; the obstacle's side-face points, not its top) within ``band_m`` of it (inward at most a
+    quarter of the box's depth across it) and along its middle half (not the ends, where the faces beside it
+    end) goes to the ``percentile`` of their offsets
+    from it, when that lies inside (a side is never moved out). Sides seen by fewer points (an inferred back) stay.
+    Not a box: returned as it is.
+    """
+    if fp.shape != "box" or len(face_xy) < min_points:
+        return fp
+    c, s = np.cos(fp.yaw), np.sin(fp.yaw)
+    axes = np.array([[c, s], [-s, c]])  # rows: the box's local x and y in W (as in fit_footprint)
+    local = (face_xy - np.asarray(fp.center)) @ axes.T
+    half = np.asarray(fp.size, float) / 2
+    bounds = np.array([-half, half])  # rows: min, max along local x, y
+    for axis in (0, 1):
+        across, along = local[:, axis], local[:, 1 - axis]
+        on_middle = np.abs(along) < 0.5 * half[1 - axis]
+        inward = min(band_m, 0.5 * half[axis])
+        for row, sign in ((0, -1.0), (1, 1.0)):
+            offset = sign * (across - sign * half[axis])  # > 0 outside the side
+            near = on_middle & (offset > -inward) & (offset < band_m)
+            if near.sum() >= min_points:
+                bounds[row, axis] = sign * (half[axis] + min(0.0, float(np.percentile(offset[near], percentile))))
+    size = bounds[1] - bounds[0]
+    centre = np.asarray(fp.center) + bounds.mean(axis=0) @ axes
+    corners = np.array([[bounds[0, 0], bounds[0, 1]], [bounds[1, 0], bounds[0, 1]], [bounds[1, 0], bounds[1, 1]], [bounds[0, 0], bounds[1, 1]]])
+    return replace(fp, polygon=corners @ axes + np.asarray(fp.center), center=(float(centre[0]), float(centre[1])), size=(float(size[0]), float(size[1])))
+
+
+def inset_convex(poly: np.ndarray, delta_m: float) -> np.ndarray | None:
+    """The convex CCW polygon (K, 2) with every edge moved in by ``delta_m`` (m): the intersection of its edges'
+    half-planes, each moved in; None when nothing is left."""
+    edges = np.roll(poly, -1, axis=0) - poly
+    normals = np.column_stack([edges[:, 1], -edges[:, 0]]) / np.linalg.norm(edges, axis=1)[:, None]  # outward (CCW)
+    offsets = np.einsum("ij,ij->i", normals, poly) - delta_m
+    i, j = np.triu_indices(len(poly), 1)
+    det = normals[i, 0] * normals[j, 1] - normals[i, 1] * normals[j, 0]
+    ok = np.abs(det) > 1e-9
+    i, j, det = i[ok], j[ok], det[ok]
+    corners = np.column_stack([offsets[i] * normals[j, 1] - offsets[j] * normals[i, 1], normals[i, 0] * offsets[j] - normals[j, 0] * offsets[i]]) / det[:, None]
+    corners = corners[np.all(corners @ normals.T <= offsets + 1e-9, axis=1)]
+    try:
+        inset = convex_hull(corners)
+    except (QhullError, ValueError):  # fewer than 3 corners, or all on a line: nothing left
+        return None
+    return inset if signed_area(inset) > 1e-6 else None
+
+
+def fit_to_faces(fp: Footprint, face_xy: np.ndarray, conf: ObstaclesConfig) -> Footprint:
+    """A dense footprint moved in onto the face points seen round it (W, m); the hull of noisy face points lies on
+    their outermost, 5-9 cm outside the faces with the fused depth's spread.
+
+    A box's sides move one by one (:func:`fit_box_sides`). A prism's edges or a disc's radius move in together by the
+    ``100 - conf.dense_side_percentile`` percentile of the face points' distances inside the outline (at most
+    ``conf.dense_side_band_m`` and a quarter of its narrowest width). ``face_xy`` (M, 2): the side-face points, not
+    the top; with fewer than ``conf.dense_side_min_points`` the footprint is returned as it is.
+    """
+    if fp.shape == "box":
+        return fit_box_sides(fp, face_xy, conf.dense_side_band_m, conf.dense_side_min_points, conf.dense_side_percentile)
+    if len(face_xy) < conf.dense_side_min_points:
+        return fp
+    poly = fp.polygon
+    edges = np.roll(poly, -1, axis=0) - poly
+    normals = np.column_stack([edges[:, 1], -edges[:, 0]]) / np.linalg.norm(edges, axis=1)[:, None]
+    inside = np.min(np.einsum("ij,ij->i", normals, poly)[None, :] - face_xy @ normals.T, axis=1)
+    width = min(cv2.minAreaRect(poly.astype(np.float32))[1])
+    delta = float(np.clip(np.percentile(inside, 100.0 - conf.dense_side_percentile), 0.0, min(conf.dense_side_band_m, 0.25 * width)))
+    if delta <= 0.0:
+        return fp
+    if fp.shape == "cylinder":
+        radius = fp.radius - delta
+        t = np.arange(24) * 2 * np.pi / 24
+        return replace(fp, polygon=np.asarray(fp.center) + radius * np.column_stack([np.cos(t), np.sin(t)]), radius=radius)
+    inset = inset_convex(poly, delta)
+    return fp if inset is None else replace(fp, polygon=inset)
 
 
 def lowest_ray_heights(grid: Grid, centers: np.ndarray, points: np.ndarray, observations, stop_m: float, floor_height_m: float, max_height_m: float = 3.0) -> np.ndarray:
@@ -1037,6 +1118,8 @@ def build_geometry_dense(conf: ObstaclesConfig, fusion_conf, world_model, depth_
             if not fit:
                 continue
             fp = replace(fit[0], height=height)
+            faces = in_part[: len(pts_g)] & (pts_g[:, 2] < height - 2 * vgrid.voxel)
+            fp = fit_to_faces(fp, pts_g[faces, :2], conf)
             share, counted_m = perimeter_share(fp.polygon, pts_g[:, :2], walls, 1.5 * grid.cell)
             inferred = float((swept & part).sum() * grid.cell**2)
             footprints.append(fp)

@@ -297,3 +297,14 @@ def test_a_stray_hit_at_the_foot_of_a_box_does_not_pull_its_dense_footprint_out(
     geometry, _ = build_geometry_dense(replace(ObstaclesConfig(), dense_min_column_voxels=1), FusionConfig(), model, frames)
     (ob,) = geometry["obstacles"]
     assert np.asarray(ob["footprint"])[:, 0].max() > BOX_HI[0] + 0.08  # the stray is in the fused grid
+
+
+def test_a_box_seen_round_through_noisy_depth_gets_its_sides_on_its_faces():
+    """The box seen from all round through depth with 2 % noise (about 4 cm at its faces): its fused surface spreads
+    across each face, and the footprint's sides sit on the face points (fit_to_faces), not on their outermost: IoU
+    0.92 here; the hull of the same points gives 0.84."""
+    frames, model = scene(all_round_cameras())
+    noisy = frames.depth * (1 + np.random.default_rng(0).normal(0, 0.02, frames.depth.shape)).astype(np.float32)
+    geometry, _ = build_geometry_dense(ObstaclesConfig(), FusionConfig(), model, DepthFrames(frames.names, frames.K, frames.cam_from_world, noisy, frames.score))
+    (ob,) = geometry["obstacles"]
+    assert ob["shape"] == "box" and polygon_iou(np.asarray(ob["footprint"]), BOX) > 0.89
