@@ -60,7 +60,8 @@ from pathlib import Path
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 
 KEPT_FRAMES = 48
-OBSTACLE_CHECKS = ("unexplained_obstacle_points", "observed_boundary_share", "observed_obstacle_surface", "obstacle_frames_in_view", "obstacle_tops_unseen")
+OBSTACLE_CHECKS = ("unexplained_obstacle_points", "observed_boundary_share", "observed_obstacle_surface", "obstacle_inferred_area", "obstacle_frames_in_view",
+                  "obstacle_tops_unseen")
 """Quality checks on the obstacle stage, not the SfM model (model_handled ignores them)."""
 TARGETS = {"registered_fraction": 0.95, "center_error_median_m": 0.05, "up_error_deg": 2.0, "scale_error": 0.03, "min_iou": 0.5}
 OBSTACLE_TARGETS = {"min_iou": 0.5, "mean_iou": 0.75, "height_error": 0.10, "accepted_min_iou": 0.4, "min_height_m": 0.4, "min_frames": 10}

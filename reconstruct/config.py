@@ -200,6 +200,10 @@ class ObstaclesConfig:
     the faces with the fused depth's spread; the median would be the face itself, the 85th percentile stays a little
     outside it (chosen over the 75th on the test family, benchmarks/reconstruct_family.py: graded IoU 0.72 for both,
     the least-covered true footprints 49 % instead of 46 % covered)."""
+    dense_min_split_m: float = 0.8
+    """A dense obstacle's cells are cut into convex parts (an L-shaped desk) only when they span at least this much, m:
+    on 5 cm cells a noisy 0.4 m column's solidity falls below the cut's threshold and one column became two
+    footprints (the tall_thin room)."""
     dense_side_band_m: float = 0.15
     """Face points within this distance of a box's side (outside, and inside up to a quarter of its depth) are its, m."""
     dense_side_min_points: int = 20
@@ -269,6 +273,11 @@ class QualityConfig:
     """Share of the navigable boundary next to an observed surface (reconstruct.quality.observed_checks; dense footprints only)."""
     min_observed_obstacle_share: float = 0.5
     """Lowest observed share of an obstacle's perimeter (perimeter near a wall not counted; dense footprints only)."""
+    max_inferred_area_share: float = 0.5
+    """Largest share of an obstacle's footprint filled in behind its seen faces (reconstruct.quality.observed_checks;
+    dense footprints only). On the family and its validation rooms every obstacle above it had footprint IoU 0.64 or
+    less (a drum seen from one side in validation room 12: 72 % filled in, IoU 0.39, in a twin the other gates
+    accepted); the obstacles of the twins accepted there (family room 0 and the circling room) had 5 % or less."""
     max_obstacle_tops_unseen: int = 0
     """Obstacles whose top was never in view (their height is only the highest part seen; dense footprints only)."""
     min_obstacle_frames: int = 10

@@ -46,7 +46,8 @@ STAGE_VERSION = 8
 version 3: footprints from the fused dense depth by default, ``observed`` shares, ``source``; version 4: copies of a
 wall take no wall place; version 5: the voxel grid reaches as far as the dense depth; version 6: a dense footprint
 rests only on surface points with column support, :func:`column_supported`; version 7: each dense obstacle records
-its ``frames_in_view``; version 8: a dense footprint sits on its face points, :func:`fit_to_faces`)."""
+its ``frames_in_view``; version 8: a dense footprint sits on its face points, :func:`fit_to_faces`, and a small obstacle is not
+cut into parts, :func:`convex_parts`)."""
 DENSE_GRID_REACH_M = 3.0
 """The fused voxel grid extends at most this far beyond the sparse floor points and the cameras (m): it bounds the
 grid's memory whatever the depth maps' outliers."""
@@ -284,6 +285,15 @@ def split_convex(mask: np.ndarray, min_solidity: float = 0.8, depth: int = 3) ->
     if best is None:
         return [mask]
     return split_convex(best[0], min_solidity, depth - 1) + split_convex(best[1], min_solidity, depth - 1)
+
+
+def convex_parts(mask: np.ndarray, cell_m: float, min_split_m: float) -> list[np.ndarray]:
+    """A blob (grid mask of ``cell_m`` cells) cut into nearly convex parts (:func:`split_convex`) when the longer side
+    of its minimum-area rectangle is ``min_split_m`` or more; a smaller blob is one part, however ragged its cells."""
+    rows, cols = np.nonzero(mask)
+    if len(rows) == 0 or (max(cv2.minAreaRect(np.column_stack([cols, rows]).astype(np.float32))[1]) + 1) * cell_m < min_split_m:
+        return [mask]
+    return split_convex(mask)
 
 
 def fit_footprint(xy: np.ndarray, height: float) -> Footprint:
@@ -1100,7 +1110,7 @@ def build_geometry_dense(conf: ObstaclesConfig, fusion_conf, world_model, depth_
         r, c = grid.cells(xy)
         # A non-convex blob is cut into convex parts; a part with (almost) no surface point is a piece of the fill the
         # cut split off, and goes back to the nearest part that was seen.
-        parts = [p for p in split_convex(cells) if p.any()]
+        parts = [p for p in convex_parts(cells, grid.cell, conf.dense_min_split_m) if p.any()]
         n_seen = [int(p[r[: len(pts_g)], c[: len(pts_g)]].sum()) for p in parts]
         seen = [k for k, n in enumerate(n_seen) if n >= max(3, 0.1 * len(pts_g))]
         if seen:

@@ -115,7 +115,8 @@ def observed_checks(conf: QualityConfig, geometry: dict) -> list[Check]:
     share of an obstacle (perimeter within 0.35 m of a wall is not counted); the message names that obstacle, where it
     is and how big, so the remedy can say which one to walk around. ``obstacle_frames_in_view``: the fewest registered
     frames an obstacle is in view in (within 6 m): a footprint measured from a few distant views is a guess even where
-    its perimeter counts as observed. ``obstacle_tops_unseen``: obstacles whose top was never in view (their height is a
+    its perimeter counts as observed. ``obstacle_inferred_area``: the largest share of an obstacle's footprint that was
+    filled in behind its seen faces rather than seen or enclosed by them. ``obstacle_tops_unseen``: obstacles whose top was never in view (their height is a
     lower bound).
     """
     observed = geometry["observed"]
@@ -132,6 +133,14 @@ def observed_checks(conf: QualityConfig, geometry: dict) -> list[Check]:
         result.append(_check("observed_obstacle_surface", worst["observed_share"], conf.min_observed_obstacle_share, ">=",
                              f"{where}: only {100 * worst['observed_share']:.0f} % of its perimeter was seen{inferred}, so its footprint is partly a guess",
                              f"walk around {where.split(' (')[0]} (see map.png), or past it on two sides, keeping it in view from 1-3 m"))
+        sized = [(k, ob, _inferred_share(ob)) for k, ob in obstacles if ob.get("inferred_area_m2") is not None]
+        if sized:
+            k, most, share_inferred = max(sized, key=lambda item: item[2])
+            where = _where(k, most)
+            result.append(_check("obstacle_inferred_area", share_inferred, conf.max_inferred_area_share, "<=",
+                                 f"{where}: {100 * share_inferred:.0f} % of its footprint ({most['inferred_area_m2']:.2f} m^2) lies behind "
+                                 "the faces that were seen and was filled in, so the footprint is mostly a guess",
+                                 f"walk around {where.split(' (')[0]} (see map.png), or past it on two sides, keeping it in view from 1-3 m"))
         viewed = [(k, ob) for k, ob in obstacles if ob.get("frames_in_view") is not None]
         if viewed:
             k, fewest = min(viewed, key=lambda item: item[1]["frames_in_view"])
@@ -145,6 +154,13 @@ def observed_checks(conf: QualityConfig, geometry: dict) -> list[Check]:
                              f"the top of {names} was never in view: its height is only the highest part seen",
                              "film tall obstacles from 2-3 m away with the phone level, so their tops are in the frame"))
     return result
+
+
+def _inferred_share(obstacle: dict) -> float:
+    """Share of a dense obstacle's footprint cells filled in behind its seen faces (of seen, enclosed and filled)."""
+    inferred = float(obstacle["inferred_area_m2"])
+    total = inferred + float(obstacle.get("observed_area_m2", 0.0)) + float(obstacle.get("enclosed_area_m2", 0.0))
+    return inferred / total if total > 0 else 0.0
 
 
 def _where(k: int, obstacle: dict) -> str:

@@ -185,6 +185,9 @@ def test_a_shelf_seen_from_one_side_is_completed_behind_its_face_marked_and_refu
     assert not gate.passed and "walk around obstacle_0" in gate.remedy and "back was inferred" in gate.cause
     # Its top was above every view: the height is a lower bound, and the twin says so.
     assert not ob["top_seen"] and not checks["obstacle_tops_unseen"].passed and "obstacle_0 (seen up to" in checks["obstacle_tops_unseen"].cause
+    # Most of its footprint is the fill behind its face: the inferred-area gate refuses it too, naming it.
+    filled = checks["obstacle_inferred_area"]
+    assert not filled.passed and filled.value > 0.5 and "obstacle_0" in filled.cause and filled.remedy.startswith("walk around obstacle_0")
 
 
 def test_a_box_seen_from_all_round_is_closed_observed_and_passes_the_gate():
@@ -196,6 +199,7 @@ def test_a_box_seen_from_all_round_is_closed_observed_and_passes_the_gate():
     assert not ob["back_inferred"] and ob["observed_share"] > 0.9
     checks = {c.name: c for c in observed_checks(QualityConfig(), geometry)}
     assert checks["observed_obstacle_surface"].passed and checks["obstacle_tops_unseen"].passed and ob["top_seen"]
+    assert checks["obstacle_inferred_area"].passed and checks["obstacle_inferred_area"].value < 0.1
 
 
 def test_the_observed_share_gates_name_the_worst_obstacle_and_trip_at_their_thresholds():
@@ -214,6 +218,23 @@ def test_the_observed_share_gates_name_the_worst_obstacle_and_trip_at_their_thre
     geometry["observed"]["boundary_share"] = conf.min_observed_boundary_share - 0.01
     checks = {c.name: c for c in observed_checks(conf, geometry)}
     assert checks["observed_obstacle_surface"].passed and not checks["observed_boundary_share"].passed
+
+
+def test_the_inferred_area_gate_takes_the_most_filled_in_obstacle_and_trips_above_its_threshold():
+    conf = QualityConfig()
+    square = [[0, 0], [1, 0], [1, 0.5], [0, 0.5]]
+    seen = {"footprint": square, "height": 0.8, "observed_share": 0.9, "back_inferred": False,
+            "inferred_area_m2": 0.0, "observed_area_m2": 0.4, "enclosed_area_m2": 0.1}
+    drum = {"footprint": [[3, 1], [3.8, 1], [3.8, 1.6], [3, 1.6]], "height": 0.6, "observed_share": 0.65, "back_inferred": True,
+            "inferred_area_m2": 0.22, "observed_area_m2": 0.09, "enclosed_area_m2": 0.0}
+    geometry = {"observed": {"boundary_share": 0.9}, "obstacles": [seen, drum]}
+    gate = {c.name: c for c in observed_checks(conf, geometry)}["obstacle_inferred_area"]
+    assert not gate.passed and gate.value == pytest.approx(0.22 / 0.31)
+    assert "obstacle_1 (0.80 x 0.60 m" in gate.cause and "71 % of its footprint" in gate.cause and gate.remedy.startswith("walk around obstacle_1")
+    drum["observed_area_m2"] = 0.22  # half filled in: at the threshold, passes
+    assert {c.name: c for c in observed_checks(conf, geometry)}["obstacle_inferred_area"].passed
+    drum["observed_area_m2"] = 0.21
+    assert not {c.name: c for c in observed_checks(conf, geometry)}["obstacle_inferred_area"].passed
 
 
 def test_a_drum_seen_along_an_arc_gives_its_disc_and_faces_give_none():

@@ -39,7 +39,8 @@ def family_twin(tmp_path, seed, obstacle_gate=True):
     video = render_case(tmp_path, room, walk)
     conf = ReconstructConfig(frames=FramesConfig(num_frames=48), scale=ScaleConfig(aruco_size_m=video.marker_size_m),
                              quality=QualityConfig() if obstacle_gate else QualityConfig(max_unexplained_obstacle_points=1.0, min_observed_boundary_share=0.0,
-                                                                                         min_observed_obstacle_share=0.0, max_obstacle_tops_unseen=10**6))
+                                                                                         min_observed_obstacle_share=0.0, max_obstacle_tops_unseen=10**6,
+                                                                                         max_inferred_area_share=1.0))
     try:
         return video, json.loads(run(conf, video.video, tmp_path / "twin", quiet=True).read_text())
     except ReconstructionError as err:

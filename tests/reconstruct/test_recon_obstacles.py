@@ -166,3 +166,19 @@ def test_grid_rasterize_and_contour_round_trip():
     mask = grid.rasterize(poly)
     assert mask.sum() * 0.02**2 == pytest.approx(0.96, rel=0.05)
     assert polygon_iou(grid.contour_polygon(mask), poly) > 0.95
+
+
+def test_convex_parts_cuts_an_l_shaped_desk_but_not_a_ragged_small_column():
+    from reconstruct.obstacles import _solidity, convex_parts
+
+    desk = np.zeros((40, 40), bool)
+    desk[5:11, 5:35] = True  # a 1.5 x 0.3 m arm (5 cm cells)
+    desk[5:35, 5:11] = True  # and a second one: an L
+    parts = convex_parts(desk, 0.05, 0.8)
+    assert len(parts) == 2 and all(_solidity(p) > 0.9 for p in parts) and np.array_equal(np.logical_or(*parts), desk)
+    column = np.zeros((20, 20), bool)
+    column[5:13, 5:13] = True  # 0.4 x 0.4 m
+    column[5:10, 8:13] = False  # a notch where no face was seen: solidity 0.76
+    assert _solidity(column) < 0.8 and len(convex_parts(column, 0.05, 0.0)) == 2  # the cut rule alone cuts it
+    (one,) = convex_parts(column, 0.05, 0.8)
+    assert np.array_equal(one, column)

@@ -123,7 +123,7 @@ def test_quality_gates_pass_on_the_good_twin_and_trip_when_its_frames_are_shuffl
     quality = report["quality"]
     assert quality["passed"] is True and not quality["accepted_low_quality"]
     assert {c["name"] for c in quality["checks"]} >= {"min_camera_height_m", "camera_height_spread", "focal_change", "floor_inliers", "marker_inconsistency",
-                                                      "observed_boundary_share", "observed_obstacle_surface"}
+                                                      "observed_boundary_share", "observed_obstacle_surface", "obstacle_inferred_area", "obstacle_frames_in_view"}
     # The walk loops round the room: every obstacle is seen nearly all round, none has an inferred back.
     objects = [ob for ob in report["obstacles"] if ob["kind"] == "object"]
     assert len(objects) == 3 and all(ob["observed_share"] > 0.8 and not ob["back_inferred"] for ob in objects), objects
