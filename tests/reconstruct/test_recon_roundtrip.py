@@ -42,7 +42,7 @@ def test_reconstruction_matches_the_truth(roundtrip):
     assert acc["floor_normal_error_deg"] < 1.0
     assert report["scale"]["source"] == "aruco"
     assert acc["scale_error"] < 0.02
-    assert min(acc["obstacle_iou"].values()) >= 0.8, acc["obstacle_iou"]  # measured 0.90 (box_a), 0.94, 0.97
+    assert min(acc["obstacle_iou"].values()) >= 0.88, acc["obstacle_iou"]  # measured 0.95 (box_a), 0.97 (box_b), 0.94 (drum); 0.90 for box_a before fit_to_faces
     assert [c["frame_index"] for c in report["cameras"]] == sorted(c["frame_index"] for c in report["cameras"])
     walls = [ob for ob in report["obstacles"] if ob["kind"] == "wall"]
     assert len(walls) == 4
