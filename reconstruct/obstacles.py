@@ -327,9 +327,9 @@ def fit_box_sides(fp: Footprint, face_xy: np.ndarray, band_m: float, min_points:
     The hull of noisy face points lies at their outermost point: with the fused dense depth's spread (a few cm each
     way across a face) that is 5-9 cm outside the true face. A side with at least ``min_points`` points of
     ``face_xy`` (M, 2; the obstacle's side-face points, not its top) within ``band_m`` of it (inward at most a
-    quarter of the box's depth across it) and along its middle half (not the ends, where the faces beside it
-    end) goes to the ``percentile`` of their offsets
-    from it, when that lies inside (a side is never moved out). Sides seen by fewer points (an inferred back) stay.
+    quarter of the box's depth across it) and along its middle half (not its ends, where the faces beside it end)
+    goes to the ``percentile`` of their offsets from it, when that lies inside (a side is never moved out). Sides
+    seen by fewer points (an inferred back) stay.
     Not a box: returned as it is.
     """
     if fp.shape != "box" or len(face_xy) < min_points:
@@ -354,12 +354,18 @@ def fit_box_sides(fp: Footprint, face_xy: np.ndarray, band_m: float, min_points:
     return replace(fp, polygon=corners @ axes + np.asarray(fp.center), center=(float(centre[0]), float(centre[1])), size=(float(size[0]), float(size[1])))
 
 
+def _edge_half_planes(poly: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Outward unit normals (K, 2) and offsets (K,) of a convex CCW polygon's edges: inside is normals @ p <= offsets."""
+    edges = np.roll(poly, -1, axis=0) - poly
+    normals = np.column_stack([edges[:, 1], -edges[:, 0]]) / np.linalg.norm(edges, axis=1)[:, None]
+    return normals, np.einsum("ij,ij->i", normals, poly)
+
+
 def inset_convex(poly: np.ndarray, delta_m: float) -> np.ndarray | None:
     """The convex CCW polygon (K, 2) with every edge moved in by ``delta_m`` (m): the intersection of its edges'
     half-planes, each moved in; None when nothing is left."""
-    edges = np.roll(poly, -1, axis=0) - poly
-    normals = np.column_stack([edges[:, 1], -edges[:, 0]]) / np.linalg.norm(edges, axis=1)[:, None]  # outward (CCW)
-    offsets = np.einsum("ij,ij->i", normals, poly) - delta_m
+    normals, offsets = _edge_half_planes(poly)
+    offsets = offsets - delta_m
     i, j = np.triu_indices(len(poly), 1)
     det = normals[i, 0] * normals[j, 1] - normals[i, 1] * normals[j, 0]
     ok = np.abs(det) > 1e-9
@@ -387,9 +393,8 @@ def fit_to_faces(fp: Footprint, face_xy: np.ndarray, conf: ObstaclesConfig) -> F
     if len(face_xy) < conf.dense_side_min_points:
         return fp
     poly = fp.polygon
-    edges = np.roll(poly, -1, axis=0) - poly
-    normals = np.column_stack([edges[:, 1], -edges[:, 0]]) / np.linalg.norm(edges, axis=1)[:, None]
-    inside = np.min(np.einsum("ij,ij->i", normals, poly)[None, :] - face_xy @ normals.T, axis=1)
+    normals, offsets = _edge_half_planes(poly)
+    inside = np.min(offsets[None, :] - face_xy @ normals.T, axis=1)
     width = min(cv2.minAreaRect(poly.astype(np.float32))[1])
     delta = float(np.clip(np.percentile(inside, 100.0 - conf.dense_side_percentile), 0.0, min(conf.dense_side_band_m, 0.25 * width)))
     if delta <= 0.0:
