@@ -48,6 +48,8 @@ COMPLETE_M = 0.05
 def true_surface_distance(p: np.ndarray, obstacles: list[tuple[np.ndarray, float]], boundary: np.ndarray) -> np.ndarray:
     """Distance (M,) of points (M, 3) to the nearest true surface: the extruded obstacle outlines (sides and top)
     and the walls (the boundary outline, vertical), m."""
+    from teacher_drake.world.scene_geometry import points_in_polygon
+
     def outline_distance(xy, poly):
         a, b = poly, np.roll(poly, -1, axis=0)
         ab = b - a
@@ -55,15 +57,10 @@ def true_surface_distance(p: np.ndarray, obstacles: list[tuple[np.ndarray, float
         closest = a[None] + t[..., None] * ab[None]
         return np.linalg.norm(xy[:, None, :] - closest, axis=2).min(axis=1)
 
-    def inside(xy, poly):
-        a, b = poly, np.roll(poly, -1, axis=0)
-        cross = (b[None, :, 0] - a[None, :, 0]) * (xy[:, None, 1] - a[None, :, 1]) - (b[None, :, 1] - a[None, :, 1]) * (xy[:, None, 0] - a[None, :, 0])
-        return np.all(cross >= 0, axis=1) | np.all(cross <= 0, axis=1)
-
     best = outline_distance(p[:, :2], boundary)
     for poly, height in obstacles:
         d2 = outline_distance(p[:, :2], poly)
-        within = inside(p[:, :2], poly)
+        within = points_in_polygon(poly, p[:, :2])
         dz = p[:, 2] - height
         d = np.where(within, np.where(dz > 0, dz, np.minimum(d2, -dz)), np.where(dz > 0, np.hypot(d2, dz), d2))
         best = np.minimum(best, d)

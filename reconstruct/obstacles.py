@@ -48,6 +48,8 @@ wall take no wall place; version 5: the voxel grid reaches as far as the dense d
 rests only on surface points with column support, :func:`column_supported`; version 7: each dense obstacle records
 its ``frames_in_view``; version 8: a dense footprint sits on its face points, :func:`fit_to_faces`, and a small obstacle is not
 cut into parts, :func:`convex_parts`)."""
+DISC_SEGMENTS = 24
+"""Edges of the polygon inscribed in a disc footprint."""
 DENSE_GRID_REACH_M = 3.0
 """The fused voxel grid extends at most this far beyond the sparse floor points and the cameras (m): it bounds the
 grid's memory whatever the depth maps' outliers."""
@@ -303,21 +305,19 @@ def fit_footprint(xy: np.ndarray, height: float) -> Footprint:
     centroid, a box when the hull fills >= 90 % of its minimum-area rectangle,
     else the hull itself.
     """
+    from teacher_drake.world.scene_geometry import box_corners, disc_polygon
+
     hull = convex_hull(xy)
     area = signed_area(hull)
     centroid = hull.mean(axis=0)
     radii = np.linalg.norm(hull - centroid, axis=1)
     (cx, cy), (w, h), angle = cv2.minAreaRect(xy.astype(np.float32))
     if len(hull) >= 8 and radii.std() / radii.mean() < 0.06 and area / (np.pi * radii.mean() ** 2) > 0.9:
-        t = np.arange(24) * 2 * np.pi / 24
         r = float(radii.mean())
-        return Footprint("cylinder", centroid + r * np.column_stack([np.cos(t), np.sin(t)]), height, center=tuple(centroid.tolist()), radius=r)
+        return Footprint("cylinder", disc_polygon(centroid, r, DISC_SEGMENTS), height, center=tuple(centroid.tolist()), radius=r)
     if w * h > 0 and area / (w * h) >= 0.9:
         yaw = float(np.radians(angle))
-        c, s = np.cos(yaw), np.sin(yaw)
-        local = np.array([[-w, -h], [w, -h], [w, h], [-w, h]]) / 2
-        corners = local @ np.array([[c, s], [-s, c]]) + [cx, cy]
-        return Footprint("box", corners, height, center=(float(cx), float(cy)), size=(float(w), float(h)), yaw=yaw)
+        return Footprint("box", box_corners((cx, cy), (w, h), yaw), height, center=(float(cx), float(cy)), size=(float(w), float(h)), yaw=yaw)
     return Footprint("prism", hull, height)
 
 
@@ -332,6 +332,8 @@ def fit_box_sides(fp: Footprint, face_xy: np.ndarray, band_m: float, min_points:
     seen by fewer points (an inferred back) stay.
     Not a box: returned as it is.
     """
+    from teacher_drake.world.scene_geometry import box_corners
+
     if fp.shape != "box" or len(face_xy) < min_points:
         return fp
     c, s = np.cos(fp.yaw), np.sin(fp.yaw)
@@ -348,10 +350,10 @@ def fit_box_sides(fp: Footprint, face_xy: np.ndarray, band_m: float, min_points:
             near = on_middle & (offset > -inward) & (offset < band_m)
             if near.sum() >= min_points:
                 bounds[row, axis] = sign * (half[axis] + min(0.0, float(np.percentile(offset[near], percentile))))
-    size = bounds[1] - bounds[0]
+    size = (float(bounds[1, 0] - bounds[0, 0]), float(bounds[1, 1] - bounds[0, 1]))
     centre = np.asarray(fp.center) + bounds.mean(axis=0) @ axes
-    corners = np.array([[bounds[0, 0], bounds[0, 1]], [bounds[1, 0], bounds[0, 1]], [bounds[1, 0], bounds[1, 1]], [bounds[0, 0], bounds[1, 1]]])
-    return replace(fp, polygon=corners @ axes + np.asarray(fp.center), center=(float(centre[0]), float(centre[1])), size=(float(size[0]), float(size[1])))
+    centre = (float(centre[0]), float(centre[1]))
+    return replace(fp, polygon=box_corners(centre, size, fp.yaw), center=centre, size=size)
 
 
 def _edge_half_planes(poly: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -400,9 +402,10 @@ def fit_to_faces(fp: Footprint, face_xy: np.ndarray, conf: ObstaclesConfig) -> F
     if delta <= 0.0:
         return fp
     if fp.shape == "cylinder":
+        from teacher_drake.world.scene_geometry import disc_polygon
+
         radius = fp.radius - delta
-        t = np.arange(24) * 2 * np.pi / 24
-        return replace(fp, polygon=np.asarray(fp.center) + radius * np.column_stack([np.cos(t), np.sin(t)]), radius=radius)
+        return replace(fp, polygon=disc_polygon(fp.center, radius, DISC_SEGMENTS), radius=radius)
     inset = inset_convex(poly, delta)
     return fp if inset is None else replace(fp, polygon=inset)
 
@@ -981,6 +984,7 @@ def build_geometry_dense(conf: ObstaclesConfig, fusion_conf, world_model, depth_
     from scipy import ndimage
 
     from reconstruct import fusion
+    from teacher_drake.world.scene_geometry import disc_polygon
 
     points, centers = world_model.points, world_model.centers
     floor = floor_points(points, conf)
@@ -1089,9 +1093,7 @@ def build_geometry_dense(conf: ObstaclesConfig, fusion_conf, world_model, depth_
         disc = arc_disc(pts_g, conf)
         if disc is not None:
             (cx, cy), radius, span = disc
-            t = np.arange(24) * 2 * np.pi / 24
-            fp = Footprint("cylinder", np.column_stack([cx + radius * np.cos(t), cy + radius * np.sin(t)]), float(np.percentile(pts_g[:, 2], 97)),
-                           center=(cx, cy), radius=radius)
+            fp = Footprint("cylinder", disc_polygon((cx, cy), radius, DISC_SEGMENTS), float(np.percentile(pts_g[:, 2], 97)), center=(cx, cy), radius=radius)
             share, counted_m = perimeter_share(fp.polygon, pts_g[:, :2], walls, 1.5 * grid.cell)
             footprints.append(fp)
             area = np.pi * radius**2
