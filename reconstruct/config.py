@@ -214,6 +214,11 @@ class ObstaclesConfig:
     """Unknown space behind an observed surface (swept away from its cameras) joins the obstacle up to this deep, m;
     the sweep stops sooner at the first cell seen free below the obstacle's top (a ray crossed it in a voxel layer
     wholly below the top). Marked ``back_inferred``."""
+    dense_box_max_free_share: float = 0.05
+    """A dense footprint that its hull does not make a box is a box when the side-face points lie at least as close
+    to that box's outline as to the hull's, and at most this share of the box's cells lie outside the hull where rays
+    crossed below the obstacle's top (reconstruct.obstacles.choose_box): a box seen at one corner, its far corner
+    unseen."""
     enclosing_width_m: float = 0.25
     """Seen faces whose points span at least this in every direction (minimum-area rectangle) enclose the obstacle:
     the fill behind them stays within their convex hull; a narrower set (one face) is filled up to max_fill_m, m."""

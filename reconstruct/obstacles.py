@@ -40,14 +40,15 @@ from scipy.spatial import ConvexHull, QhullError
 from reconstruct.config import ObstaclesConfig
 from reconstruct.errors import ReconstructionError
 
-STAGE_VERSION = 8
+STAGE_VERSION = 9
 """Bumped when the stage's output changes for the same inputs: an older geometry.json is recomputed, not reused
 (version 2: free-space carving, one-sided completion, the ``coverage`` record of the missed-obstacle gate;
 version 3: footprints from the fused dense depth by default, ``observed`` shares, ``source``; version 4: copies of a
 wall take no wall place; version 5: the voxel grid reaches as far as the dense depth; version 6: a dense footprint
 rests only on surface points with column support, :func:`column_supported`; version 7: each dense obstacle records
 its ``frames_in_view``; version 8: a dense footprint sits on its face points, :func:`fit_to_faces`, and a small obstacle is not
-cut into parts, :func:`convex_parts`)."""
+cut into parts, :func:`convex_parts`; version 9: a box seen at one corner is a box, not the hull of its two faces,
+:func:`choose_box`)."""
 DISC_SEGMENTS = 24
 """Edges of the polygon inscribed in a disc footprint."""
 DENSE_GRID_REACH_M = 3.0
@@ -354,6 +355,66 @@ def fit_box_sides(fp: Footprint, face_xy: np.ndarray, band_m: float, min_points:
     centre = np.asarray(fp.center) + bounds.mean(axis=0) @ axes
     centre = (float(centre[0]), float(centre[1]))
     return replace(fp, polygon=box_corners(centre, size, fp.yaw), center=centre, size=size)
+
+
+BOX_TIE_M = 1e-3
+"""Two outlines whose median distances to the face points differ by less than this are a tie (the box wins), m."""
+
+
+def box_on_faces(face_xy: np.ndarray, xy: np.ndarray, step_deg: float = 1.0) -> Footprint | None:
+    """The box whose outline the side-face points lie closest to (W, m).
+
+    For each yaw (every ``step_deg`` over 90 deg) the box is the rectangle at that yaw spanning ``xy`` (M, 2: the
+    obstacle's surface points, its top included; 2nd to 98th percentile each way, so a stray hit does not set a side);
+    the yaw kept is the one whose outline the side-face points ``face_xy`` (F, 2) lie closest to in median. Two faces
+    of a box seen at its corner (an L) then give the whole box, where their convex hull cuts the unseen corner off
+    along the diagonal. None with fewer than 10 face points.
+    """
+    from teacher_drake.world.scene_geometry import box_corners
+
+    if len(face_xy) < 10 or len(xy) < 3:
+        return None
+    best = None
+    for yaw in np.radians(np.arange(0.0, 90.0, step_deg)):
+        c, s = np.cos(yaw), np.sin(yaw)
+        axes = np.array([[c, s], [-s, c]])  # rows: the box's local x and y in W (as in fit_footprint)
+        local, faces = xy @ axes.T, face_xy @ axes.T
+        lo, hi = np.percentile(local, 2, axis=0), np.percentile(local, 98, axis=0)
+        to_side = np.minimum(faces - lo, hi - faces).min(axis=1)  # >= 0 inside: distance to the nearest side
+        outside = np.linalg.norm(np.maximum(np.maximum(lo - faces, faces - hi), 0.0), axis=1)
+        dist = float(np.median(np.where(to_side < 0, outside, to_side)))
+        if best is None or dist < best[0]:
+            best = (dist, yaw, lo, hi, axes)
+    _, yaw, lo, hi, axes = best
+    size = hi - lo
+    if np.min(size) <= 0:
+        return None
+    centre = tuple((((lo + hi) / 2) @ axes).tolist())
+    return Footprint("box", box_corners(centre, tuple(size.tolist()), float(yaw)), 0.0, center=centre, size=(float(size[0]), float(size[1])), yaw=float(yaw))
+
+
+def outline_distance(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
+    """Distance (M,) from each point (M, 2) to the nearest edge of the closed polygon (K, 2), m."""
+    a, b = polygon, np.roll(polygon, -1, axis=0)
+    ab = b - a
+    t = np.clip(np.einsum("mkj,kj->mk", points[:, None, :] - a[None], ab) / np.maximum(np.einsum("kj,kj->k", ab, ab), 1e-12), 0.0, 1.0)
+    return np.min(np.linalg.norm(points[:, None, :] - (a[None] + t[..., None] * ab[None]), axis=2), axis=1)
+
+
+def choose_box(prism: Footprint, box: Footprint, face_xy: np.ndarray, seen_free: np.ndarray, grid: Grid, conf: ObstaclesConfig) -> Footprint:
+    """The box or the prism (hull) footprint of one obstacle, each moved in onto its faces (:func:`fit_to_faces`).
+
+    The box when its outline lies at least as close to the side-face points ``face_xy`` (F, 2) as the prism's (median
+    distance; within ``BOX_TIE_M``, a tie where the faces lie on both) and at most ``conf.dense_box_max_free_share``
+    of its cells lie outside the prism where rays crossed below the obstacle's top (``seen_free``, per grid cell):
+    where a box claims space seen empty, it is not the obstacle. A box seen at one corner (an L of two faces, its far corner unseen) passes; a disc or a polygon seen
+    round passes neither test.
+    """
+    prism_fit, box_fit = fit_to_faces(prism, face_xy, conf), fit_to_faces(box, face_xy, conf)
+    cells = grid.rasterize(box.polygon)
+    refuted = float((cells & ~grid.rasterize(prism.polygon) & seen_free).sum() / max(1, cells.sum()))
+    closer = np.median(outline_distance(face_xy, box_fit.polygon)) <= np.median(outline_distance(face_xy, prism_fit.polygon)) + BOX_TIE_M
+    return box_fit if closer and refuted <= conf.dense_box_max_free_share else prism_fit
 
 
 def _edge_half_planes(poly: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -1110,6 +1171,7 @@ def build_geometry_dense(conf: ObstaclesConfig, fusion_conf, world_model, depth_
             enclosed |= swept & cv2.dilate(hull_mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
             swept = np.zeros_like(swept)
         height = float(np.percentile(pts_g[:, 2], 97))
+        seen_free = _column_any(free3[:, :, (zc >= conf.dense_min_height_m) & (zc + 1.5 * vgrid.voxel <= height)])
         cells = _fill_holes((observed | enclosed | swept).astype(np.uint8)).astype(bool)
         enclosed |= cells & ~observed & ~swept
         rows, cols = np.nonzero(swept | enclosed)
@@ -1136,9 +1198,15 @@ def build_geometry_dense(conf: ObstaclesConfig, fusion_conf, world_model, depth_
                 continue
             fp = replace(fit[0], height=height)
             faces = in_part[: len(pts_g)] & (pts_g[:, 2] < height - 2 * vgrid.voxel)
-            fp = fit_to_faces(fp, pts_g[faces, :2], conf)
-            share, counted_m = perimeter_share(fp.polygon, pts_g[:, :2], walls, 1.5 * grid.cell)
+            box = box_on_faces(pts_g[faces, :2], pts_g[in_part[: len(pts_g)], :2]) if fp.shape == "prism" else None
             inferred = float((swept & part).sum() * grid.cell**2)
+            if box is not None:
+                fp = choose_box(fp, replace(box, height=height), pts_g[faces, :2], seen_free, grid, conf)
+                if fp.shape == "box":  # the box's corner beyond the cells, like a disc's back, comes from its shape
+                    inferred += float((grid.rasterize(fp.polygon) & ~part).sum() * grid.cell**2)
+            else:
+                fp = fit_to_faces(fp, pts_g[faces, :2], conf)
+            share, counted_m = perimeter_share(fp.polygon, pts_g[:, :2], walls, 1.5 * grid.cell)
             footprints.append(fp)
             records.append({"observed_share": share, "perimeter_counted_m": counted_m, "back_inferred": bool(inferred > 0.1 * part.sum() * grid.cell**2),
                             "inferred_area_m2": inferred, "enclosed_area_m2": float((enclosed & part).sum() * grid.cell**2),

@@ -129,3 +129,64 @@ def test_a_prism_and_a_disc_move_in_onto_their_faces():
     moved = fit_to_faces(disc, ring, conf)
     assert 0.4 <= moved.radius < min(0.43, disc.radius - 0.01) and np.allclose(np.linalg.norm(moved.polygon - np.asarray(moved.center), axis=1), moved.radius)
     assert fit_to_faces(hull, pts[:10], conf) is hull
+
+
+def corner_faces(rng, n=300, sigma=0.02):
+    """The box's -y and -x faces only (an L: the box seen at one corner), noisy across each face, in W."""
+    t = rng.uniform(-1, 1, n)
+    front = np.column_stack([t * HALF[0], -HALF[1] - rng.normal(0, sigma, n)])
+    left = np.column_stack([-HALF[0] - rng.normal(0, sigma, n), t * HALF[1]])
+    return np.vstack([front, left]) @ AXES + CENTRE
+
+
+def test_box_on_faces_completes_a_box_seen_at_one_corner():
+    """Two faces of the box (an L): their hull cuts the unseen corner off along the diagonal (IoU 0.5); the box whose
+    outline they lie on is the whole box, at its yaw (within a few degrees: the faces are noisy); three stray hits
+    25-30 cm out do not move its sides."""
+    from reconstruct.obstacles import box_on_faces
+
+    pts = corner_faces(np.random.default_rng(1))
+    assert polygon_iou(convex_hull(pts), TRUTH) < 0.6
+    strays = np.array([[0.0, -HALF[1] - 0.25], [0.2, -HALF[1] - 0.3], [-HALF[0] - 0.3, 0.1]]) @ AXES + CENTRE  # set no side
+    box = box_on_faces(pts, np.vstack([pts, strays]))
+    assert box.shape == "box" and polygon_iou(box.polygon, TRUTH) > 0.8  # its seen sides on the faces' outer 2 %
+    assert min(abs(np.degrees(box.yaw - YAW) % 90.0), 90.0 - abs(np.degrees(box.yaw - YAW) % 90.0)) < 3.0
+    assert box_on_faces(pts[:9], pts) is None
+
+
+def test_outline_distance_agrees_with_shapely():
+    import shapely
+
+    from reconstruct.obstacles import outline_distance
+
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        poly = convex_hull(rng.normal(0, 1, (8, 2)))
+        pts = rng.normal(0, 1.5, (50, 2))
+        assert np.allclose(outline_distance(pts, poly), shapely.distance(shapely.points(pts), shapely.Polygon(poly).exterior), atol=1e-9)
+
+
+def test_choose_box_takes_the_box_at_an_unseen_corner_and_not_where_rays_saw_it_empty_or_the_faces_are_round():
+    """The L of two faces: the box wins when nobody saw its far corner, the hull when rays crossed it (seen free); an
+    arc of a drum's face lies closer to its hull than to any box, which stays a prism."""
+    from dataclasses import replace
+
+    from reconstruct.config import ObstaclesConfig
+    from reconstruct.obstacles import Grid, box_on_faces, choose_box
+
+    conf = ObstaclesConfig()
+    grid = Grid(0.0, -1.0, 0.05, (60, 80))  # x 0..4 m, y -1..2 m: cells (row: y, col: x)
+    rng = np.random.default_rng(4)
+    pts = corner_faces(rng)
+    prism = Footprint("prism", convex_hull(pts), 1.8)
+    box = replace(box_on_faces(pts, pts), height=1.8)
+    unseen = np.zeros(grid.shape, bool)
+    chosen = choose_box(prism, box, pts, unseen, grid, conf)
+    assert chosen.shape == "box" and polygon_iou(chosen.polygon, TRUTH) > 0.85  # moved onto the faces (fit_to_faces)
+    seen_empty = grid.rasterize(box.polygon) & ~grid.rasterize(prism.polygon)
+    chosen = choose_box(prism, box, pts, seen_empty, grid, conf)
+    assert chosen.shape == "prism" and polygon_iou(chosen.polygon, TRUTH) < 0.6
+    t = rng.uniform(-1.2, 1.2, 600)
+    arc = CENTRE + np.column_stack([np.cos(t), np.sin(t)]) * (0.4 + rng.normal(0, 0.02, 600))[:, None]
+    drum = Footprint("prism", convex_hull(arc), 1.0)
+    assert choose_box(drum, replace(box_on_faces(arc, arc), height=1.0), arc, unseen, grid, conf).shape == "prism"

@@ -306,16 +306,19 @@ def with_stray_hits(frames: DepthFrames, strays: np.ndarray) -> DepthFrames:
 def test_a_stray_hit_at_the_foot_of_a_box_does_not_pull_its_dense_footprint_out():
     """The box seen from all round, with a stray surface hit 10 cm beyond its +x face, 15 cm up: alone in its voxel
     column, it is dropped before the footprint is fitted (ObstaclesConfig.dense_min_column_voxels = 2); counted, as
-    with 1, it pulls the footprint out to it."""
+    with 1, it pulls the hull out to it. (The box the faces lie on, choose_box, spans the points' 2nd to 98th
+    percentile and would pass over it too, so the hull is checked with the box never chosen.)"""
     from dataclasses import replace
 
     frames, model = scene(all_round_cameras())
     frames = with_stray_hits(frames, np.array([[BOX_HI[0] + 0.10, 0.0, 0.15]]))
-    geometry, _ = build_geometry_dense(ObstaclesConfig(), FusionConfig(), model, frames)
-    (ob,) = geometry["obstacles"]
-    fp = np.asarray(ob["footprint"])
-    assert polygon_iou(fp, BOX) > 0.97 and fp[:, 0].max() < BOX_HI[0] + 0.03
-    geometry, _ = build_geometry_dense(replace(ObstaclesConfig(), dense_min_column_voxels=1), FusionConfig(), model, frames)
+    hull_only = replace(ObstaclesConfig(), dense_box_max_free_share=-1.0)
+    for conf in (ObstaclesConfig(), hull_only):
+        geometry, _ = build_geometry_dense(conf, FusionConfig(), model, frames)
+        (ob,) = geometry["obstacles"]
+        fp = np.asarray(ob["footprint"])
+        assert polygon_iou(fp, BOX) > 0.97 and fp[:, 0].max() < BOX_HI[0] + 0.03
+    geometry, _ = build_geometry_dense(replace(hull_only, dense_min_column_voxels=1), FusionConfig(), model, frames)
     (ob,) = geometry["obstacles"]
     assert np.asarray(ob["footprint"])[:, 0].max() > BOX_HI[0] + 0.08  # the stray is in the fused grid
 
@@ -329,3 +332,22 @@ def test_a_box_seen_round_through_noisy_depth_gets_its_sides_on_its_faces():
     geometry, _ = build_geometry_dense(ObstaclesConfig(), FusionConfig(), model, DepthFrames(frames.names, frames.K, frames.cam_from_world, noisy, frames.score))
     (ob,) = geometry["obstacles"]
     assert ob["shape"] == "box" and polygon_iou(np.asarray(ob["footprint"]), BOX) > 0.89
+
+
+def test_a_tall_box_seen_only_at_one_corner_is_completed_as_a_box():
+    """A 1.8 m box (its top above the 1.4 m cameras, never seen) walked past on its -x, -y corner only: its two seen
+    faces form an L, whose hull would cut the unseen far corner off along the diagonal. Nobody saw that corner empty,
+    so the footprint is the box the faces lie on (reconstruct.obstacles.choose_box), its corner counted as inferred;
+    with the box never chosen it is the hull."""
+    from dataclasses import replace
+
+    a = np.radians(np.linspace(200, 250, 8))
+    cameras = np.stack([look([2.0 + 1.6 * np.cos(t), 1.6 * np.sin(t), 1.4], [2.0, 0.0, 0.6]) for t in a])
+    frames, model = scene(cameras, box_hi=np.array([2.2, 0.3, 1.8]))
+    geometry, _ = build_geometry_dense(ObstaclesConfig(), FusionConfig(), model, frames)
+    (ob,) = geometry["obstacles"]
+    assert ob["shape"] == "box" and polygon_iou(np.asarray(ob["footprint"]), BOX) > 0.85
+    assert ob["inferred_area_m2"] > 0.02 and not ob["top_seen"]
+    geometry, _ = build_geometry_dense(replace(ObstaclesConfig(), dense_box_max_free_share=-1.0), FusionConfig(), model, frames)
+    (hull,) = geometry["obstacles"]
+    assert hull["shape"] == "prism" and polygon_iou(np.asarray(hull["footprint"]), BOX) < polygon_iou(np.asarray(ob["footprint"]), BOX) - 0.15
