@@ -63,7 +63,7 @@ def draw_map(path: Path, points: np.ndarray, camera_centers: np.ndarray, geometr
     if observed is not None:
         title = (title or "reconstruction, top view") + f"\nboundary seen {100 * observed['boundary_share']:.0f} %"
     ax.set_title(title or "reconstruction, top view", fontsize=9)
-    ax.legend(loc="upper right", fontsize=7)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=3, fontsize=7)  # below the map: inside, it hid obstacles
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, bbox_inches="tight")
