@@ -395,10 +395,9 @@ def box_on_faces(face_xy: np.ndarray, xy: np.ndarray, step_deg: float = 1.0) -> 
 
 def outline_distance(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
     """Distance (M,) from each point (M, 2) to the nearest edge of the closed polygon (K, 2), m."""
-    a, b = polygon, np.roll(polygon, -1, axis=0)
-    ab = b - a
-    t = np.clip(np.einsum("mkj,kj->mk", points[:, None, :] - a[None], ab) / np.maximum(np.einsum("kj,kj->k", ab, ab), 1e-12), 0.0, 1.0)
-    return np.min(np.linalg.norm(points[:, None, :] - (a[None] + t[..., None] * ab[None]), axis=2), axis=1)
+    from teacher_drake.world.scene_geometry import point_segment_distance
+
+    return point_segment_distance(points, polygon, np.roll(polygon, -1, axis=0)).min(axis=1)
 
 
 def choose_box(prism: Footprint, box: Footprint, face_xy: np.ndarray, seen_free: np.ndarray, grid: Grid, conf: ObstaclesConfig) -> Footprint:
@@ -407,8 +406,8 @@ def choose_box(prism: Footprint, box: Footprint, face_xy: np.ndarray, seen_free:
     The box when its outline lies at least as close to the side-face points ``face_xy`` (F, 2) as the prism's (median
     distance; within ``BOX_TIE_M``, a tie where the faces lie on both) and at most ``conf.dense_box_max_free_share``
     of its cells lie outside the prism where rays crossed below the obstacle's top (``seen_free``, per grid cell):
-    where a box claims space seen empty, it is not the obstacle. A box seen at one corner (an L of two faces, its far corner unseen) passes; a disc or a polygon seen
-    round passes neither test.
+    where a box claims space seen empty, it is not the obstacle. A box seen at one corner (an L of two faces, its far
+    corner unseen) passes; a disc or a polygon seen round passes neither test.
     """
     prism_fit, box_fit = fit_to_faces(prism, face_xy, conf), fit_to_faces(box, face_xy, conf)
     cells = grid.rasterize(box.polygon)
@@ -876,6 +875,13 @@ def _column_any(mask3: np.ndarray) -> np.ndarray:
     return mask3.any(axis=2).T
 
 
+def _seen_free_below(free3: np.ndarray, zc: np.ndarray, height: float, min_height_m: float, voxel: float) -> np.ndarray:
+    """Grid mask of the columns a ray crossed in a voxel layer from ``min_height_m`` up to a voxel or more below
+    ``height`` (m): an obstacle extruded from the floor to that top is not there (above the top, rays to what lies
+    behind pass; a voxel of margin for rays grazing the top on their way to it)."""
+    return _column_any(free3[:, :, (zc >= min_height_m) & (zc + 1.5 * voxel <= height)])
+
+
 def sweep_behind(xy: np.ndarray, view: np.ndarray, seen_free: np.ndarray, blocked: np.ndarray, grid: Grid, max_fill_m: float) -> np.ndarray:
     """Grid mask of the cells swept from surface points (M, 2; m) away from their cameras (``view`` (M, 2), unit),
     each up to ``max_fill_m`` and stopping before the first ``seen_free`` or ``blocked`` cell (grid masks).
@@ -1116,11 +1122,7 @@ def build_geometry_dense(conf: ObstaclesConfig, fusion_conf, world_model, depth_
         observed = np.zeros(grid.shape, np.uint8)
         observed[ijk[mine, 1], ijk[mine, 0]] = 1
         observed = cv2.morphologyEx(observed, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)).astype(bool) | observed.astype(bool)
-        # Seen free below the obstacle's top: a ray crossed the column in a voxel layer a voxel or more below its top,
-        # so an obstacle extruded from the floor to that top is not there (above the top, rays to what lies behind
-        # pass; a voxel of margin for rays grazing the top on their way to it).
-        under = (zc >= conf.dense_min_height_m) & (zc + 1.5 * vgrid.voxel <= height)
-        seen_free = _column_any(free3[:, :, under]) & ~observed
+        seen_free = _seen_free_below(free3, zc, height, conf.dense_min_height_m, vgrid.voxel) & ~observed
         others = all_observed & ~observed
         swept = sweep_behind(pts_g[:, :2], view[mine], seen_free, others | ~fill_region | at_walls, grid, conf.max_fill_m) & ~observed
         pieces.append({"points": mine, "observed": observed, "swept": swept})
@@ -1171,7 +1173,6 @@ def build_geometry_dense(conf: ObstaclesConfig, fusion_conf, world_model, depth_
             enclosed |= swept & cv2.dilate(hull_mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
             swept = np.zeros_like(swept)
         height = float(np.percentile(pts_g[:, 2], 97))
-        seen_free = _column_any(free3[:, :, (zc >= conf.dense_min_height_m) & (zc + 1.5 * vgrid.voxel <= height)])
         cells = _fill_holes((observed | enclosed | swept).astype(np.uint8)).astype(bool)
         enclosed |= cells & ~observed & ~swept
         rows, cols = np.nonzero(swept | enclosed)
@@ -1201,6 +1202,7 @@ def build_geometry_dense(conf: ObstaclesConfig, fusion_conf, world_model, depth_
             box = box_on_faces(pts_g[faces, :2], pts_g[in_part[: len(pts_g)], :2]) if fp.shape == "prism" else None
             inferred = float((swept & part).sum() * grid.cell**2)
             if box is not None:
+                seen_free = _seen_free_below(free3, zc, height, conf.dense_min_height_m, vgrid.voxel)
                 fp = choose_box(fp, replace(box, height=height), pts_g[faces, :2], seen_free, grid, conf)
                 if fp.shape == "box":  # the box's corner beyond the cells, like a disc's back, comes from its shape
                     inferred += float((grid.rasterize(fp.polygon) & ~part).sum() * grid.cell**2)

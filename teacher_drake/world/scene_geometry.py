@@ -165,7 +165,7 @@ class Footprints:
         points = np.atleast_2d(np.asarray(points, float))
         a = self.boundary
         b = np.roll(a, -1, axis=0)
-        return np.concatenate([_point_segment_distance(points[i : i + _CHUNK], a, b).min(axis=1) for i in range(0, len(points), _CHUNK)])
+        return np.concatenate([point_segment_distance(points[i : i + _CHUNK], a, b).min(axis=1) for i in range(0, len(points), _CHUNK)])
 
     def free_grid(self, resolution: float, clearance: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Occupancy of the free space: (xs (nx,), ys (ny,), free (ny, nx) bool).
@@ -223,7 +223,7 @@ def signed_distance_reference(footprints: Footprints, points: np.ndarray) -> np.
         dist = np.linalg.norm(points[:, None, :] - footprints.disc_centers[None, :, :], axis=-1) - footprints.disc_radii[None, :]
         best = np.minimum(best, dist.min(axis=1))
     if len(footprints.seg_a):
-        d = np.minimum.reduceat(_point_segment_distance(points, footprints.seg_a, footprints.seg_b), footprints.poly_start, axis=1)
+        d = np.minimum.reduceat(point_segment_distance(points, footprints.seg_a, footprints.seg_b), footprints.poly_start, axis=1)
         best = np.minimum(best, np.where(footprints._inside_polygons(points), -d, d).min(axis=1))
     return best
 
@@ -332,7 +332,7 @@ def points_in_polygon(poly: np.ndarray, points: np.ndarray) -> np.ndarray:
     return (np.sum(crosses & (x < x_at), axis=1) % 2) == 1
 
 
-def _point_segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def point_segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(M, S) distance from each point to each segment a->b, m."""
     e = b - a
     r = points[:, None, :] - a[None, :, :]
