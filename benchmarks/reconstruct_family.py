@@ -260,6 +260,8 @@ def evaluate_room(room_id: str, root: Path, names: list[str], num_threads: int) 
         row["accepted_bad_obstacle"] = (not row["refused"]) and any(v["iou"] < OBSTACLE_TARGETS["accepted_min_iou"] for v in graded)
         # The same over every obstacle, seen or not (an accepted twin with an obstacle missing is wrong all the same).
         row["accepted_any_bad_obstacle"] = (not row["refused"]) and any(v["iou"] < OBSTACLE_TARGETS["accepted_min_iou"] for v in per.values())
+        # An accepted twin whose graded obstacle is more than 10 % off in height says it saw a top it did not see.
+        row["accepted_wrong_height"] = (not row["refused"]) and any(v["height_error"] is not None and v["height_error"] > OBSTACLE_TARGETS["height_error"] for v in graded)
         row["obstacles_handled"] = row["obstacles_ok"] or row["refused"]
         misses = [k for k, bar in TARGETS.items()
                   if row.get(k) is not None and not (k == "scale_error" and report["scale"]["source"] != "aruco")
@@ -341,6 +343,7 @@ def main(argv: list[str] | None = None) -> int:
             "refused": sum(r["refused"] for r in mine),
             "accepted_with_obstacle_below_0.4": sum(r.get("accepted_bad_obstacle", False) for r in mine),
             "accepted_with_any_obstacle_below_0.4": sum(r.get("accepted_any_bad_obstacle", False) for r in mine),
+            "accepted_with_height_error_over_10pct": sum(r.get("accepted_wrong_height", False) for r in mine),
             "graded_obstacles": len(graded),
             "graded_iou_mean": round(sum(graded) / max(len(graded), 1), 3),
             "graded_below_0.5": sum(v < 0.5 for v in graded),
@@ -355,7 +358,7 @@ def main(argv: list[str] | None = None) -> int:
     print(table(rows))
     print(" | ".join(
         f"{name}: {s['obstacles_ok']}/{s['rooms']} rooms meet the obstacle targets, {s['refused']} refused, {s['accepted_with_obstacle_below_0.4']} accepted with an obstacle "
-        f"below IoU 0.4; graded IoU mean {s['graded_iou_mean']:.2f} ({s['graded_below_0.5']}/{s['graded_obstacles']} below 0.5); walls {s['walls_found']}"
+        f"below IoU 0.4, {s['accepted_with_height_error_over_10pct']} with a height off by over 10 %; graded IoU mean {s['graded_iou_mean']:.2f} ({s['graded_below_0.5']}/{s['graded_obstacles']} below 0.5); walls {s['walls_found']}"
         for name, s in ((n, summary[n]) for n in args.configs)))
     return 0
 

@@ -89,6 +89,13 @@ class DenseConfig:
     """Neighbours looking further away from the frame's direction overlap too little, deg."""
     num_planes: int = 64
     """Depth planes, uniform in inverse depth over the frame's range."""
+    near_planes: int = 64
+    """Planes of the near sweep, from ``min_depth_m`` to where the frame's range starts (0: no near sweep). A surface
+    nearer than the frame's sparse points (the upper part of a tall obstacle passed at arm's length, which SfM found
+    no features on) lies outside that range: the main sweep can only give it a wrong, farther depth."""
+    near_neighbours: int = 4
+    """Neighbours of the near sweep: the nearest candidates by baseline (a near surface leaves the view of the wide
+    baselines the main sweep prefers, or looks too different there)."""
     min_depth_m: float = 0.3
     max_depth_m: float = 15.0
     """Bounds of the swept range (each frame's own range comes from its sparse points), m."""

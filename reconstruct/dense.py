@@ -9,7 +9,11 @@ computed with box filters, and per pixel the mean of the best ``best_of`` of
 the neighbours' scores is the matching score (the others may be occluded).
 The best plane, refined by a parabola through its neighbours' scores, gives the
 depth; a pixel is kept when that score is high, the image is textured there and
-the peak is clear of the next-best one. A plane sweep was chosen over
+the peak is clear of the next-best one. Surfaces nearer than the frame's sparse
+points (the range starts at 0.7 times their 2nd percentile) get a second, near
+sweep from ``min_depth_m`` to there against the nearest neighbours; per pixel the
+sweep with the higher score gives the depth, kept only when it beats the other by
+the peak margin (:func:`merge_sweeps`). A plane sweep was chosen over
 rectification + StereoSGBM because a phone walking forward has its epipole
 inside the image, where rectification breaks down; the sweep handles any motion.
 
@@ -25,7 +29,7 @@ from __future__ import annotations
 import json
 import logging
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -35,10 +39,13 @@ from reconstruct.config import DenseConfig
 from reconstruct.frames import IMAGES_DIR
 
 _log = logging.getLogger(__name__)
-STAGE_VERSION = 1
+STAGE_VERSION = 2
 """Bumped when the stage's output changes for the same inputs (an older output is recomputed, not reused)."""
 DENSE_JSON = "dense.json"
 DEPTH_NPZ = "depth.npz"
+NEAR_SWEEP_MIN_RATIO = 1.3
+"""The near sweep runs when the frame's range starts this many times farther than ``min_depth_m`` (nearer, the main
+sweep already reaches down there)."""
 
 
 @dataclass(frozen=True)
@@ -120,13 +127,14 @@ def load_gray(path: Path, K: np.ndarray, dist: np.ndarray, scale: float) -> tupl
     return img.astype(np.float32) / 255.0, Ks
 
 
-def choose_neighbours(cam_from_world: np.ndarray, covisible: np.ndarray, conf: DenseConfig) -> list[np.ndarray]:
-    """Per frame, the indices of up to ``num_neighbours`` frames to match against.
+def choose_neighbours(cam_from_world: np.ndarray, covisible: np.ndarray, conf: DenseConfig, near: bool = False) -> list[np.ndarray]:
+    """Per frame, the indices of up to ``num_neighbours`` frames to match against (``near``: ``near_neighbours``).
 
     Candidates share sparse points with the frame (``covisible`` (N, N) counts), look
     within ``max_view_angle_deg`` of its direction and are at least ``min_baseline_m``
     away; they are ranked by shared points times min(1, baseline / ``good_baseline_m``)
-    (wider baselines give finer depth until the views stop overlapping).
+    (wider baselines give finer depth until the views stop overlapping), or, for the
+    near sweep, by baseline, nearest first.
     """
     R = cam_from_world[:, :, :3]
     centers = -np.einsum("nji,nj->ni", R, cam_from_world[:, :, 3])
@@ -137,9 +145,9 @@ def choose_neighbours(cam_from_world: np.ndarray, covisible: np.ndarray, conf: D
         angle = np.degrees(np.arccos(np.clip(axes @ axes[i], -1, 1)))
         ok = (baseline >= conf.min_baseline_m) & (angle <= conf.max_view_angle_deg) & (covisible[i] > 0)
         ok[i] = False
-        score = covisible[i] * np.minimum(1.0, baseline / conf.good_baseline_m)
+        rank = baseline if near else -covisible[i] * np.minimum(1.0, baseline / conf.good_baseline_m)
         idx = np.flatnonzero(ok)
-        out.append(idx[np.argsort(-score[idx])][: conf.num_neighbours])
+        out.append(idx[np.argsort(rank[idx], kind="stable")][: conf.near_neighbours if near else conf.num_neighbours])
     return out
 
 
@@ -204,6 +212,22 @@ def plane_sweep(ref: np.ndarray, K: np.ndarray, neighbours: list[tuple[np.ndarra
     return depth, s0.astype(np.float32)
 
 
+def merge_sweeps(main: tuple[np.ndarray, np.ndarray], near: tuple[np.ndarray, np.ndarray], margin: float) -> tuple[np.ndarray, np.ndarray]:
+    """One depth map (m; 0 where none is kept) and its score from the main and the near sweep (each its (depth, score)
+    from :func:`plane_sweep`).
+
+    Where the near sweep kept a depth, the sweep whose score is higher by at least ``margin`` gives the depth, and
+    neither does when they are closer (two ranges that match about as well are the repetitive texture the clear-peak
+    rule rejects within one sweep). Elsewhere the main sweep's depth stands (a near peak on its last plane is the
+    surface at the main range's start, not a rival).
+    """
+    (d_main, s_main), (d_near, s_near) = main, near
+    near_wins = (d_near > 0) & (s_near >= s_main + margin)
+    tie = (d_near > 0) & (np.abs(s_near - s_main) < margin)
+    depth = np.where(near_wins, d_near, np.where(tie, 0.0, d_main)).astype(np.float32)
+    return depth, np.where(near_wins, s_near, s_main).astype(np.float32)
+
+
 def consistency_filter(depth: np.ndarray, K: np.ndarray, cam_from_world: np.ndarray, neighbours: list[np.ndarray], conf: DenseConfig) -> np.ndarray:
     """Depth maps (N, H, W) with every depth dropped that fewer than ``min_consistent`` neighbours confirm.
 
@@ -263,21 +287,28 @@ def compute(conf: DenseConfig, world_model, image_dir: Path) -> tuple[DepthFrame
     covisible = owners.astype(np.float32) @ owners.T.astype(np.float32)
     P = world_model.cam_from_world
     neighbours = choose_neighbours(P, covisible, conf)
+    nearest = choose_neighbours(P, covisible, conf, near=True)
     raw = np.zeros((n,) + images[0].shape, np.float32)
     score = np.zeros((n,) + images[0].shape, np.float16)
+    near_frames = 0
+
+    def pairs_of(i: int, js: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        R_i, t_i = P[i, :, :3], P[i, :, 3]
+        return [(images[j], np.column_stack([P[j, :, :3] @ R_i.T, P[j, :, 3] - P[j, :, :3] @ R_i.T @ t_i])) for j in js]
+
     for i in range(n):
         if len(neighbours[i]) == 0:
             continue
-        R_i, t_i = P[i, :, :3], P[i, :, 3]
-        pairs = []
-        for j in neighbours[i]:
-            R = P[j, :, :3] @ R_i.T
-            pairs.append((images[j], np.column_stack([R, P[j, :, 3] - R @ t_i])))
         rng = depth_range_of(world_model.points[owners[i]], P[i], conf)
-        raw[i], s = plane_sweep(images[i], K, pairs, rng, conf)
+        main_sweep = plane_sweep(images[i], K, pairs_of(i, neighbours[i]), rng, conf)
+        raw[i], s = main_sweep
+        if conf.near_planes > 0 and len(nearest[i]) and rng[0] > NEAR_SWEEP_MIN_RATIO * conf.min_depth_m:
+            near_sweep = plane_sweep(images[i], K, pairs_of(i, nearest[i]), (conf.min_depth_m, rng[0]), replace(conf, num_planes=conf.near_planes))
+            raw[i], s = merge_sweeps(main_sweep, near_sweep, conf.min_peak_margin)
+            near_frames += 1
         score[i] = s
     sweep_s = time.perf_counter() - start
-    depth = consistency_filter(raw, K, P, neighbours, conf)
+    depth = consistency_filter(raw, K, P, [np.union1d(a, b) for a, b in zip(neighbours, nearest)], conf)
     frames = DepthFrames(tuple(world_model.names), K, P.copy(), depth, score)
     summary = {
         "frames": n,
@@ -285,6 +316,7 @@ def compute(conf: DenseConfig, world_model, image_dir: Path) -> tuple[DepthFrame
         "raw_fraction": float((raw > 0).mean()),
         "kept_fraction": float((depth > 0).mean()),
         "neighbours_median": float(np.median([len(x) for x in neighbours])),
+        "near_sweep_frames": near_frames,
         "timings_s": {"sweep": sweep_s, "consistency": time.perf_counter() - start - sweep_s},
     }
     return frames, summary

@@ -119,3 +119,58 @@ def test_dense_stage_is_reused_only_when_this_stage_version_and_config_made_it(t
         (tmp_path / DENSE_JSON).write_text(json.dumps({"made_by": stale}))
         with pytest.raises(FileNotFoundError):
             main(conf, tmp_path / "f.json", tmp_path / "no_sfm", tmp_path / "no_align.json", tmp_path)
+
+
+def test_near_sweep_gives_the_surfaces_nearer_than_the_main_range_their_depth(views):
+    """The main sweep starts at the 40th percentile of the true depths (as a frame whose sparse points all lie far
+    would): the nearer pixels get no depth or a wrong one from it. With the near sweep merged in they get the right
+    depth, and the farther pixels keep theirs. (The four neighbours, 0.28-0.58 m away, are also the nearest ones.)"""
+    from dataclasses import replace
+
+    from reconstruct.dense import merge_sweeps
+
+    grey, poses, truth, K = views
+    seen = np.isfinite(truth) & (truth < 40)
+    lo = float(np.percentile(truth[seen], 40))
+    P = [cam_from_world(X) for X in poses]
+    R_r, t_r = P[2][:, :3], P[2][:, 3]
+    pairs = [(grey[j], np.column_stack([P[j][:, :3] @ R_r.T, P[j][:, 3] - P[j][:, :3] @ R_r.T @ t_r])) for j in (0, 1, 3, 4)]
+    conf = DenseConfig()
+    main_sweep = plane_sweep(grey[2], K, pairs, (lo, 9.0), conf)
+    near_sweep = plane_sweep(grey[2], K, pairs, (conf.min_depth_m, lo), replace(conf, num_planes=conf.near_planes))
+    merged = merge_sweeps(main_sweep, near_sweep, conf.min_peak_margin)[0]
+
+    def right(depth, where):
+        return np.mean((depth[where] > 0) & (np.abs(depth[where] - truth[where]) < 0.05 * truth[where]))
+
+    near, far = seen & (truth < 0.9 * lo), seen & (truth > 1.1 * lo)
+    # Measured: near pixels right 0 % from the main sweep alone, 59 % merged; far pixels 77 % -> 77 %.
+    assert right(main_sweep[0], near) < 0.05
+    assert right(merged, near) > 0.5
+    assert right(merged, far) > right(main_sweep[0], far) - 0.02
+
+
+def test_merge_sweeps_takes_the_clearly_better_sweep_and_drops_a_tie():
+    from reconstruct.dense import merge_sweeps
+
+    main = (np.array([2.0, 2.0, 2.0, 0.0, 2.0], np.float32), np.array([0.9, 0.7, 0.8, 0.5, 0.9], np.float32))
+    near = (np.array([0.5, 0.5, 0.5, 0.5, 0.0], np.float32), np.array([0.7, 0.9, 0.82, 0.8, 0.95], np.float32))
+    # main clearly better, near clearly better, a tie within the margin, only near kept, near without a depth.
+    depth, score = merge_sweeps(main, near, 0.05)
+    assert depth.tolist() == [2.0, 0.5, 0.0, 0.5, 2.0]
+    # Each kept depth carries the score of the sweep that gave it.
+    assert score[[0, 1, 3, 4]].tolist() == pytest.approx([0.9, 0.9, 0.8, 0.9])
+
+
+def test_near_neighbours_are_the_nearest_candidates_and_main_ones_prefer_wide_baselines():
+    from reconstruct.dense import choose_neighbours
+
+    # Cameras on a line along x, all looking along +y (C: x right, y down, z forward = W +y).
+    R = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])
+    xs = np.array([0.0, 0.05, 0.12, 0.3, 0.6, 1.0])
+    P = np.stack([np.column_stack([R, -R @ np.array([x, 0, 1.4])]) for x in xs])
+    covisible = np.full((6, 6), 100.0)
+    conf = DenseConfig(num_neighbours=2, near_neighbours=2)
+    # 0.05 m is below min_baseline_m (0.08): never a neighbour.
+    assert choose_neighbours(P, covisible, conf, near=True)[0].tolist() == [2, 3]
+    assert choose_neighbours(P, covisible, conf)[0].tolist() == [4, 5]
