@@ -145,6 +145,10 @@ def test_onnx_projection_equals_the_reference_qp(projection_session, problem):
     Gp = np.vstack([G, np.zeros((pad, 2))]).astype(np.float32)
     bp = np.concatenate([b, -np.ones(pad)]).astype(np.float32)
     f32 = [np.float32(x) for x in (u, lo, hi)]
+    # A command within float32 rounding of a row's line (the graph's tolerance, at most ~7e-5 in slack here) is
+    # inside to the graph and may be outside to the float64 reference, which then moves it by slack / |G|: up to
+    # 4e-4 for the weakest rows drawn. Either answer is right there, so such commands are not compared.
+    assume(np.all(np.abs(G.astype(np.float32).astype(np.float64) @ f32[0].astype(np.float64) - b.astype(np.float32)) > 1e-4))
     ok, ref = _reference(f32[0].astype(np.float64), Gp.astype(np.float64), bp.astype(np.float64), f32[1].astype(np.float64), f32[2].astype(np.float64))
     feed = {"u_nom": f32[0][None], "G": Gp[None], "b": bp[None], "u_lo": f32[1][None], "u_hi": f32[2][None], "omega": np.float32([[omega]])}
     out = projection_session.run(["u_safe"], feed)[0][0]
