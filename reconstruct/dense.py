@@ -18,7 +18,7 @@ rectification + StereoSGBM because a phone walking forward has its epipole
 inside the image, where rectification breaks down; the sweep handles any motion.
 
 Consistency: after every frame has a raw depth map, each depth is projected into
-the neighbours' maps and kept only when at least ``min_consistent`` of them agree
+the neighbours' maps (those of both sweeps) and kept only when at least ``min_consistent`` of them agree
 within ``consistency_rel`` (multi-view geometric consistency, as in COLMAP's
 fusion). Frames: C OpenCV (+z forward), poses ``cam_from_world`` into W (metres,
 z up, floor at z = 0, from the align stage). Depth is the z of the point in C, m.
@@ -287,7 +287,7 @@ def compute(conf: DenseConfig, world_model, image_dir: Path) -> tuple[DepthFrame
     covisible = owners.astype(np.float32) @ owners.T.astype(np.float32)
     P = world_model.cam_from_world
     neighbours = choose_neighbours(P, covisible, conf)
-    nearest = choose_neighbours(P, covisible, conf, near=True)
+    nearest = choose_neighbours(P, covisible, conf, near=True) if conf.near_planes > 0 else [np.zeros(0, int)] * n
     raw = np.zeros((n,) + images[0].shape, np.float32)
     score = np.zeros((n,) + images[0].shape, np.float16)
     near_frames = 0
