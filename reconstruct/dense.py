@@ -293,8 +293,13 @@ def compute(conf: DenseConfig, world_model, image_dir: Path) -> tuple[DepthFrame
     near_frames = 0
 
     def pairs_of(i: int, js: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Neighbour images and the [R | t] mapping frame i's camera points into each."""
         R_i, t_i = P[i, :, :3], P[i, :, 3]
-        return [(images[j], np.column_stack([P[j, :, :3] @ R_i.T, P[j, :, 3] - P[j, :, :3] @ R_i.T @ t_i])) for j in js]
+        pairs = []
+        for j in js:
+            R = P[j, :, :3] @ R_i.T
+            pairs.append((images[j], np.column_stack([R, P[j, :, 3] - R @ t_i])))
+        return pairs
 
     for i in range(n):
         if len(neighbours[i]) == 0:
@@ -302,7 +307,7 @@ def compute(conf: DenseConfig, world_model, image_dir: Path) -> tuple[DepthFrame
         rng = depth_range_of(world_model.points[owners[i]], P[i], conf)
         main_sweep = plane_sweep(images[i], K, pairs_of(i, neighbours[i]), rng, conf)
         raw[i], s = main_sweep
-        if conf.near_planes > 0 and len(nearest[i]) and rng[0] > NEAR_SWEEP_MIN_RATIO * conf.min_depth_m:
+        if len(nearest[i]) and rng[0] > NEAR_SWEEP_MIN_RATIO * conf.min_depth_m:  # none when near_planes is 0
             near_sweep = plane_sweep(images[i], K, pairs_of(i, nearest[i]), (conf.min_depth_m, rng[0]), replace(conf, num_planes=conf.near_planes))
             raw[i], s = merge_sweeps(main_sweep, near_sweep, conf.min_peak_margin)
             near_frames += 1
