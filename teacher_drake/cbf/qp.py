@@ -286,11 +286,17 @@ def solve_cbf_qp_reference(
     Args:
         as ``solve_cbf_qp`` (one box or one per problem); solver: ``"clarabel"`` (interior point,
         tolerances 1e-12) or ``"osqp"`` (ADMM, eps_abs = eps_rel = 1e-8).
+
+    A Clarabel solve that ends without an answer or a certificate of infeasibility (it ran out of iterations: a
+    redundant row parallel to a box side can stall it) is solved again by OSQP; only a solve that neither solver
+    finishes, or that Clarabel proves infeasible, is reported infeasible.
     """
     import clarabel
     import osqp
     from scipy import sparse
 
+    if solver not in ("clarabel", "osqp"):
+        raise ValueError(f"solver must be 'clarabel' or 'osqp', got {solver!r}")
     G, b = _check_rows(G, b)
     los, his = _check_boxes(u_min, u_max, G.shape[0])
     u_nom = np.asarray(u_nom, dtype=np.float64)
@@ -315,12 +321,12 @@ def solve_cbf_qp_reference(
             sol = clarabel.DefaultSolver(P, q, A_c, rhs, [clarabel.NonnegativeConeT(A_c.shape[0])], settings).solve()
             if sol.status in (clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved):
                 out_u[k], out_ok[k] = np.asarray(sol.x), True
-        elif solver == "osqp":
-            prob = osqp.OSQP()
-            prob.setup(P, q, A, lower, upper, eps_abs=1e-8, eps_rel=1e-8, polishing=False, verbose=False, max_iter=100000)
-            res = prob.solve(raise_error=False)
-            if res.info.status_val in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE):
-                out_u[k], out_ok[k] = res.x, True
-        else:
-            raise ValueError(f"solver must be 'clarabel' or 'osqp', got {solver!r}")
+                continue
+            if sol.status in (clarabel.SolverStatus.PrimalInfeasible, clarabel.SolverStatus.AlmostPrimalInfeasible):
+                continue
+        prob = osqp.OSQP()
+        prob.setup(P, q, A, lower, upper, eps_abs=1e-8, eps_rel=1e-8, polishing=False, verbose=False, max_iter=100000)
+        res = prob.solve(raise_error=False)
+        if res.info.status_val in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE):
+            out_u[k], out_ok[k] = res.x, True
     return QPResult(out_u, out_ok)

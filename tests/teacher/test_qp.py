@@ -111,6 +111,19 @@ def test_osqp_reference_agrees():
     assert np.max(np.abs(ours.u[both] - ref.u[both])) < 1e-5
 
 
+def test_the_reference_answers_a_problem_clarabel_stalls_on():
+    """Rows hypothesis found (a >= 0, a tilted pair, and the redundant a >= -1 beside the box's a >= -2): Clarabel
+    runs out of iterations on them, though the set is far from empty. The reference solves it again with OSQP and
+    gives the exact QP's answer, where it used to report the set empty."""
+    G = np.array([[[1.0, 0.0], [0.8459245, 0.53330267], [1.0, 0.0], [0.53867279, -0.84251506]]])
+    b = np.array([[0.0, 0.0, -1.0, 1.0]])
+    u_nom = np.array([[-0.375, 1.0]])
+    ours = solve_cbf_qp(u_nom, G, b, LO, HI)
+    ref = solve_cbf_qp_reference(u_nom, G, b, LO, HI)
+    assert ours.ok[0] and ref.ok[0]
+    assert np.max(np.abs(ref.u - ours.u)) < 1e-6
+
+
 def test_padding_changes_nothing_and_indexing_equals_gathering():
     rng = np.random.default_rng(9)
     u_nom, G, b = verification.random_qp_rows(rng, 50, 5)
