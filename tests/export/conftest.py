@@ -117,11 +117,12 @@ def random_safe_set_checkpoint(tmp_path_factory, tiny_dataset):
 
 @pytest.fixture(scope="session")
 def exported(tmp_path_factory, random_checkpoint, tiny_dataset):
-    """export_student of the random checkpoint with both variants: (ExportResult, folder)."""
+    """export_student of the random checkpoint with its fp16 variant: (ExportResult, folder). (int8's verdict depends on
+    where its quantisation error lands, which moves by machine: ``test_export`` sets its threshold far from it.)"""
     from export import export_student
 
     folder = tmp_path_factory.mktemp("export")
-    return export_student(random_checkpoint, folder / "filter.onnx", dataset=tiny_dataset, variants=("fp16", "int8")), folder
+    return export_student(random_checkpoint, folder / "filter.onnx", dataset=tiny_dataset, variants=("fp16",)), folder
 
 
 @pytest.fixture(scope="session")

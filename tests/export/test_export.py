@@ -228,9 +228,9 @@ def test_parity_is_held_to_1e_4(exported, random_checkpoint, tmp_path):
     assert 1e-5 < max(report.max_abs_err.values()) <= 1e-4
 
 
-def test_variants_are_checked_against_the_fp32_file(exported, tiny_dataset, tmp_path):
-    """fp16 ships (within 0.005 of fp32 on dataset states); the random student's int8 is about 0.05 off on dataset
-    states, beyond 0.02, so it is not written and the result says why."""
+@pytest.mark.portable
+def test_fp16_is_checked_against_the_fp32_file(exported):
+    """fp16 ships: within 0.005 of fp32 on dataset states (measured 1.7e-3 here: a 3x margin), really half precision."""
     result, folder = exported
     fp32 = result.reports["fp32"]
     report = result.reports["fp16"]
@@ -247,16 +247,34 @@ def test_variants_are_checked_against_the_fp32_file(exported, tiny_dataset, tmp_
     ref = _session(fp32.path).run(["u_safe"], inputs)[0]
     err = np.abs(_session(report.path).run(["u_safe"], inputs)[0] - ref).max()
     assert err == pytest.approx(report.max_abs_err["random"], rel=1e-6) and err > 0.0  # really half precision
-    assert "int8" not in result.reports and not (folder / "filter.int8.onnx").exists()
-    assert "max |int8 - fp32| on dataset states exceeds 0.02" in result.skipped["int8"]
-    # what the converter writes is still a well-formed filter, just too far off
-    from export import quantise
+
+
+@pytest.mark.portable
+@pytest.mark.parametrize("atol, ships", [(1e-4, False), (0.5, True)])
+def test_int8_is_checked_against_the_fp32_file(random_checkpoint, tiny_dataset, tmp_path, monkeypatch, atol, ships):
+    """The real int8 converter and checker, with the threshold set far from the random student's int8 error (0.0185 on
+    one machine, about 0.05 on another, beside the shipped 0.02): refused at 1e-4 with the reason, written at 0.5 with
+    the error the file shows. The gate's own thresholds are held by ``test_a_variant_ships_only_within_its_tolerance``."""
+    from export import writer
+
+    monkeypatch.setitem(writer.VARIANT_ATOL, "int8", atol)
+    out = tmp_path / "filter.onnx"
+    result = export_student(random_checkpoint, out, dataset=tiny_dataset, variants=("int8",))
+    path = tmp_path / "filter.int8.onnx"
+    if not ships:
+        assert "int8" not in result.reports and not path.exists()
+        assert f"max |int8 - fp32| on dataset states exceeds {atol:g}" in result.skipped["int8"]
+        return
+    report = result.reports["int8"]
+    assert "int8" not in result.skipped and report.path == path and report.atol == atol
+    assert 1e-3 < report.max_abs_err["dataset"] < 0.2  # really quantised, still a filter
+    props = {p.key: p.value for p in onnx.load(str(path)).metadata_props}
+    assert props["precision"] == "int8" and SafetyFilter(path).spec == result.reports["fp32"].spec
     from export.check import dataset_inputs
 
-    calibration, _ = dataset_inputs(tiny_dataset, fp32.spec, 256, seed=1)
-    int8 = quantise.write_int8(fp32.path, tmp_path / "int8.onnx", calibration)
-    measured = check_student_onnx(int8, reference=fp32.path, dataset=tiny_dataset, atol=1.0)
-    assert 0.02 < measured.max_abs_err["dataset"] < 1.0 and SafetyFilter(int8).spec == fp32.spec
+    inputs, _ = dataset_inputs(tiny_dataset, result.reports["fp32"].spec, 64, seed=0)
+    err = np.abs(_session(path).run(["u_safe"], inputs)[0] - _session(out).run(["u_safe"], inputs)[0]).max()
+    assert 1e-3 < err < 0.2
 
 
 @pytest.mark.parametrize("int8_off, fp16_off, ships", [(0.05, 0.002, {"fp16"}), (0.01, 0.008, {"int8"})])
