@@ -217,3 +217,56 @@ def test_filled_teacher_rows_equal_the_rows_computed_per_batch(wall):
         for name in ("G", "b", "u_lo", "u_hi", "feasible", "fallback"):
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
     assert (~filled.get(rows).feasible).any() and filled.get(rows).feasible.any()  # both kinds of state compared
+
+
+def _hand_rows(n: int) -> labels.StateRows:
+    """Feasible states with no teacher rows over a unit box (``state_weights`` reads only the arguments beside it)."""
+    return labels.StateRows(np.zeros((n, 1, 2)), np.full((n, 1), -np.inf), np.zeros((n, 2)), np.ones((n, 2)), np.ones(n, bool), np.full((n, 2), np.nan))
+
+
+def test_each_decisive_clause_is_pinned_by_a_hand_built_state():
+    """decisive = (moving & (brake | near)) | steer, one state per way the clauses could be regrouped: an obstacle ahead
+    decides only while moving (slow: 1; at rest: the rest weight), hard steering decides at any speed (slow: 4), and
+    steering is the change from u_nom: a label that keeps u_nom's omega = 1.0 (>= 2/3 omega_max = 1.0) steers nothing.
+    (a_min = -2, omega_max = 1.5: hard braking is a <= -1, hard steering |omega - omega_nom| >= 1.)"""
+    n = 6
+    speed = np.array([0.2, 0.0, 0.2, 0.0, 0.2, 0.5])
+    u_nom = np.array([[0.5, 0.0], [0.5, 0.0], [0.0, 0.0], [0.0, 0.0], [0.0, 1.0], [0.5, 1.0]])
+    label = np.array([[0.0, 0.0], [0.0, 0.0], [0.0, 1.2], [0.0, -1.2], [0.0, 1.0], [0.5, 1.0]])
+    ranges = np.full((n, 3), np.inf)
+    ranges[:2, 1] = 0.5  # an obstacle straight ahead, well inside 1.5 m
+    ahead = np.array([False, True, False])
+    w, decisive, rest = labels.state_weights(_hand_rows(n), speed, u_nom, label, ranges, ahead, -2.0, 1.5, 4.0, 0.25)
+    assert decisive.tolist() == [False, False, True, True, False, False]
+    assert rest.tolist() == [False, True, False, False, False, False]
+    assert w.tolist() == [1.0, 0.25, 4.0, 4.0, 1.0, 1.0]
+
+
+@pytest.mark.parametrize("augment", [False, True])
+def test_a_states_only_sample_carries_its_states_whole_weight(wall, augment):
+    """Without fresh candidates, an infeasible state has no stored sample: the logged u_nom with its fallback is its only
+    one and carries the state's whole weight (share 1, not ``logged_share``); with ``augment=False`` every feasible state
+    also has only its logged sample. A state with more samples gives the logged one ``logged_share`` (0.5)."""
+    from student_edge.data import load_states
+    from student_edge import metrics
+
+    ds = open_dataset(wall[0])
+    rows = np.arange(0, 96)
+    batch = load_states(ds, rows, augment=augment)
+    grid = metrics.action_grid(np.array([-2.0, -1.5]), np.array([1.0, 1.5]), 5)
+    t = labels.batch_targets(batch, [labels.teacher_rows_for(ds)], grid, np.random.default_rng(0), fresh=0, infeasible="fallback", logged_share=0.5,
+                             decisive_weight=4.0, rest_weight=0.25, u_min=np.array([-2.0, -1.5]), u_max=np.array([1.0, 1.5]))
+    feasible = ds.read("feasible", rows).astype(bool)
+    counts = np.bincount(t["sample_state"], minlength=rows.size)
+    only = np.flatnonzero(counts == 1)
+    assert (~feasible).sum() > 5 and set(np.flatnonzero(~feasible)) <= set(only)
+    if not augment:
+        assert only.tolist() == list(range(rows.size))
+    for s in only:
+        np.testing.assert_allclose(t["sample_weight"][t["sample_state"] == s], [t["state_weight"][s]], rtol=1e-6)
+    assert set(np.unique(t["state_weight"])) >= {0.25, 1.0, 4.0}  # every kind of state weight checked
+    more = np.flatnonzero(counts > 1)
+    assert more.size > 0 if augment else more.size == 0
+    for s in more:
+        w = t["sample_weight"][t["sample_state"] == s]
+        assert w[0] == pytest.approx(0.5 * t["state_weight"][s]) and w.sum() == pytest.approx(t["state_weight"][s])

@@ -157,3 +157,78 @@ def test_init_starts_from_a_checkpoint_and_refuses_another_architecture(tmp_path
     assert load_student(fresh)[1]["report"]["init_sha256"] is None
     with pytest.raises(ValueError, match="model differs"):
         train([ds_path], tmp_path / "wide", TrainConfig(epochs=1, model={**TINY_MODEL, "width": 4}, eval=FAST_EVAL, init=str(student)), quiet=True)
+
+
+def test_training_loss_weighs_each_sample_and_each_state_by_hand():
+    """Two states, one sample each: squared errors 1 and 2; sample weights [1, 0] give an action term of 1 (the
+    unweighted mean would be 1.5). The set term with state weights [1, 0] is the first state's set loss alone, however
+    wrong the second state's half-plane is (its labels flipped: the term does not move)."""
+    from student_edge.model import SafeSet
+    from student_edge.safe_set import set_loss
+    from student_edge.train import training_loss
+
+    u_out = torch.tensor([[0.0, 0.0], [1.0, 1.0]])
+    t = {
+        "u_safe": torch.tensor([[1.0, 0.0], [0.0, 0.0]]),
+        "sample_weight": torch.tensor([1.0, 0.0]),
+        "state_weight": torch.tensor([1.0, 0.0]),
+        "visible": torch.tensor([1.0, 0.0]),
+        "grid_mask": torch.ones(2, 3, dtype=torch.bool),
+    }
+    logits = torch.tensor([2.0, -1.0])
+    grid_z = torch.tensor([[-0.5, 0.0], [0.0, 0.0], [0.5, 0.0]])
+    # one half-plane per state, z_a >= 0.25 (unit normal along a): the grid point z_a = 0.5 alone is admissible
+    pred = SafeSet(torch.tensor([[[1.0, 0.0]], [[1.0, 0.0]]]), torch.tensor([[0.25], [0.25]]), torch.zeros(2, 1))
+    right = torch.tensor([[False, False, True], [False, False, True]])
+    config = TrainConfig(vis_weight=0.05, set_weight=1.0)
+    bce = torch.nn.functional.binary_cross_entropy_with_logits(logits, t["visible"])
+
+    _, mlp_terms = training_loss((u_out, logits, None, {}), t, grid_z, config)
+    assert float(mlp_terms["action"]) == pytest.approx(1.0, abs=1e-6)
+
+    total, terms = training_loss((u_out, logits, pred, {}), {**t, "grid_admissible": right}, grid_z, config)
+    first = set_loss(pred.normal[:1], pred.offset[:1], grid_z, right[:1], t["grid_mask"][:1])
+    assert float(terms["set"]) == pytest.approx(float(first[0]), rel=1e-6)
+    assert float(total) == pytest.approx(1.0 + 0.05 * float(bce) + float(first[0]), rel=1e-6)
+    wrong = right.clone()
+    wrong[1] = ~wrong[1]  # the weight-0 state's labels contradict its half-plane
+    _, moved = training_loss((u_out, logits, pred, {}), {**t, "grid_admissible": wrong}, grid_z, config)
+    assert float(moved["set"]) == pytest.approx(float(terms["set"]), rel=1e-6)
+    both = set_loss(pred.normal, pred.offset, grid_z, wrong, t["grid_mask"])
+    assert float(both[1]) > 10.0 * float(both[0])  # the second state's loss is large: a mean over states would move
+
+
+def test_the_split_follows_split_seed_not_the_training_seed(tmp_path):
+    """Runs of different seeds are scored on the same held-out episodes: the split is keyed by ``split_seed`` alone."""
+    ds = write_blob_dataset(tmp_path / "six", n_episodes=6, steps=2, n_aug=1, seed=0)
+    datasets = open_datasets([ds])
+    base = make_split(datasets, TrainConfig(seed=0, split_seed=0, val_fraction=0.3))
+    other_seed = make_split(datasets, TrainConfig(seed=1, split_seed=0, val_fraction=0.3))
+    other_split = make_split(datasets, TrainConfig(seed=0, split_seed=1, val_fraction=0.3))
+    assert other_seed.val_episodes == base.val_episodes and other_seed.train_episodes == base.train_episodes
+    assert other_split.val_episodes != base.val_episodes  # the seed that matters changes it
+
+
+def test_fresh_candidates_are_drawn_anew_every_epoch(tmp_path, monkeypatch):
+    """One training episode of 8 states, one batch an epoch in the same order (a run of 16 covers it): both epochs
+    see the same states with the same logged u_nom, and every state's 7 fresh candidates differ between the epochs."""
+    from student_edge import labels
+
+    ds = write_blob_dataset(tmp_path / "two", n_episodes=2, steps=8, n_aug=1, seed=0)
+    seen = []
+    original = labels.batch_targets
+
+    def spy(batch, *args, **kwargs):
+        out = original(batch, *args, **kwargs)
+        seen.append((batch.rows.copy(), out))
+        return out
+
+    monkeypatch.setattr(labels, "batch_targets", spy)
+    config = TrainConfig(epochs=2, batch_states=16, run_states=16, model=TINY_MODEL, eval=FAST_EVAL, threads=1, fresh_candidates=7, aux_weight=0.0)
+    train([ds], tmp_path / "run", config, quiet=True)
+    assert len(seen) == 2  # one batch per epoch
+    (rows0, t0), (rows1, t1) = seen
+    assert rows0.size == 8 and np.array_equal(rows0, rows1)
+    u0, u1 = t0["u"].reshape(8, 8, 2), t1["u"].reshape(8, 8, 2)
+    np.testing.assert_array_equal(u0[:, 0], u1[:, 0])  # the logged u_nom
+    assert all(np.any(u0[s, 1:] != u1[s, 1:]) for s in range(8))
