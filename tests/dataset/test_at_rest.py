@@ -64,3 +64,25 @@ def test_data_info_reports_the_share_of_steps_at_rest(tmp_path, make_meta, make_
     per = {(s["nominal"], s["rollout"]): s["at_rest_rate"] for s in info["per_source"]}
     assert per[("expert", "nominal")] == pytest.approx(5 / 7) and per[("expert", "teacher")] == pytest.approx(1 / 3)
     assert info["outcomes"]["at_rest"] == 0 and "robot at rest 60.0 % of steps" in info_table(info)
+
+
+class _Record:
+    """The one field ``AtRest`` reads of a ``StepRecord``: the state x = (px, py, psi, v) after the step."""
+
+    def __init__(self, v: float) -> None:
+        self.x = np.array([0.0, 0.0, 0.0, v])
+
+
+@pytest.mark.parametrize("rest_s, steps", [(3.0, 30), (0.25, 3), (0.3, 3), (0.7, 7)])
+def test_the_rest_rule_counts_ceil_rest_over_period_steps(rest_s, steps):
+    """The rule ends at the ceil(rest_s / T)-th still step: 0.25 s of rest needs 3 steps of 0.1 s, and 0.3 / 0.1 and
+    0.7 / 0.1 are 2.9999999999999996 and 6.999999999999999 in floating point, where truncating would end one step
+    early (3.0 / 0.1 is exactly 30.0, the collection default, where both agree). A step above the stop speed starts
+    the count again."""
+    from teacher_drake.dataset.collect import AtRest
+
+    rule = AtRest(rest_s, 0.1)
+    assert [rule(_Record(0.0)) for _ in range(steps)] == [None] * (steps - 1) + ["at_rest"]
+    rule = AtRest(rest_s, 0.1)
+    ends = [rule(_Record(0.0)) for _ in range(steps - 1)] + [rule(_Record(2 * STOPPED_SPEED_MPS))] + [rule(_Record(0.0)) for _ in range(steps)]
+    assert ends == [None] * (2 * steps - 1) + ["at_rest"]

@@ -97,6 +97,21 @@ def test_a_command_inside_the_set_passes_bit_exactly(problem, s, t):
         assert np.array_equal(_torch_project(mid, G, b, lo, hi, omega, dtype), mid.astype(np.float32 if dtype == torch.float32 else np.float64))
 
 
+def test_a_float32_command_1e_3_outside_a_row_is_moved_onto_it():
+    """Row 2a + omega >= 1.5 and u = (0.4995, 0.5): G u - b = -1e-3. The rounding tolerance in float32 is
+    64 eps (1 + |b| + |G_a u_a| + |G_omega u_omega|) = 64 * 1.19e-7 * 4.0 = 3.0e-5, thirty times smaller, so u is
+    moved along G onto the line, by (b - G u) / |G|^2 = 2e-4 times G: to (0.4999, 0.5002), on the line to float32
+    rounding. (A tolerance a hundred times looser, 3.0e-3, would let u pass untouched.)"""
+    G, b = np.array([[2.0, 1.0]]), np.array([1.5])
+    lo, hi = LIMITS.action_box(np.array(0.6), PERIOD)
+    u = np.array([0.4995, 0.5], np.float32)
+    assert G @ u.astype(np.float64) - b == pytest.approx(-1e-3, abs=1e-7)
+    out = _torch_project(u, G, b, lo, hi, 0.0, torch.float32)
+    np.testing.assert_allclose(out, [0.4999, 0.5002], atol=2e-6)
+    assert abs(float(G[0] @ out.astype(np.float64) - b[0])) < 5e-6
+    np.testing.assert_allclose(_torch_project(u, G, b, lo, hi, 0.0), [0.4999, 0.5002], atol=1e-7)  # float64 alike
+
+
 def test_an_empty_set_brakes_with_the_fallback_yaw_rate():
     """Two half-planes a >= 0.5 and a <= -0.5 cannot both hold: full braking (the box's lowest a), the given yaw rate."""
     G = np.array([[1.0, 0.0], [-1.0, 0.0]])

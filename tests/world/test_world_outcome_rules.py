@@ -117,3 +117,37 @@ def test_intervention_rate_is_the_share_of_all_steps():
     results = [_with_interventions([True, False, True, False]), _with_interventions([False, True]), _with_interventions([False, False])]
     assert episode_metrics(results)["intervention_rate"] == pytest.approx(3 / 8)
     assert episode_metrics([_with_interventions([])])["intervention_rate"] == 0.0  # no step: no division by zero
+
+
+class Push:
+    """Full acceleration straight ahead: from rest, 5 mm in the first 0.1 s step (a T^2 / 2 at 1 m/s^2)."""
+
+    name = "push"
+
+    def reset(self, trial):
+        pass
+
+    def act(self, obs):
+        return np.array([1.0, 0.0])
+
+
+@pytest.mark.parametrize("start, outcome", [
+    ((4.85 - 0.25 - 0.001, 0.0, 0.0), "S"),  # 1 mm from the wall's face (x = 4.85), heading into it
+    ((-5.0 + 0.5 + 0.001, 3.5, np.pi), "D"),  # 1 mm from the parked human (robot and human radius 0.25 m), heading at it
+])
+def test_a_stop_rule_never_hides_the_steps_collision(world, start, outcome):
+    """``stop_when`` is asked only when the step's own outcome is None: a rule that ends every step 'at_rest' still gives
+    the collision of the step that collides; on a step that does not collide it ends the episode with its label."""
+    assert CONFIG.limits.radius == 0.25
+    asked = []
+
+    def always_at_rest(rec):
+        asked.append(rec.t_s)
+        return "at_rest"
+
+    hit = run_episode(world, _trial((-3.0, 0.0), start=start), Push(), stop_when=always_at_rest)
+    assert hit.outcome == outcome and len(hit.u_nom) == 1 and asked == []
+    assert (hit.min_static_m if outcome == "S" else hit.min_human_m) < 0.0
+    clear = (start[0] - 1.0 if outcome == "S" else start[0] + 1.0, *start[1:])  # 1 m farther back: the first step collides with nothing
+    rested = run_episode(world, _trial((-3.0, 0.0), start=clear), Push(), stop_when=always_at_rest)
+    assert rested.outcome == "at_rest" and len(rested.u_nom) == 1 and asked == [pytest.approx(0.1)]
