@@ -16,7 +16,7 @@ from export import OnnxCheckError, check_student_onnx, export_student
 from export.check import dataset_inputs, random_inputs
 from export.writer import VARIANT_ATOL, _keep_if_checked
 from student_edge.checkpoint import load_student
-from onnx_probes import offset_copy
+from onnx_probes import fast_offset_copy, offset_copy, unclipped_offset_copy
 from student_edge.runtime import METADATA_KEYS, SafetyFilter
 from teacher_drake.cli import main
 from teacher_drake.dataset.store import open_dataset
@@ -226,6 +226,41 @@ def test_parity_is_held_to_1e_4(exported, random_checkpoint, tmp_path):
         check_student_onnx(offset_copy(path, tmp_path / "off.onnx", 1e-3), random_checkpoint)
     report = check_student_onnx(offset_copy(path, tmp_path / "near.onnx", 2e-5), random_checkpoint)
     assert 1e-5 < max(report.max_abs_err.values()) <= 1e-4
+
+
+@pytest.mark.parametrize("offset", [(-0.5, 0.0), (0.5, 0.0), (0.0, -0.5), (0.0, 0.5)], ids=["a-low", "a-high", "omega-low", "omega-high"])
+def test_a_graph_without_its_clip_is_refused_on_either_side_of_the_box(untrained_file, tmp_path, offset):
+    """The pass-through file moved by 0.5 on one axis with no clip after it: on the seeded random states (commands in a box
+    20 % wider than the action box, so many clipped to its edges) it emits commands 0.5 outside one side of the box."""
+    from student_edge.runtime import SafetyFilter
+
+    bad = unclipped_offset_copy(untrained_file, tmp_path / "unclipped.onnx", offset)
+    spec = SafetyFilter(untrained_file).spec
+    inputs = random_inputs(spec, 64, seed=0)
+    out = _session(bad).run(["u_safe"], inputs)[0]
+    lo, hi = np.array([spec.a_min, -spec.omega_max]), np.array([spec.a_max, spec.omega_max])
+    axis = 0 if offset[0] else 1
+    beyond = (lo[axis] - out[:, axis]) if sum(offset) < 0 else (out[:, axis] - hi[axis])
+    assert beyond.max() == pytest.approx(0.5, abs=1e-5) and np.all((out[:, 1 - axis] >= lo[1 - axis]) & (out[:, 1 - axis] <= hi[1 - axis]))
+    with pytest.raises(OnnxCheckError, match="commands outside the action box on random inputs"):
+        check_student_onnx(bad)
+
+
+def test_parity_on_holds_only_the_named_input_sets(untrained_file, tiny_dataset, tmp_path):
+    """A file 0.1 off the pass-through file in states faster than 1.05 m/s (random inputs reach 1.2 m/s; the dataset's
+    states are slower than 1 m/s, where it is the same graph): refused on random inputs by default, passed with
+    parity_on=('dataset',), its random error still reported."""
+    from export.check import ParityError
+
+    probe = fast_offset_copy(untrained_file, tmp_path / "fast.onnx", 0.1, 1.05)
+    assert float(open_dataset(tiny_dataset).read("speed", slice(0, 24)).max()) < 1.0
+    with pytest.raises(ParityError, match="on random inputs exceeds") as refused:
+        check_student_onnx(probe, reference=untrained_file, dataset=tiny_dataset)
+    assert refused.value.errors["dataset"] == 0.0 and refused.value.errors["random"] == pytest.approx(0.1, abs=1e-5)
+    report = check_student_onnx(probe, reference=untrained_file, dataset=tiny_dataset, parity_on=("dataset",))
+    assert report.max_abs_err["dataset"] == 0.0 and report.max_abs_err["random"] == pytest.approx(0.1, abs=1e-5)
+    with pytest.raises(ParityError, match="on random inputs exceeds"):
+        check_student_onnx(probe, reference=untrained_file, dataset=tiny_dataset, parity_on=("random",))
 
 
 @pytest.mark.portable
