@@ -115,6 +115,53 @@ def test_a_stage_is_reused_only_for_the_record_that_made_it(tmp_path):
         stage.finish({"episodes": 2}, 1.5)
 
 
+def test_bumping_a_stage_version_redoes_that_stage_and_every_later_one(tmp_path, monkeypatch):
+    """Each stage's record names the key of the stage before it, so a new version of one stage changes the records of
+    all that follow: a rerun redoes it and everything after it, and reuses everything before it."""
+    from teacher_drake.evaluation import distill
+
+    names = ["collect", "augment", "train", "export", "evaluate"]
+
+    def rerun() -> list[str]:
+        made = []
+        run = distill._Run(BASE, tmp_path, 1, None, True, None, None)
+        for name in names:
+            run.stage(name, name, {"episodes": 2}, lambda folder, name=name: made.append(name) or {"made": name})
+        return made
+
+    assert rerun() == names and rerun() == []
+    monkeypatch.setitem(distill.STAGE_VERSIONS, "augment", distill.STAGE_VERSIONS["augment"] + 1)
+    assert rerun() == ["augment", "train", "export", "evaluate"] and rerun() == []
+    monkeypatch.setitem(distill.STAGE_VERSIONS, "export", distill.STAGE_VERSIONS["export"] + 1)
+    assert rerun() == ["export", "evaluate"]
+
+
+def test_each_round_collects_on_its_own_collection_seed(tmp_path, monkeypatch):
+    """Collection seed K (here 3) for the initial data, K + r for round r's student rollouts: trial seeds 1e6 + 3, 1e6 + 4,
+    1e6 + 5, so no round drives the trials of the initial collection or of the round before it. (The collection itself
+    is stopped once its config is made; ``test_distill_run`` checks the seeds in a real run's datasets.)"""
+    import teacher_drake.dataset.collect as collect_module
+    from teacher_drake.evaluation import distill
+    from teacher_drake.seeds import collect_trial_seed
+
+    seen = []
+
+    def stop(config, folder, **kwargs):
+        seen.append(config)
+        raise RuntimeError("stop")
+
+    monkeypatch.setattr(collect_module, "collect", stop)
+    run = distill._Run(replace(BASE, seed=3, rounds=2), tmp_path, 1, None, True, None, None)
+    with pytest.raises(RuntimeError, match="stop"):
+        run.collect(tmp_path / "collect" / "data", episodes=BASE.episodes)  # as main's collect stage calls it
+    current = {"from": "train", "checkpoint": "train/student/student.pt", "onnx": "train/filter.onnx"}
+    for r in (1, 2):
+        with pytest.raises(RuntimeError, match="stop"):
+            distill._round(run, tmp_path / f"round{r}", r, current, [tmp_path / "collect" / "data"])
+    assert [c.seed for c in seen] == [3, 4, 5] and [c.rollouts for c in seen][1:] == [("student",), ("student",)]
+    assert [collect_trial_seed(c.seed) for c in seen] == [1_000_003, 1_000_004, 1_000_005]
+
+
 @pytest.mark.parametrize("scene", ["outside", "library", "lobby"])
 def test_each_shipped_student_names_the_distill_command_of_its_recipe(scene):
     import json

@@ -78,6 +78,17 @@ def test_validation_runs_real_episodes_on_the_validation_trial_seeds(tiny):
         assert rows[0]["per_trial"][0]["start"] == [float(v) for v in trial.start]
 
 
+def test_each_rounds_rollouts_run_on_trials_of_their_own_seed(tiny):
+    """Collection seed K draws trial seed 1e6 + K: the initial data on 1e6 + 0, round r's student rollouts on 1e6 + r,
+    so no round drives the trials of the initial collection or of the round before it."""
+    from teacher_drake.dataset.store import open_dataset
+
+    folder, _ = tiny
+    seeds = {name: sorted({int(e["trial_seed"]) for e in open_dataset(folder / name / "data").episodes}) for name in ("collect", "round1", "round2")}
+    assert seeds == {"collect": [1_000_000], "round1": [1_000_001], "round2": [1_000_002]}
+    assert [open_dataset(folder / name / "data").meta["config"]["collect"]["seed"] for name in ("collect", "round1", "round2")] == [0, 1, 2]
+
+
 def test_rerun_reuses_every_stage_and_another_config_is_refused(tiny):
     folder, _ = tiny
     here = os.getcwd()
