@@ -23,6 +23,7 @@ import torch
 
 from student_edge import metrics
 from student_edge.data import StateBlock, load_states
+from student_edge.labels import fallback_labels, teacher_of
 
 FILTERS = ("student", "passthrough", "teacher")
 IOU_WEIGHT = 0.1
@@ -53,17 +54,6 @@ class EvalConfig:
     """Weight of the visibility BCE in the reported loss."""
 
 
-def teacher_of(ds):
-    """The ``Teacher`` with the config recorded in the dataset (``dataset.json`` config.teacher)."""
-    from teacher_drake.config import from_dict
-    from teacher_drake.cbf.teacher import Teacher, TeacherConfig
-
-    recorded = ds.meta.get("config", {}).get("teacher")
-    if recorded is None:
-        raise ValueError(f"{getattr(ds, 'root', 'dataset')}: dataset.json records no teacher config (config.teacher); re-collect it")
-    return Teacher(from_dict(TeacherConfig, recorded, source="dataset.json config.teacher"))
-
-
 def _student_outputs(net, block: StateBlock, device: str) -> tuple[np.ndarray, np.ndarray]:
     with torch.no_grad():
         feats = net.encode(torch.from_numpy(block.frames).to(device))
@@ -84,8 +74,6 @@ def _student_logged(net, block: StateBlock, u_logged: np.ndarray, device: str) -
 
 def _logged_labels(ds, teacher, rows: np.ndarray, infeasible: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(B, 2) logged commands, (B, 2) their labels (the fallback for an infeasible state), (B,) bool kept."""
-    from student_edge.labels import fallback_labels
-
     u = np.asarray(ds.read("u_nom", rows), dtype=np.float32)
     feasible = np.asarray(ds.read("feasible", rows), dtype=bool)
     label = np.asarray(ds.read("u_safe", rows), dtype=np.float32).copy()

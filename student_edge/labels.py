@@ -132,10 +132,19 @@ def fallback_labels(teacher, constraints, u_nom: np.ndarray, feasible: np.ndarra
     return out
 
 
+def teacher_of(ds):
+    """The ``Teacher`` with the config recorded in the dataset (``dataset.json`` config.teacher)."""
+    from teacher_drake.config import from_dict
+    from teacher_drake.cbf.teacher import Teacher, TeacherConfig
+
+    recorded = ds.meta.get("config", {}).get("teacher")
+    if recorded is None:
+        raise ValueError(f"{getattr(ds, 'root', 'dataset')}: dataset.json records no teacher config (config.teacher); re-collect it")
+    return Teacher(from_dict(TeacherConfig, recorded, source="dataset.json config.teacher"))
+
+
 def teacher_rows_for(ds) -> TeacherRows:
     """The ``TeacherRows`` of ``ds`` with the teacher that labels it (a ``Relabelled`` dataset's own teacher)."""
-    from student_edge.evaluate import teacher_of
-
     teacher = getattr(ds, "teacher", None) or teacher_of(ds)
     return TeacherRows(ds, teacher)
 

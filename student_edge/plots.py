@@ -19,7 +19,7 @@ from student_edge import metrics
 
 def boundary_grids(net, ds, state: int, grid: int = 121, eps: float = metrics.EPS) -> dict:
     """The arrays of the figure at transition ``state`` of dataset ``ds`` (``boundary_grids_at``), with the dataset's teacher."""
-    from student_edge.evaluate import teacher_of
+    from student_edge.labels import teacher_of
 
     if not 0 <= state < ds.n_transitions:
         raise ValueError(f"--state {state} is outside the dataset's rows [0, {ds.n_transitions})")

@@ -44,7 +44,7 @@ def _capture(monkeypatch):
 
 def _fallback(ds, row: int) -> np.ndarray:
     """The teacher's executed fallback at ``row`` (``Teacher.filter``'s braking_fallback over the static box), braking clipped to the realisable box."""
-    from student_edge.evaluate import teacher_of
+    from student_edge.labels import teacher_of
 
     teacher = teacher_of(ds)
     c = teacher.constraints(ds.privileged(np.array([row])))
@@ -147,7 +147,7 @@ def test_boundary_iou_scores_each_state_against_its_own_realisable_box(wall):
     rows = np.arange(40, 140)
     got = evaluate([ds], [rows], net=net, config=cfg)["boundary_iou"]
     scored = rows[np.linspace(0, rows.size - 1, 9).round().astype(int)]
-    from student_edge.evaluate import teacher_of
+    from student_edge.labels import teacher_of
 
     c = teacher_of(ds).constraints(ds.privileged(scored))
     a, w = np.meshgrid(np.linspace(-2.0, 1.0, 11), np.linspace(-1.5, 1.5, 11), indexing="ij")
