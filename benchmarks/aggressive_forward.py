@@ -32,8 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
+from dcbf.evaluation.filters import make_filter
 from teacher_drake.world.episode import run_episode
-from teacher_drake.evaluation.filters import make_filter
 from teacher_drake.world.human import HumanBehavior
 from teacher_drake.nominal.registry import load_nominal
 from teacher_drake.world.scenarios import Trial

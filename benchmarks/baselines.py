@@ -41,8 +41,8 @@ EVAL_FILTERS = ("none", "teacher", "safer-splat", "nerf-cbf")
 
 def record_steps(scene: str, trials: int, seed: int, max_steps: int):
     """(world, [(trial, [(obs, u_nom), ...]), ...]): expert + teacher episodes of ``scene``, every step kept."""
+    from dcbf.evaluation.filters import make_filter
     from teacher_drake.world.episode import run_episode
-    from teacher_drake.evaluation.filters import make_filter
     from teacher_drake.nominal.registry import load_nominal
     from teacher_drake.world.scenarios import sample_trials
     from teacher_drake.seeds import eval_trial_seed
@@ -107,8 +107,8 @@ def stats(times: np.ndarray) -> dict[str, float]:
 
 
 def latency(scene: str, trials: int, seed: int, max_steps: int) -> dict:
+    from dcbf.evaluation.filters import make_filter
     from teacher_drake.baselines.ellipses import cover_scene
-    from teacher_drake.evaluation.filters import make_filter
 
     world, episodes = record_steps(scene, trials, seed, max_steps)
     out: dict = {"scene": scene, "trials": trials, "seed": seed, "cpu_threads": 1, "image": f"{world.camera.width}x{world.camera.height}",
@@ -124,7 +124,7 @@ def latency(scene: str, trials: int, seed: int, max_steps: int) -> dict:
 
 
 def run_eval(trials: int, seed: int, workers: int | None) -> list:
-    from teacher_drake.evaluation.closed_loop import evaluate
+    from dcbf.evaluation.closed_loop import evaluate
     from teacher_drake.nominal.registry import check_nominal
     from teacher_drake.world.scene import builtin_scenes
 
@@ -158,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     start = time.perf_counter()
     result: dict = {"latency": latency(args.scene, min(args.trials, 2) if args.eval else args.trials, args.seed, args.max_steps)}
     if args.eval:
-        from teacher_drake.evaluation.closed_loop import markdown_table
+        from dcbf.evaluation.closed_loop import markdown_table
 
         rows = run_eval(args.trials, args.seed, args.workers)
         result["eval"] = [{k: v for k, v in r.to_json().items() if k != "per_trial"} for r in rows]

@@ -27,11 +27,11 @@ from pathlib import Path
 
 import numpy as np
 
+from dcbf.evaluation.closed_loop import evaluate
+from dcbf.evaluation.metrics import format_rate, pooled_interval
 from export.writer import export_student
 from student_edge.train import TrainConfig, train
 from teacher_drake.dataset.store import open_dataset
-from teacher_drake.evaluation.closed_loop import evaluate
-from teacher_drake.evaluation.metrics import format_rate, pooled_interval
 
 
 def variants(per_nominal: str) -> dict[str, dict]:

@@ -64,10 +64,10 @@ def main(argv: list[str] | None = None) -> int:
     if not fractions or any(not 0.0 < f <= 1.0 for f in fractions):
         parser.error(f"fractions must lie in (0, 1], got {args.fractions}")
 
+    from dcbf.evaluation.closed_loop import evaluate
+    from dcbf.evaluation.metrics import format_rate, pooled_interval
     from export.writer import export_student
     from student_edge.train import TrainConfig, make_split, open_datasets, train
-    from teacher_drake.evaluation.closed_loop import evaluate
-    from teacher_drake.evaluation.metrics import format_rate, pooled_interval
 
     datasets = open_datasets([args.dataset])
     scene = datasets[0].meta["config"]["collect"]["scene"]

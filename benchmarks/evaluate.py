@@ -28,7 +28,7 @@ def measure(spec: dict) -> dict:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import torch
 
-    from teacher_drake.evaluation.closed_loop import TrialRunner
+    from dcbf.evaluation.closed_loop import TrialRunner
     from teacher_drake.seeds import eval_trial_seed
     from teacher_drake.world.scenarios import sample_trials
 

@@ -14,7 +14,7 @@ adds a ViNT-style nominal policy.
   python benchmarks/main_table.py --trials 100 --baselines
   python benchmarks/main_table.py --trials 100 --baselines --baseline-trials 30   # as the README's table
 
-Every rate carries its 95 % Wilson interval (``teacher_drake.evaluation.metrics``): per cell as in
+Every rate carries its 95 % Wilson interval (``dcbf.evaluation.metrics``): per cell as in
 `dcbf eval`, and for each filter's mean over the cells from the pooled trials (every cell has the
 same trial count, so the mean rate is the pooled rate). At 100 trials per cell the interval of a
 cell is about +-9 points, of a mean over 9 cells about +-3.
@@ -34,8 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
-from teacher_drake.evaluation.closed_loop import EvalResult, evaluate, markdown_table, read_json, write_json
-from teacher_drake.evaluation.metrics import format_rate, pooled_interval
+from dcbf.evaluation.closed_loop import EvalResult, evaluate, markdown_table, read_json, write_json
+from dcbf.evaluation.metrics import format_rate, pooled_interval
 
 SCENES = ("outside", "lobby", "library")
 BASELINES = ("safer-splat", "nerf-cbf")

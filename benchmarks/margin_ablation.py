@@ -28,8 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from teacher_drake.evaluation.closed_loop import evaluate, markdown_table, write_json
-from teacher_drake.evaluation.metrics import format_rate, pooled_interval
+from dcbf.evaluation.closed_loop import evaluate, markdown_table, write_json
+from dcbf.evaluation.metrics import format_rate, pooled_interval
 
 
 def main(argv: list[str] | None = None) -> int:

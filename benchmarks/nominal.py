@@ -31,7 +31,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from teacher_drake.evaluation.closed_loop import evaluate, markdown_table, write_json
+from dcbf.evaluation.closed_loop import evaluate, markdown_table, write_json
 from teacher_drake.nominal.files import default_path
 from teacher_drake.nominal.il import ILConfig, train_il
 from teacher_drake.nominal.registry import policy_file

@@ -45,8 +45,8 @@ HELD_OUT_KEYS = (
 
 
 def rates(per_trial: list[dict]) -> dict:
-    """SR, CFR, D, S with their 95 % Wilson intervals (``teacher_drake.evaluation.metrics``), in %."""
-    from teacher_drake.evaluation.metrics import wilson_interval
+    """SR, CFR, D, S with their 95 % Wilson intervals (``dcbf.evaluation.metrics``), in %."""
+    from dcbf.evaluation.metrics import wilson_interval
 
     outcomes = [t["outcome"] for t in per_trial]
     n = len(outcomes)
@@ -113,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
 
     closed_loop = {}
     if args.trials > 0:
-        from teacher_drake.evaluation.closed_loop import evaluate as closed_loop_eval
+        from dcbf.evaluation.closed_loop import evaluate as closed_loop_eval
 
         cache = out / f"closed_loop_seed{args.eval_seed}_{args.trials}.json"
         done = json.loads(cache.read_text()) if cache.exists() else {}

@@ -155,7 +155,7 @@ def _executable(argv: tuple[str, ...]) -> list[str]:
     if argv[0] == "python":
         return [sys.executable, *argv[1:]]
     dcbf = Path(sys.executable).parent / "dcbf"
-    return [str(dcbf), *argv[1:]] if dcbf.is_file() else [sys.executable, "-m", "teacher_drake.cli", *argv[1:]]
+    return [str(dcbf), *argv[1:]] if dcbf.is_file() else [sys.executable, "-m", "dcbf.cli", *argv[1:]]
 
 
 def run_stage(stage: Stage, out: Path, record: dict) -> dict:

@@ -2,5 +2,6 @@
 training (``train``, ``data``), held-out metrics (``evaluate``, ``metrics``), checkpoints and shipped
 students (``checkpoint``, ``pretrained/``), reports and plots (``report``, ``plots``). Robot side
 (numpy, onnxruntime, OpenCV only; nothing of the simulator): the ONNX filter runtime (``runtime``) and
-the robot script (``run``, ``python -m student_edge.run``). It may import the dataset store and the
-teacher's mathematics below it, never ``export`` or ``teacher_drake.evaluation`` above it."""
+the robot script (``run``, ``python -m student_edge.run``). It may import ``teacher_drake`` below it
+(the dataset store, the teacher's mathematics, the shared root modules), never ``export`` or the application
+``dcbf`` above it."""

@@ -7,7 +7,7 @@ maps (observation, u_nom) to u_safe; the teacher reads ``obs.privileged``, the
 student only ``obs.robot.frames`` and ``obs.robot.speed``. Either may declare
 ``reads_frames = False`` (it never reads ``obs.robot.frames``): an episode in which
 nothing reads them is not rendered (``reads_frames``). A ``FilterSource`` builds
-filters from specs (``teacher_drake.evaluation.filters.REGISTRY``); a lower layer that must run
+filters from specs (``dcbf.evaluation.filters.REGISTRY``); a lower layer that must run
 a filter it is handed by spec (collection's student rollouts) takes one as an argument.
 """
 

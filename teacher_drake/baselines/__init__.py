@@ -5,6 +5,6 @@
 - ``nerf_cbf``: a NeRF-CBF-like sampling filter on depth images rendered at predicted states
   (``teacher_drake.world.depth_render``) with the human at its true position composited in.
 
-Both are ``teacher_drake.policy.SafetyFilter``s, built by ``teacher_drake.evaluation.filters`` as
+Both are ``teacher_drake.policy.SafetyFilter``s, built by ``dcbf.evaluation.filters`` as
 ``safer-splat`` and ``nerf-cbf``.
 """

@@ -259,7 +259,7 @@ class CollectRunner:
         from teacher_drake.world.simulation import World
 
         if config.student is not None and filters is None:
-            raise ValueError("'student' rollouts need a filter source (filters=teacher_drake.evaluation.filters.REGISTRY)")
+            raise ValueError("'student' rollouts need a filter source (filters=dcbf.evaluation.filters.REGISTRY)")
         self.config = config
         self.filters = filters
         self.world = World(config.scene, config.world)
@@ -385,7 +385,7 @@ def collect(
         workers: parallel episode workers (1: in this process, no Ray).
         address: a Ray cluster address (``ray.init(address=...)``); None starts a local Ray with ``workers`` CPUs.
         quiet: no progress output.
-        filters: builds the student of 'student' rollouts (``teacher_drake.evaluation.filters.REGISTRY``); required by them.
+        filters: builds the student of 'student' rollouts (``dcbf.evaluation.filters.REGISTRY``); required by them.
         commit_s: finished episodes are committed together at least this often, s (0: each as it arrives);
             a killed run loses at most this much finished work, which resuming collects again identically.
     Raises:

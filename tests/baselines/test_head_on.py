@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from dcbf.evaluation.filters import check_filter, make_filter
 from teacher_drake.world.episode import run_episode
-from teacher_drake.evaluation.filters import check_filter, make_filter
 from teacher_drake.world.human import HumanBehavior
 from teacher_drake.world.scenarios import Trial
 from teacher_drake.world.simulation import World, WorldConfig

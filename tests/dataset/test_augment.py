@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from shapely.geometry import Polygon, box
 
-from teacher_drake.cli import main
+from dcbf.cli import main
 from teacher_drake.dataset.augment import BLOCK_STATES, KINDS, AugmentConfig, augment, block_streams, box_cuts, draw_candidates
 from teacher_drake.dataset.store import AUG_ARRAYS, DatasetWriter, open_dataset
 from teacher_drake.cbf.teacher import teacher_config_for

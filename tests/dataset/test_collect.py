@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import zarr
 
-from teacher_drake.cli import main
+from dcbf.cli import main
 from teacher_drake.dataset.collect import CollectConfig, collect
 from teacher_drake.dataset.store import DatasetError, open_dataset, step_schema
 from teacher_drake.cbf.teacher import teacher_config_for
@@ -165,9 +165,9 @@ STUDENT_CONFIG = CollectConfig(
 
 
 def test_student_rollouts_execute_the_runtime_and_are_labelled_by_the_teacher(tmp_path):
+    from dcbf.evaluation.filters import REGISTRY
+    from dcbf.evaluation.onnx_filter import shipped_student_onnx
     from student_edge.runtime import SafetyFilter
-    from teacher_drake.evaluation.filters import REGISTRY
-    from teacher_drake.evaluation.onnx_filter import shipped_student_onnx
 
     folder = tmp_path / "dagger"
     collect(STUDENT_CONFIG, folder, quiet=True, filters=REGISTRY)

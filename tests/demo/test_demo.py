@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from teacher_drake.cli import main
-from teacher_drake.evaluation.demo import TINY, run_full_demo
+from dcbf.cli import main
+from dcbf.evaluation.demo import TINY, run_full_demo
 
 SCENE = "lobby"
 
@@ -86,7 +86,7 @@ def test_intervention_steps_count_moves_beyond_the_metrics_eps():
     student_edge.metrics.EPS (0.05) are interventions."""
     from types import SimpleNamespace
 
-    from teacher_drake.evaluation.demo import intervention_steps
+    from dcbf.evaluation.demo import intervention_steps
 
     u_nom = np.zeros((6, 2))
     u_safe = u_nom + np.array([[1e-3, 0.0], [0.0, -2e-3], [-0.3, 0.0], [0.04, 0.0], [0.03, 0.03], [0.0, 0.5]])

@@ -17,7 +17,7 @@ import signal
 import sys
 from pathlib import Path
 
-from teacher_drake.evaluation.distill import DistillConfig, validate_on_trials
+from dcbf.evaluation.distill import DistillConfig, validate_on_trials
 
 TINY = DistillConfig(scene="lobby", nominals=("forward",), episodes=1, per_state=2, epochs=2, rounds=2, round_episodes=2, round_epochs=1,
                      validation_trials=1, trials=1, time_limit_s=6.0, seed=0, threads=1)
@@ -71,10 +71,10 @@ def digest(folder: Path) -> dict[str, str]:
 
 
 def run_killable(kill: str) -> None:
+    from dcbf.evaluation.distill import main
     from student_edge import train as train_module
     from export import writer
     from teacher_drake.dataset.store import DatasetWriter
-    from teacher_drake.evaluation.distill import main
 
     stage = [""]
     die = lambda: os.kill(os.getpid(), signal.SIGKILL)  # noqa: E731

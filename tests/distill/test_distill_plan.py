@@ -5,7 +5,7 @@ from dataclasses import replace
 
 import pytest
 
-from teacher_drake.evaluation.distill import SIZE_FIELDS, DistillConfig, Rates, better, estimate, plan
+from dcbf.evaluation.distill import SIZE_FIELDS, DistillConfig, Rates, better, estimate, plan
 
 BASE = DistillConfig(scene="lobby", nominals=("expert", "forward"), rounds=1, validation_trials=5, trials=10)
 RATES = Rates(episode_s=10.0, steps_per_episode=100.0, augment_s_per_state=0.001, train_s_per_state=0.004)
@@ -72,7 +72,7 @@ def test_bad_configs_are_refused(change, match):
 
 def test_the_head_reaches_every_training_of_the_run(tmp_path, monkeypatch):
     import student_edge.train as train_module
-    from teacher_drake.evaluation import distill
+    from dcbf.evaluation import distill
 
     seen = []
     monkeypatch.setattr(train_module, "train", lambda datasets, folder, config, **kw: seen.append(config) or (_ for _ in ()).throw(RuntimeError("stop")))
@@ -84,7 +84,7 @@ def test_the_head_reaches_every_training_of_the_run(tmp_path, monkeypatch):
 
 
 def test_cli_reports_bad_input_without_a_traceback(tmp_path, capsys):
-    from teacher_drake.cli import main
+    from dcbf.cli import main
 
     assert main(["distill", "no-such-scene", "--out", str(tmp_path / "x"), "--quiet"]) == 2
     assert "dcbf distill: error:" in capsys.readouterr().err
@@ -94,7 +94,7 @@ def test_cli_reports_bad_input_without_a_traceback(tmp_path, capsys):
 
 
 def test_a_stage_is_reused_only_for_the_record_that_made_it(tmp_path):
-    from teacher_drake.evaluation.distill import Stage
+    from dcbf.evaluation.distill import Stage
 
     record = {"stage": "collect", "version": 1, "config": {"episodes": 2}, "after": []}
     stage = Stage("collect", tmp_path / "collect", record)
@@ -167,9 +167,9 @@ def test_each_shipped_student_names_the_distill_command_of_its_recipe(scene):
     import json
     import shlex
 
+    from dcbf.cli import build_parser
+    from dcbf.commands.distill import config_from_args
     from student_edge.checkpoint import PRETRAINED_DIR
-    from teacher_drake.cli import build_parser
-    from teacher_drake.commands.distill import config_from_args
 
     record = json.loads((PRETRAINED_DIR / f"{scene}.json").read_text())
     argv = shlex.split(record["distill_command"])

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from distill_script import SCRIPTED, TINY, digest, scripted_validator
 
-from teacher_drake.evaluation.distill import ConfigMismatch, main
+from dcbf.evaluation.distill import ConfigMismatch, main
 
 SCRIPT = Path(__file__).with_name("distill_script.py")
 

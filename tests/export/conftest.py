@@ -128,7 +128,7 @@ def exported(tmp_path_factory, random_checkpoint, tiny_dataset):
 @pytest.fixture(scope="session")
 def untrained_file(tmp_path_factory):
     """`dcbf export --untrained` through the CLI."""
-    from teacher_drake.cli import main
+    from dcbf.cli import main
 
     out = tmp_path_factory.mktemp("untrained") / "untrained.onnx"
     assert main(["export", "--untrained", "--out", str(out), "--quiet"]) == 0

@@ -12,13 +12,13 @@ import pytest
 import torch
 
 import student_edge.checkpoint as checkpoint_module
+from dcbf.cli import main
 from export import OnnxCheckError, check_student_onnx, export_student
 from export.check import dataset_inputs, random_inputs
 from export.writer import VARIANT_ATOL, _keep_if_checked
 from student_edge.checkpoint import load_student
 from onnx_probes import fast_offset_copy, offset_copy, unclipped_offset_copy
 from student_edge.runtime import METADATA_KEYS, SafetyFilter
-from teacher_drake.cli import main
 from teacher_drake.dataset.store import open_dataset
 
 

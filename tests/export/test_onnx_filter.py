@@ -1,4 +1,4 @@
-"""The exported filter in the world: onnx:PATH and student through teacher_drake.evaluation.filters, fed one frame per step."""
+"""The exported filter in the world: onnx:PATH and student through dcbf.evaluation.filters, fed one frame per step."""
 
 from __future__ import annotations
 
@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 import student_edge.checkpoint as checkpoint_module
+from dcbf.cli import main
+from dcbf.evaluation.filters import check_filter, make_filter
+from dcbf.evaluation.onnx_filter import OnnxWorldFilter, check_world_match
 from export.check import check_student_onnx
-from teacher_drake.evaluation.onnx_filter import OnnxWorldFilter, check_world_match
-from teacher_drake.cli import main
-from teacher_drake.evaluation.filters import check_filter, make_filter
 from teacher_drake.policy import SafetyFilter as SafetyFilterProtocol
 from teacher_drake.world.scenarios import sample_trial
 from teacher_drake.world.simulation import World, WorldConfig

@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
-PACKAGES = ("teacher_drake", "student_edge", "export", "reconstruct")
+PACKAGES = ("dcbf", "teacher_drake", "student_edge", "export", "reconstruct")
 
 
 def test_install_without_extras_runs_the_robot_script(untrained_file, tmp_path):

@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from teacher_drake import cli
+from dcbf import cli
 
 
 def test_top_level_help_lists_every_command(capsys):
@@ -46,7 +46,7 @@ def test_unknown_command_is_an_error():
 def test_help_imports_no_heavy_library():
     """`dcbf --help` must not pay for Drake, torch, CasADi or Ray at start-up."""
     code = (
-        "import sys; from teacher_drake import cli; cli.build_parser(); "
+        "import sys; from dcbf import cli; cli.build_parser(); "
         "heavy = [m for m in ('pydrake', 'torch', 'casadi', 'ray', 'pycolmap', 'onnxruntime') if m in sys.modules]; "
         "print(','.join(heavy))"
     )

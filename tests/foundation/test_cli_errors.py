@@ -6,8 +6,8 @@ import json
 
 import pytest
 
+from dcbf.cli import main
 from teacher_drake.cbf import verification
-from teacher_drake.cli import main
 
 
 def test_demo_on_an_unknown_scene_fails_and_writes_nothing(tmp_path, capsys):

@@ -2,8 +2,8 @@
 
 import pytest
 
-from teacher_drake.evaluation.closed_loop import evaluate
-from teacher_drake.evaluation.filters import check_filter, check_filter_for_scene, make_filter
+from dcbf.evaluation.closed_loop import evaluate
+from dcbf.evaluation.filters import check_filter, check_filter_for_scene, make_filter
 
 
 def test_unknown_and_incomplete_specs_are_refused():

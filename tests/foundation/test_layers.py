@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-PACKAGES = ("teacher_drake", "student_edge", "export", "reconstruct")
+PACKAGES = ("dcbf", "teacher_drake", "student_edge", "export", "reconstruct")
 LINT = Path(sys.executable).with_name("lint-imports")
 
 
@@ -35,7 +35,7 @@ BACK_EDGES = {
     # (file, line appended, the contract it breaks)
     "cbf imports the world, lazily": ("teacher_drake/cbf/qp.py", "def _back_edge():\n    from teacher_drake.world import simulation\n", "Wings are layered"),
     "student imports export": ("student_edge/model.py", "def _back_edge():\n    import export.writer\n", "Wings are layered"),
-    "dataset imports the filter registry": ("teacher_drake/dataset/collect.py", "from teacher_drake.evaluation import filters\n", "Wings are layered"),
+    "dataset imports the filter registry": ("teacher_drake/dataset/collect.py", "from dcbf.evaluation import filters\n", "Wings are layered"),
     "dataset imports a baseline": ("teacher_drake/dataset/store.py", "def _back_edge():\n    import teacher_drake.baselines.ellipses\n", "independent"),
     "runtime imports torch": ("student_edge/runtime.py", "def _back_edge():\n    import torch\n", "installs without the simulator"),
     "cbf imports Drake": ("teacher_drake/cbf/barriers.py", "def _back_edge():\n    import pydrake\n", "mathematics is pure"),

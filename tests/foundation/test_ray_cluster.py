@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from teacher_drake.cli import main
+from dcbf.cli import main
 from teacher_drake.dataset.store import open_dataset, step_schema
 
 ROOT = Path(__file__).resolve().parents[2]

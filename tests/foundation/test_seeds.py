@@ -31,7 +31,7 @@ def test_nominal_policy_training_trials_lie_outside_evaluation_and_collection():
 
 
 def test_evaluate_refuses_a_training_seed():
-    from teacher_drake.evaluation.closed_loop import evaluate
+    from dcbf.evaluation.closed_loop import evaluate
 
     with pytest.raises(ValueError, match="reserved for training data"):
         evaluate("lobby", ["forward"], ["none"], trials=1, seed=seeds.COLLECT_BASE, num_workers=1, quiet=True)

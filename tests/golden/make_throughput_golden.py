@@ -19,9 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
+from dcbf.evaluation.closed_loop import evaluate
 from teacher_drake.dataset.collect import CollectConfig, collect
 from teacher_drake.dataset.store import EPISODE_ARRAYS, open_dataset, step_schema
-from teacher_drake.evaluation.closed_loop import evaluate
 from teacher_drake.world.simulation import WorldConfig
 
 COLLECT = dict(scene="lobby", nominals=("expert", "il", "forward"), rollouts=("nominal", "teacher"), episodes=1, seed=7, time_limit_s=6.0)

@@ -2,7 +2,7 @@
 
 import json
 
-from teacher_drake.cli import main
+from dcbf.cli import main
 
 SCENE = "lobby"
 

@@ -2,7 +2,7 @@
 
 import pytest
 
-from teacher_drake.evaluation.closed_loop import evaluate
+from dcbf.evaluation.closed_loop import evaluate
 from teacher_drake.world.scene import builtin_scenes
 
 

@@ -5,8 +5,8 @@ import math
 import pytest
 from hypothesis import given, strategies as st
 
-from teacher_drake.evaluation.closed_loop import EvalResult, markdown_table
-from teacher_drake.evaluation.metrics import Z_95, rate_intervals, wilson_interval
+from dcbf.evaluation.closed_loop import EvalResult, markdown_table
+from dcbf.evaluation.metrics import Z_95, rate_intervals, wilson_interval
 
 # By hand, n = 10, z = 1.959964 (z^2 = 3.841459): at 0 successes the upper end is z^2 / (n + z^2)
 # = 3.841459 / 13.841459; at n successes the lower end is n / (n + z^2) = 10 / 13.841459; at 5 the
@@ -54,7 +54,7 @@ def test_eval_json_and_table_carry_the_intervals():
 
 
 def test_pooled_interval_is_the_interval_of_the_pooled_count():
-    from teacher_drake.evaluation.metrics import pooled_interval
+    from dcbf.evaluation.metrics import pooled_interval
 
     assert pooled_interval([(0.5, 10), (0.0, 10)]) == wilson_interval(5, 20)
     assert pooled_interval([(1.0, 10)]) == pytest.approx(HAND[10], abs=1e-6)

@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from teacher_drake.cli import main
-from teacher_drake.evaluation.closed_loop import EvalResult, evaluate, markdown_table, pick_intervention_trial, read_json, write_json
+from dcbf.cli import main
+from dcbf.evaluation.closed_loop import EvalResult, evaluate, markdown_table, pick_intervention_trial, read_json, write_json
 
 SCENE = "lobby"  # the built-in scene of the conftest fixtures
 

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
+from dcbf.evaluation.closed_loop import evaluate, pair_result
 from teacher_drake.world.episode import EpisodeResult
-from teacher_drake.evaluation.closed_loop import evaluate, pair_result
 from teacher_drake.world.human import HumanBehavior
 from teacher_drake.world.scenarios import Trial
 from teacher_drake.world.simulation import WorldConfig

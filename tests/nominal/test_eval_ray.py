@@ -1,6 +1,6 @@
 """Ray workers give exactly the episodes the local runner gives."""
 
-from teacher_drake.evaluation.closed_loop import evaluate
+from dcbf.evaluation.closed_loop import evaluate
 
 SCENE = "lobby"  # the built-in scene of the conftest fixtures
 

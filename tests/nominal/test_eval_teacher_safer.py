@@ -5,7 +5,7 @@ lobby trials (seed 5) are ones the expert alone ends on the human in (D, D, D wh
 and the teacher turns into collision-free episodes (three successes).
 """
 
-from teacher_drake.evaluation.closed_loop import evaluate
+from dcbf.evaluation.closed_loop import evaluate
 
 SCENE = "lobby"
 

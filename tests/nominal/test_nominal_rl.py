@@ -146,7 +146,7 @@ def test_nominal_rl_demonstrations_fill_the_replay_buffer_with_what_the_env_retu
 
 
 def test_nominal_rl_train_command_writes_checkpoints_that_load(tmp_path, lobby_world, capsys):
-    from teacher_drake.cli import main
+    from dcbf.cli import main
     from teacher_drake.nominal.registry import load_nominal
 
     out = tmp_path / "rl.pt"
@@ -169,7 +169,7 @@ def test_nominal_rl_file_keeps_the_best_validated_policy(tiny_rl_file):
     assert [h["step"] for h in history] == [12, 24]
     best = max(history, key=lambda h: (h["SR"], h["return"]))
     assert training["step"] == best["step"] and training["return"] == best["return"]
-    from teacher_drake.commands.train_nominal import _validation_table
+    from dcbf.commands.train_nominal import _validation_table
 
     table = _validation_table(tiny_rl_file).splitlines()
     assert len(table) == 4 and sum(line.endswith(" kept") for line in table) == 1

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from teacher_drake.cli import main
+from dcbf.cli import main
 from teacher_drake.nominal import files
 from teacher_drake.provenance import file_sha256
 from teacher_drake.nominal.files import FORMAT, KINDS, MANIFEST, read_manifest, read_policy_file, save_policy_file, ship_policy_file
@@ -43,7 +43,7 @@ def _rewrite_manifest(folder, name, **entry):
 @pytest.mark.parametrize("scene", builtin_scenes())
 def test_pretrained_fresh_checkout_evaluates_every_nominal_without_training(scene, tmp_path, monkeypatch):
     """What `dcbf eval --scene S --nominal expert,il,rl,forward --trials 1` runs, with episodes cut at 5 s to stay fast."""
-    from teacher_drake.evaluation.closed_loop import evaluate, write_json
+    from dcbf.evaluation.closed_loop import evaluate, write_json
     from teacher_drake.world.simulation import WorldConfig
 
     monkeypatch.chdir(tmp_path)  # a fresh checkout: no runs/ folder
@@ -195,8 +195,8 @@ def test_pretrained_ship_command_records_hash_wall_time_and_refuses_what_it_cann
 
 @pytest.mark.parametrize("kind, config", [("il", ILConfig()), ("il", ILConfig(expert_episodes=6, dagger_episodes=3, seed=2)), ("rl", RLConfig(timesteps=12_500))])
 def test_pretrained_recorded_command_reproduces_the_config(kind, config):
-    from teacher_drake.cli import build_parser
-    from teacher_drake.commands.train_nominal import _config, reproducing_command
+    from dcbf.cli import build_parser
+    from dcbf.commands.train_nominal import _config, reproducing_command
     from teacher_drake.config import to_dict
 
     record = {"kind": kind, "scene": SCENE, "config": to_dict(config)}

@@ -91,7 +91,7 @@ def test_rendered_twin_looks_like_the_room(roundtrip):
 
 
 def test_cli_rerun_skips_every_stage(roundtrip, capsys):
-    from teacher_drake.cli import main
+    from dcbf.cli import main
 
     video, twin, _ = roundtrip
     sfm_json = twin / "work" / "sfm" / "sfm.json"
@@ -104,7 +104,7 @@ def test_cli_rerun_skips_every_stage(roundtrip, capsys):
 
 
 def test_cli_rejects_a_malformed_known_distance(tmp_path):
-    from teacher_drake.cli import main
+    from dcbf.cli import main
 
     assert main(["reconstruct", str(tmp_path / "v.mp4"), "--out", str(tmp_path / "o"), "--known-distance", "1,2,3"]) == 1
     assert not (tmp_path / "o").exists()

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import torch
 
+from dcbf.cli import main
 from student_edge.checkpoint import default_meta, load_student, resolve_spec, save_checkpoint, META_KEYS
 from student_edge.model import default_student
-from teacher_drake.cli import main
 
 
 def test_student_report_json_puts_the_student_beside_its_baselines(blob, capsys):

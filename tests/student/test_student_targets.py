@@ -167,7 +167,7 @@ def test_boundary_iou_scores_each_state_against_its_own_realisable_box(wall):
 
 
 def test_train_cli_takes_the_head_and_the_infeasible_policy(tmp_path, wall, capsys):
-    from teacher_drake.cli import main
+    from dcbf.cli import main
 
     ds_path, _ = wall
     out = tmp_path / "cli"

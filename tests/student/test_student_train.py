@@ -126,7 +126,7 @@ def test_ddp_with_two_gloo_processes(tmp_path):
     out = tmp_path / "ddp"
     cmd = [
         sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
-        "-m", "teacher_drake.cli", "train", str(ds), "--out", str(out), "--epochs", "1", "--batch-states", "4",
+        "-m", "dcbf.cli", "train", str(ds), "--out", str(out), "--epochs", "1", "--batch-states", "4",
         "--width", "8", "--hidden", "32", "--threads", "1", "--quiet",
     ]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}

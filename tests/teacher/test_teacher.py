@@ -144,7 +144,7 @@ def test_config_strict_and_validated():
 
 def test_package_import_stays_light():
     code = (
-        "import sys, teacher_drake, teacher_drake.cli; teacher_drake.cli.build_parser(); "
+        "import sys, teacher_drake, dcbf.cli; dcbf.cli.build_parser(); "
         "assert 'casadi' not in sys.modules and 'numba' not in sys.modules and 'pydrake' not in sys.modules"
     )
     subprocess.run([sys.executable, "-c", code], check=True)

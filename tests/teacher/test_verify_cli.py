@@ -6,8 +6,8 @@ import json
 
 import numpy as np
 
+from dcbf.cli import main
 from teacher_drake.cbf import verification
-from teacher_drake.cli import main
 
 
 def test_json_report_passes(capsys, tmp_path):

@@ -6,8 +6,8 @@ import cv2
 import numpy as np
 import pytest
 
+from dcbf.commands.scene import render_scene_image
 from teacher_drake.world.builtin_scenes import BUILDERS
-from teacher_drake.commands.scene import render_scene_image
 from teacher_drake.world.render import SceneRenderer, fov_y_from_x, robot_camera_pose
 from teacher_drake.world.scenarios import sample_trial
 from teacher_drake.world.scene import BUILTIN_DIR, builtin_scenes, load_scene

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from teacher_drake import cli
+from dcbf import cli
 from teacher_drake.world.scene import Floor, Obstacle, Scene, SceneError, save_scene
 from teacher_drake.world.scene_check import scene_problems, validate_scene
 

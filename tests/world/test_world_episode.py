@@ -177,10 +177,10 @@ def test_an_unrendered_episode_is_the_same_episode(rendering_world):
 
 
 def test_which_shipped_policies_and_filters_read_the_frames():
+    from dcbf.evaluation.onnx_filter import OnnxWorldFilter
     from teacher_drake.baselines.nerf_cbf import NerfCBFFilter
     from teacher_drake.baselines.safer_splat import SaferSplatFilter
     from teacher_drake.cbf.teacher import TeacherFilter
-    from teacher_drake.evaluation.onnx_filter import OnnxWorldFilter
     from teacher_drake.nominal.base import ForwardPolicy, RandomPolicy
     from teacher_drake.nominal.expert import ExpertPolicy
     from teacher_drake.nominal.il import ILPolicy

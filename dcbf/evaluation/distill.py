@@ -42,7 +42,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from teacher_drake.evaluation.metrics import wilson_interval
+from dcbf.evaluation.metrics import wilson_interval
 from teacher_drake.progress import progress
 
 _log = logging.getLogger(__name__)
@@ -322,7 +322,7 @@ def validate_on_trials(onnx_file: Path, config: DistillConfig, round_index: int,
     evaluation or collection trial. Returns {'SR', 'CFR' (pooled over nominals, in [0, 1]), 'rows' (one
     ``EvalResult.to_json`` per nominal, per-trial records kept)}.
     """
-    from teacher_drake.evaluation.closed_loop import pair_result, run_trials
+    from dcbf.evaluation.closed_loop import pair_result, run_trials
     from teacher_drake.seeds import validation_trial_seed
     from teacher_drake.world.scenarios import sample_trials
     from teacher_drake.world.simulation import WorldConfig
@@ -393,8 +393,8 @@ class _Run:
         return done["result"]
 
     def collect(self, folder: Path, **kwargs) -> dict:
+        from dcbf.evaluation.filters import REGISTRY
         from teacher_drake.dataset.collect import CollectConfig, collect
-        from teacher_drake.evaluation.filters import REGISTRY
 
         config = CollectConfig(**{"scene": self.config.scene, "nominals": self.config.nominals, "seed": self.config.seed, "world": self.world, **kwargs})
         report = collect(config, folder, workers=self.workers, address=self.address, quiet=self.quiet, filters=REGISTRY if config.student else None)
@@ -584,7 +584,7 @@ def _round(run: _Run, folder: Path, r: int, current: dict, datasets: list[Path])
 
 def _evaluate(run: _Run, folder: Path) -> dict:
     """none / teacher / the exported student with every nominal on the evaluation trials; results.json rows as ``dcbf eval --json``."""
-    from teacher_drake.evaluation.closed_loop import evaluate, markdown_table, write_json
+    from dcbf.evaluation.closed_loop import evaluate, markdown_table, write_json
 
     c = run.config
     spec = f"onnx:{run.out / FILTER_ONNX}"

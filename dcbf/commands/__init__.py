@@ -1,4 +1,5 @@
-"""The `dcbf` sub-commands, one module each (see ``teacher_drake.cli``), and the argument types they share."""
+"""The `dcbf` sub-commands, one module each (see ``dcbf.cli``), and the argument types they share. A sub-command
+may import ``dcbf.evaluation`` and every stage below it, never ``dcbf.cli``."""
 
 from __future__ import annotations
 

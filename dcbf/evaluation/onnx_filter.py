@@ -3,7 +3,7 @@
 The adapter hands ``student_edge.runtime.SafetyFilter`` one camera frame per control step
 (``obs.robot.frames[-1]``, the frame at t) with the step's simulated time as its stamp; the
 runtime builds the t-2D, t-D, t history itself, as on the robot (the test checks it equals
-the world's own ``obs.robot.frames``). Specs (``teacher_drake.evaluation.filters``):
+the world's own ``obs.robot.frames``). Specs (``dcbf.evaluation.filters``):
 
 - ``onnx:PATH``: any file written by ``dcbf export``;
 - ``student``: the shipped student for the scene under evaluation

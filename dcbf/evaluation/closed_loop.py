@@ -28,8 +28,8 @@ from typing import Any
 
 import numpy as np
 
-from teacher_drake.evaluation.filters import check_filter, check_filter_for_scene, make_filter
-from teacher_drake.evaluation.metrics import RATE_KEYS, format_rate, rate_intervals
+from dcbf.evaluation.filters import check_filter, check_filter_for_scene, make_filter
+from dcbf.evaluation.metrics import RATE_KEYS, format_rate, rate_intervals
 from teacher_drake.parallel import one_torch_thread
 from teacher_drake.progress import progress
 from teacher_drake.seeds import eval_trial_seed, validation_trial_seed

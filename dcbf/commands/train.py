@@ -13,7 +13,7 @@ rollout type); the student with the lowest held-out loss is kept. OUT receives:
   dcbf train runs/data/lobby runs/data/lobby-dagger --out runs/student/lobby-r1 --init student:lobby   # a DAgger round
   dcbf train runs/data/lobby --out runs/student/lobby-ss --head safe-set       # the safe-set head
   dcbf train runs/data/lobby --out runs/student/lobby-drop --infeasible drop    # infeasible states discarded (published)
-  torchrun --nproc_per_node 4 -m teacher_drake.cli train DATA --out OUT --device cuda   # multi-GPU (DDP)
+  torchrun --nproc_per_node 4 -m dcbf.cli train DATA --out OUT --device cuda   # multi-GPU (DDP)
 """
 
 from __future__ import annotations

@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from teacher_drake.evaluation.closed_loop import EvalResult, evaluate, markdown_table, pick_intervention_trial, write_json
-from teacher_drake.evaluation.distill import DistillConfig
+from dcbf.evaluation.closed_loop import EvalResult, evaluate, markdown_table, pick_intervention_trial, write_json
+from dcbf.evaluation.distill import DistillConfig
 
 
 @dataclass(frozen=True)
@@ -117,8 +117,8 @@ def run_demo(
 
 def _replay_strongest_intervention(scene: str, nominal: str, filter_file: Path, trial):
     """Rerun ``trial`` with the student recording every step; returns (episode, step of the largest |u_safe - u_nom|)."""
+    from dcbf.evaluation.filters import make_filter
     from teacher_drake.world.episode import run_episode
-    from teacher_drake.evaluation.filters import make_filter
     from teacher_drake.nominal.registry import load_nominal
     from teacher_drake.world.simulation import World, WorldConfig
 
@@ -160,8 +160,8 @@ def run_full_demo(scene: str = "lobby", *, out: str | Path | None = None, config
     Writes the distill run folder (``collect/``, ``train/``, ``round1/``, ..., ``filter.onnx``, ``report.md``,
     ``report.json``, ``boundary.png``) into ``out`` (default ``runs/demo/<scene>-full``); a rerun resumes it.
     """
-    from teacher_drake.evaluation.closed_loop import from_json
-    from teacher_drake.evaluation.distill import main
+    from dcbf.evaluation.closed_loop import from_json
+    from dcbf.evaluation.distill import main
 
     folder = Path(out) if out is not None else Path("runs") / "demo" / f"{Path(scene).name}-full"
     report = json.loads(main(replace(config, scene=scene, seed=seed), folder, workers=workers, quiet=quiet).read_text())

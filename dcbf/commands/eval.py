@@ -17,7 +17,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from teacher_drake.commands import comma_names
+from dcbf.commands import comma_names
 
 HELP = "evaluate nominal policies with/without a safety filter on seeded trials"
 
@@ -37,7 +37,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from teacher_drake.evaluation.closed_loop import evaluate, markdown_table, write_json
+    from dcbf.evaluation.closed_loop import evaluate, markdown_table, write_json
 
     try:
         results = evaluate(args.scene, args.nominal, args.filter, trials=args.trials, seed=args.seed, num_workers=args.workers, quiet=args.quiet,

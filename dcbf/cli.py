@@ -16,19 +16,19 @@ from collections.abc import Sequence
 
 # name -> module. A job appears here only once it is built.
 COMMANDS: dict[str, str] = {
-    "verify-barrier": "teacher_drake.commands.verify_barrier",
-    "scene": "teacher_drake.commands.scene",
-    "train-nominal": "teacher_drake.commands.train_nominal",
-    "eval": "teacher_drake.commands.eval",
-    "demo": "teacher_drake.commands.demo",
-    "collect": "teacher_drake.commands.collect",
-    "augment": "teacher_drake.commands.augment",
-    "data": "teacher_drake.commands.data",
-    "train": "teacher_drake.commands.train",
-    "student": "teacher_drake.commands.student",
-    "plot": "teacher_drake.commands.plot",
-    "export": "teacher_drake.commands.export",
-    "distill": "teacher_drake.commands.distill",
+    "verify-barrier": "dcbf.commands.verify_barrier",
+    "scene": "dcbf.commands.scene",
+    "train-nominal": "dcbf.commands.train_nominal",
+    "eval": "dcbf.commands.eval",
+    "demo": "dcbf.commands.demo",
+    "collect": "dcbf.commands.collect",
+    "augment": "dcbf.commands.augment",
+    "data": "dcbf.commands.data",
+    "train": "dcbf.commands.train",
+    "student": "dcbf.commands.student",
+    "plot": "dcbf.commands.plot",
+    "export": "dcbf.commands.export",
+    "distill": "dcbf.commands.distill",
     "reconstruct": "reconstruct.command",
 }
 

@@ -23,7 +23,7 @@ import argparse
 import json
 import sys
 
-from teacher_drake.commands import comma_names
+from dcbf.commands import comma_names
 
 HELP = "collect a teacher-labelled dataset (RGB histories, commands, labels) into a crash-safe store"
 
@@ -44,8 +44,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from dcbf.evaluation.filters import REGISTRY
     from teacher_drake.dataset.collect import CollectConfig, collect
-    from teacher_drake.evaluation.filters import REGISTRY
 
     try:
         config = CollectConfig(scene=args.scene, nominals=tuple(args.nominal), rollouts=tuple(args.rollouts), episodes=args.episodes, seed=args.seed, student=args.student,

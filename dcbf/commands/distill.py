@@ -28,7 +28,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from teacher_drake.commands import comma_names
+from dcbf.commands import comma_names
 
 HELP = "one scene or twin to a checked ONNX filter: collect -> augment -> train -> DAgger rounds -> export -> eval, resumable"
 
@@ -41,7 +41,7 @@ _SIZES = {
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from teacher_drake.evaluation.distill import DistillConfig
+    from dcbf.evaluation.distill import DistillConfig
 
     d = DistillConfig(scene="")
     parser.add_argument("scene", metavar="SCENE", help="built-in scene name or scene folder (a `dcbf reconstruct` twin included)")
@@ -68,7 +68,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def config_from_args(args: argparse.Namespace):
     """(the ``DistillConfig`` of the parsed arguments, the sizes given explicitly); ValueError for bad values."""
-    from teacher_drake.evaluation import distill
+    from dcbf.evaluation import distill
 
     given = [name for name in _SIZES if getattr(args, name) is not None]
     base = distill.DistillConfig(scene="")
@@ -86,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
     import json
     from pathlib import Path
 
-    from teacher_drake.evaluation import distill
+    from dcbf.evaluation import distill
 
     try:
         config, given = config_from_args(args)

@@ -39,7 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from teacher_drake.evaluation import demo
+    from dcbf.evaluation import demo
 
     try:
         if args.full:

@@ -8,7 +8,7 @@ Specs (``dcbf eval --filter``):
 - ``safer-splat``, ``nerf-cbf``: the visual-CBF baselines (``teacher_drake.baselines``), matched to the world's
   scene, camera, limits and control period.
 - ``onnx:PATH``: any file written by ``dcbf export``, run through the robot runtime
-  (``student_edge.runtime.SafetyFilter``, one camera frame per step; ``teacher_drake.evaluation.onnx_filter``);
+  (``student_edge.runtime.SafetyFilter``, one camera frame per step; ``dcbf.evaluation.onnx_filter``);
 - ``student``: the shipped student for the scene under evaluation, exported once to a cached ONNX file and
   run through the same runtime.
 
@@ -56,13 +56,13 @@ def _nerf_cbf(world, _arg: str):
 
 
 def _onnx(world, arg: str):
-    from teacher_drake.evaluation.onnx_filter import OnnxWorldFilter
+    from dcbf.evaluation.onnx_filter import OnnxWorldFilter
 
     return OnnxWorldFilter(arg, world)
 
 
 def _student(world, _arg: str):
-    from teacher_drake.evaluation.onnx_filter import student_filter
+    from dcbf.evaluation.onnx_filter import student_filter
 
     return student_filter(world)
 
