@@ -6,6 +6,8 @@
 
 The file format (input/output names, dtypes, metadata keys) is defined by ``student_edge.runtime``,
 the robot-side reader.
+It may import ``student_edge`` (the model, checkpoints, the runtime) and ``teacher_drake`` below it, never the
+application ``dcbf`` above it.
 """
 
 from export.check import CheckReport, OnnxCheckError, check_student_onnx

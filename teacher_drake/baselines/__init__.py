@@ -6,5 +6,6 @@
   (``teacher_drake.world.depth_render``) with the human at its true position composited in.
 
 Both are ``teacher_drake.policy.SafetyFilter``s, built by ``dcbf.evaluation.filters`` as
-``safer-splat`` and ``nerf-cbf``.
+``safer-splat`` and ``nerf-cbf``. The wing may import the nominal policies, the world, the teacher's mathematics
+and the shared root modules below it, never the datasets or ``reconstruct`` beside it nor anything above it.
 """

@@ -12,7 +12,8 @@ only ``obs.robot`` (frames, speed, goal from odometry); the expert alone reads
 - ``rl``       (``rl.RLPolicy``, ``rl.train_rl``): SAC on ``rl.NavigationEnv`` at 5 Hz.
 - ``vint``     (``vint.VintPolicy``): a user's ViNT-style image-goal model (TorchScript/ONNX).
 
-Build any of them by name or path with ``load_nominal`` (``registry``).
+Build any of them by name or path with ``load_nominal`` (``registry``). The wing may import the world
+(``teacher_drake.world``), the teacher's mathematics and the shared root modules below it; nothing above it.
 """
 
 from teacher_drake.nominal.registry import load_nominal

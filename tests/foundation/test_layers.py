@@ -39,6 +39,12 @@ BACK_EDGES = {
     "dataset imports a baseline": ("teacher_drake/dataset/store.py", "def _back_edge():\n    import teacher_drake.baselines.ellipses\n", "independent"),
     "runtime imports torch": ("student_edge/runtime.py", "def _back_edge():\n    import torch\n", "installs without the simulator"),
     "cbf imports Drake": ("teacher_drake/cbf/barriers.py", "def _back_edge():\n    import pydrake\n", "mathematics is pure"),
+    # between the top-level packages: dcbf > export > student_edge > teacher_drake, dcbf > reconstruct > teacher_drake
+    "the teacher's root imports the application, lazily": ("teacher_drake/seeds.py", "def _back_edge():\n    from dcbf import cli\n", "Wings are layered"),
+    "nominal imports the student": ("teacher_drake/nominal/registry.py", "def _back_edge():\n    import student_edge.checkpoint\n", "Wings are layered"),
+    "reconstruct imports export": ("reconstruct/pipeline.py", "def _back_edge():\n    import export.writer\n", "Wings are layered"),
+    "export imports the application": ("export/writer.py", "def _back_edge():\n    import dcbf.evaluation.filters\n", "Wings are layered"),
+    "the robot runtime imports the application": ("student_edge/run.py", "def _back_edge():\n    import dcbf.evaluation.onnx_filter\n", "installs without the simulator"),
 }
 
 
