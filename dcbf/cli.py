@@ -29,7 +29,7 @@ COMMANDS: dict[str, str] = {
     "plot": "dcbf.commands.plot",
     "export": "dcbf.commands.export",
     "distill": "dcbf.commands.distill",
-    "reconstruct": "reconstruct.command",
+    "reconstruct": "dcbf.commands.reconstruct",
 }
 
 

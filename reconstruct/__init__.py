@@ -9,7 +9,7 @@ Stages (each ``main(conf, inputs..., out_dir) -> Path``, skipped when its output
 - :mod:`reconstruct.export`    scene.yaml + textured OBJ meshes (teacher_drake.world.scene format)
 
 :func:`reconstruct.pipeline.run` chains them and writes reconstruction_report.json and
-map.png; ``dcbf reconstruct`` (:mod:`reconstruct.command`) is the CLI over it.
+map.png; ``dcbf reconstruct`` (:mod:`dcbf.commands.reconstruct`) is the CLI over it.
 Frames: ``cam_from_world`` on this side; :func:`reconstruct.geometry.X_WC_from_cam_from_world`
 converts to the simulator's X_WC. W: metres, z up, floor at z = 0.
 It may import ``teacher_drake`` below it (the scene format and its geometry, the world's renderer, the shared

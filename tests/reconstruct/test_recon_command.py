@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from reconstruct import command
+from dcbf.commands import reconstruct as command
 from teacher_drake.config import ConfigError
 
 
@@ -39,6 +39,6 @@ def test_unknown_config_key_and_bad_known_distance_fail_early(tmp_path):
 
 
 def test_importing_the_command_loads_nothing_heavy():
-    code = "import sys, reconstruct.command; print(sorted(m for m in ('cv2', 'pycolmap', 'pydrake', 'numpy', 'scipy') if m in sys.modules))"
+    code = "import sys, dcbf.commands.reconstruct; print(sorted(m for m in ('cv2', 'pycolmap', 'pydrake', 'numpy', 'scipy') if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     assert out == "[]"
