@@ -82,11 +82,11 @@ def configs(num_threads: int) -> dict:
 
 def frames_in_view(X_WC, footprint, height: float, focal_px: float, max_distance_m: float = 6.0) -> int:
     """Frames (640 x 480, principal point at the centre) that have an obstacle's footprint centre at half its height in
-    the image within ``max_distance_m``: the twin's own gate rule (``reconstruct.obstacles.frames_in_view``) on the true
+    the image within ``max_distance_m``: the twin's own gate rule (``reconstruct.obstacles.measures.frames_in_view``) on the true
     obstacle and the true cameras X_WC (N, 4, 4)."""
     import numpy as np
 
-    from reconstruct.obstacles import frames_in_view as in_view
+    from reconstruct.obstacles.measures import frames_in_view as in_view
 
     X_WC = np.asarray(X_WC, float)
     R_CW = np.transpose(X_WC[:, :3, :3], (0, 2, 1))

@@ -167,7 +167,7 @@ class ObstaclesConfig:
     would otherwise carve the surface it lies on)."""
     max_view_gap_deg: float = 180.0
     """A blob whose points' viewing directions leave a larger gap was seen from one side: its unseen back is
-    completed into the space no viewing ray carved (reconstruct.obstacles.complete_unseen), deg."""
+    completed into the space no viewing ray carved (reconstruct.obstacles.completion.complete_unseen), deg."""
     carve_height_quantile: float = 0.75
     """Free space carved below this quantile of a one-sided blob's point heights bounds its unseen back: a little
     under its top, so that a stray high point does not make the rays that graze the top look like free space."""
@@ -178,7 +178,7 @@ class ObstaclesConfig:
     wall_min_length_m: float = 1.5
     """A vertical plane spanning less than this is an obstacle side, not a wall, m."""
     explained_within_m: float = 0.1
-    """An obstacle point farther than this from every footprint is unexplained (reconstruct.obstacles.coverage), m."""
+    """An obstacle point farther than this from every footprint is unexplained (reconstruct.obstacles.measures.coverage), m."""
     wall_clearance_m: float = 0.15
     """Points closer than this to a wall (in front of it) are wall, not obstacle, m: far walls triangulate
     with several cm of depth noise, more than ``wall_inlier_m``."""
@@ -198,12 +198,12 @@ class ObstaclesConfig:
     dense_min_column_voxels: int = 2
     """An obstacle's surface point is kept for its footprint only when its voxel column (a 5 cm x-y cell of the voxel
     grid) holds at least this many of the obstacle's occupied voxels, or when it lies in the obstacle's top two voxel
-    layers (reconstruct.obstacles.column_supported): a side face stacks voxels in every column it crosses and a top seen
+    layers (reconstruct.obstacles.dense_geometry.column_supported): a side face stacks voxels in every column it crosses and a top seen
     from above is one voxel thick, while a stray hit at a face's foot sits alone in its column and pulls the hull out
     (7-12 cm on the circling room's box). 1 keeps every point."""
     dense_side_percentile: float = 85.0
     """A dense footprint's outline goes to this percentile of the offsets of its face points from the hull
-    (reconstruct.obstacles.fit_to_faces; a box side by side): the hull lies on the outermost of them, 5-9 cm outside
+    (reconstruct.obstacles.faces.fit_to_faces; a box side by side): the hull lies on the outermost of them, 5-9 cm outside
     the faces with the fused depth's spread; the median would be the face itself, the 85th percentile stays a little
     outside it (chosen over the 75th on the test family, benchmarks/reconstruct_family.py: graded IoU 0.72 for both,
     the least-covered true footprints 49 % instead of 46 % covered)."""
@@ -216,7 +216,7 @@ class ObstaclesConfig:
     dense_side_min_points: int = 20
     """A box side with fewer face points near it (an inferred back) keeps the hull's side."""
     view_max_distance_m: float = 6.0
-    """Farthest camera counted in an obstacle's ``frames_in_view`` (reconstruct.obstacles.frames_in_view), m."""
+    """Farthest camera counted in an obstacle's ``frames_in_view`` (reconstruct.obstacles.measures.frames_in_view), m."""
     max_fill_m: float = 0.6
     """Unknown space behind an observed surface (swept away from its cameras) joins the obstacle up to this deep, m;
     the sweep stops sooner at the first cell seen free below the obstacle's top (a ray crossed it in a voxel layer
@@ -224,14 +224,14 @@ class ObstaclesConfig:
     dense_box_max_free_share: float = 0.05
     """A dense footprint that its hull does not make a box is a box when the side-face points lie at least as close
     to that box's outline as to the hull's, and at most this share of the box's cells lie outside the hull where rays
-    crossed below the obstacle's top (reconstruct.obstacles.choose_box): a box seen at one corner, its far corner
+    crossed below the obstacle's top (reconstruct.obstacles.faces.choose_box): a box seen at one corner, its far corner
     unseen."""
     enclosing_width_m: float = 0.25
     """Seen faces whose points span at least this in every direction (minimum-area rectangle) enclose the obstacle:
     the fill behind them stays within their convex hull; a narrower set (one face) is filled up to max_fill_m, m."""
     disc_max_rms_m: float = 0.015
     """An obstacle's side surface within this (rms) of a vertical cylinder is a drum: its footprint is the disc
-    (reconstruct.obstacles.arc_disc), m."""
+    (reconstruct.obstacles.footprints.arc_disc), m."""
     min_disc_span_deg_seen: float = 270.0
     """A disc whose seen arc is shorter than this is marked ``back_inferred`` (its back came from the shape), deg."""
     wall_height_min_m: float = 2.0
@@ -279,7 +279,7 @@ class QualityConfig:
     """Registered frames that must detect the marker when a marker size is given."""
     max_unexplained_obstacle_points: float = 0.03
     """Share of the points 10 cm - 2 m above the floor (not walls) that no footprint explains
-    (reconstruct.obstacles.coverage): an obstacle seen but dropped. 0.3-0.4 % on the built-in test room,
+    (reconstruct.obstacles.measures.coverage): an obstacle seen but dropped. 0.3-0.4 % on the built-in test room,
     2.1 % on family room 0 (every footprint right), 4-18 % on family rooms 2, 4 and 6 (each misses an obstacle)."""
     min_observed_boundary_share: float = 0.6
     """Share of the navigable boundary next to an observed surface (reconstruct.quality.observed_checks; dense footprints only)."""

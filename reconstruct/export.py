@@ -18,7 +18,7 @@ import numpy as np
 
 from reconstruct.config import TextureConfig
 from reconstruct.frames import IMAGES_DIR
-from reconstruct.obstacles import WALL_THICKNESS_M
+from reconstruct.obstacles.walls import WALL_THICKNESS_M
 from reconstruct.texture import Prism, write_textured_floor, write_textured_prism
 
 _log = logging.getLogger(__name__)

@@ -58,7 +58,7 @@ def marker_inconsistency(marker: dict, scale: dict) -> float:
 def checks(conf: QualityConfig, sfm_info: dict, align_info: dict, marker_requested: bool, coverage: dict | None = None, geometry: dict | None = None) -> list[Check]:
     """All quality checks of one reconstruction (see QualityConfig for each threshold).
 
-    ``coverage``: the obstacles stage's ``coverage`` (geometry.json, reconstruct.obstacles.coverage); when given,
+    ``coverage``: the obstacles stage's ``coverage`` (geometry.json, reconstruct.obstacles.measures.coverage); when given,
     the missed-obstacle check is added. ``geometry``: the whole geometry.json; when it has an ``observed`` record
     (footprints from dense depth), the observed-share checks are added (:func:`observed_checks`).
     """

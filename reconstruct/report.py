@@ -2,7 +2,7 @@
 
 Each footprint is labelled with its name (``obstacle_K``, as in scene.yaml and the report), its height and, for
 footprints from dense depth, the share of its perimeter that was seen; a footprint whose back was inferred
-(reconstruct.obstacles.sweep_behind) is hatched with a dashed edge.
+(reconstruct.obstacles.completion.sweep_behind) is hatched with a dashed edge.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""A dense box footprint's sides sit on its face points, not on their outermost (reconstruct.obstacles.fit_box_sides; W, m).
+"""A dense box footprint's sides sit on its face points, not on their outermost (reconstruct.obstacles.faces.fit_box_sides; W, m).
 
 A 1.0 x 0.6 m box turned 30 deg, three of its faces seen (front, left, right), each as voxel surface points spread
 around the face by the fused depth's noise (2 cm, with a tail out to 8 cm as on the issue room's boxes); its back was
@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 
 from reconstruct.evaluate import polygon_iou
-from reconstruct.obstacles import Footprint, convex_hull, fit_box_sides, fit_footprint, fit_to_faces
+from reconstruct.obstacles.faces import fit_box_sides, fit_to_faces
+from reconstruct.obstacles.footprints import Footprint, fit_footprint
+from reconstruct.obstacles.grid import convex_hull
 
 YAW = np.radians(30.0)
 AXES = np.array([[np.cos(YAW), np.sin(YAW)], [-np.sin(YAW), np.cos(YAW)]])
@@ -87,7 +89,7 @@ def test_a_side_is_never_moved_out_and_other_shapes_and_too_few_points_are_left_
 def test_inset_convex_moves_every_edge_in_and_agrees_with_shapely():
     from shapely.geometry import Polygon
 
-    from reconstruct.obstacles import inset_convex
+    from reconstruct.obstacles.faces import inset_convex
 
     rng = np.random.default_rng(5)
     for _ in range(20):
@@ -143,7 +145,7 @@ def test_box_on_faces_completes_a_box_seen_at_one_corner():
     """Two faces of the box (an L): their hull cuts the unseen corner off along the diagonal (IoU 0.5); the box whose
     outline they lie on is the whole box, at its yaw (within a few degrees: the faces are noisy); three stray hits
     25-30 cm out do not move its sides."""
-    from reconstruct.obstacles import box_on_faces
+    from reconstruct.obstacles.faces import box_on_faces
 
     pts = corner_faces(np.random.default_rng(1))
     assert polygon_iou(convex_hull(pts), TRUTH) < 0.6
@@ -157,7 +159,7 @@ def test_box_on_faces_completes_a_box_seen_at_one_corner():
 def test_outline_distance_agrees_with_shapely():
     import shapely
 
-    from reconstruct.obstacles import outline_distance
+    from reconstruct.obstacles.faces import outline_distance
 
     rng = np.random.default_rng(2)
     for _ in range(20):
@@ -172,7 +174,8 @@ def test_choose_box_takes_the_box_at_an_unseen_corner_and_not_where_rays_saw_it_
     from dataclasses import replace
 
     from reconstruct.config import ObstaclesConfig
-    from reconstruct.obstacles import Grid, box_on_faces, choose_box
+    from reconstruct.obstacles.faces import box_on_faces, choose_box
+    from reconstruct.obstacles.grid import Grid
 
     conf = ObstaclesConfig()
     grid = Grid(0.0, -1.0, 0.05, (60, 80))  # x 0..4 m, y -1..2 m: cells (row: y, col: x)

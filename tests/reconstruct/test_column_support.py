@@ -1,4 +1,4 @@
-"""Dense footprints rest on surface points with column support (reconstruct.obstacles.column_supported; W, m).
+"""Dense footprints rest on surface points with column support (reconstruct.obstacles.dense_geometry.column_supported; W, m).
 
 A 1.1 x 0.45 m box, 0.775 m tall, as the fusion sees it: one surface point per occupied 5 cm voxel (the mean of the
 hits in it) over its four side faces from 0.12 m up and its top. Three stray hits at its foot, 7-12 cm beyond its
@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from reconstruct.evaluate import polygon_iou
-from reconstruct.obstacles import column_supported, fit_footprint
+from reconstruct.obstacles.dense_geometry import column_supported
+from reconstruct.obstacles.footprints import fit_footprint
 
 VOXEL = 0.05
 ORIGIN = np.array([-1.0, -1.0, -0.1])

@@ -13,7 +13,10 @@ import pytest
 
 from reconstruct.config import ObstaclesConfig, QualityConfig
 from reconstruct.evaluate import polygon_iou
-from reconstruct.obstacles import Grid, build_geometry, convex_hull, find_obstacles, largest_view_gap_deg, lowest_ray_heights, viewing_directions
+from reconstruct.obstacles.completion import largest_view_gap_deg, viewing_directions
+from reconstruct.obstacles.free_space import lowest_ray_heights
+from reconstruct.obstacles.grid import Grid, convex_hull
+from reconstruct.obstacles.sparse_geometry import build_geometry, find_obstacles
 from reconstruct.quality import unexplained_check
 
 BOX = np.array([[1.8, -0.3], [2.2, -0.3], [2.2, 0.3], [1.8, 0.3]])

@@ -18,7 +18,7 @@ from reconstruct import fusion
 from reconstruct.config import FusionConfig, ObstaclesConfig, QualityConfig
 from reconstruct.dense import DepthFrames
 from reconstruct.evaluate import polygon_iou
-from reconstruct.obstacles import build_geometry_dense
+from reconstruct.obstacles.dense_geometry import build_geometry_dense
 from reconstruct.quality import observed_checks
 
 BOX_LO, BOX_HI = np.array([1.8, -0.3, 0.0]), np.array([2.2, 0.3, 0.8])
@@ -238,7 +238,7 @@ def test_the_inferred_area_gate_takes_the_most_filled_in_obstacle_and_trips_abov
 
 
 def test_a_drum_seen_along_an_arc_gives_its_disc_and_faces_give_none():
-    from reconstruct.obstacles import arc_disc
+    from reconstruct.obstacles.footprints import arc_disc
 
     rng = np.random.default_rng(2)
     a = rng.uniform(np.pi / 2, 3 * np.pi / 2, 400)  # the half facing -x
@@ -278,7 +278,7 @@ def test_an_obstacle_in_view_in_too_few_frames_is_refused_by_the_gate_and_named(
 
 
 def test_frames_in_view_counts_the_frames_that_image_the_centre_within_reach():
-    from reconstruct.obstacles import frames_in_view
+    from reconstruct.obstacles.measures import frames_in_view
 
     cameras = np.stack([look([0.0, 0.0, 1.4], [2.0, 0.0, 0.4]),  # looking at it, 2 m away
                         look([0.0, 0.0, 1.4], [-2.0, 0.0, 0.4]),  # looking away
@@ -337,7 +337,7 @@ def test_a_box_seen_round_through_noisy_depth_gets_its_sides_on_its_faces():
 def test_a_tall_box_seen_only_at_one_corner_is_completed_as_a_box():
     """A 1.8 m box (its top above the 1.4 m cameras, never seen) walked past on its -x, -y corner only: its two seen
     faces form an L, whose hull would cut the unseen far corner off along the diagonal. Nobody saw that corner empty,
-    so the footprint is the box the faces lie on (reconstruct.obstacles.choose_box), its corner counted as inferred;
+    so the footprint is the box the faces lie on (reconstruct.obstacles.faces.choose_box), its corner counted as inferred;
     with the box never chosen it is the hull."""
     from dataclasses import replace
 

@@ -8,7 +8,11 @@ import pytest
 from reconstruct.config import ObstaclesConfig
 from reconstruct.errors import ReconstructionError
 from reconstruct.evaluate import polygon_iou
-from reconstruct.obstacles import Grid, Wall, build_geometry, fit_footprint, join_walls, main, signed_area, split_convex, wall_loop
+from reconstruct.obstacles import main
+from reconstruct.obstacles.footprints import fit_footprint, split_convex
+from reconstruct.obstacles.grid import Grid, signed_area
+from reconstruct.obstacles.sparse_geometry import build_geometry
+from reconstruct.obstacles.walls import Wall, join_walls, wall_loop
 
 
 def box_corners(center, size, yaw):
@@ -169,7 +173,7 @@ def test_grid_rasterize_and_contour_round_trip():
 
 
 def test_convex_parts_cuts_an_l_shaped_desk_but_not_a_ragged_small_column():
-    from reconstruct.obstacles import _solidity, convex_parts
+    from reconstruct.obstacles.footprints import _solidity, convex_parts
 
     desk = np.zeros((40, 40), bool)
     desk[5:11, 5:35] = True  # a 1.5 x 0.3 m arm (5 cm cells)

@@ -6,7 +6,7 @@ from dataclasses import replace
 import numpy as np
 
 from reconstruct.config import ObstaclesConfig
-from reconstruct.obstacles import find_walls
+from reconstruct.obstacles.walls import find_walls
 
 HX, HY = 3.8, 2.3
 """Half extents of the room, m (the inner faces of the walls)."""
