@@ -118,7 +118,7 @@ def test_a_stage_is_reused_only_for_the_record_that_made_it(tmp_path):
 def test_bumping_a_stage_version_redoes_that_stage_and_every_later_one(tmp_path, monkeypatch):
     """Each stage's record names the key of the stage before it, so a new version of one stage changes the records of
     all that follow: a rerun redoes it and everything after it, and reuses everything before it."""
-    from teacher_drake.evaluation import distill
+    from dcbf.evaluation import distill
 
     names = ["collect", "augment", "train", "export", "evaluate"]
 
@@ -141,7 +141,7 @@ def test_each_round_collects_on_its_own_collection_seed(tmp_path, monkeypatch):
     1e6 + 5, so no round drives the trials of the initial collection or of the round before it. (The collection itself
     is stopped once its config is made; ``test_distill_run`` checks the seeds in a real run's datasets.)"""
     import teacher_drake.dataset.collect as collect_module
-    from teacher_drake.evaluation import distill
+    from dcbf.evaluation import distill
     from teacher_drake.seeds import collect_trial_seed
 
     seen = []
