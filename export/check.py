@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 import onnx
 
-from student_edge.runtime import INPUT_NAMES, OUTPUT_NAMES, FilterSpec, open_session, read_spec
+from student_edge.runtime import INPUT_NAMES, OUTPUT_NAMES, U_NOM_RANGE_KEYS, FilterSpec, open_session, read_spec
 
 PARITY_ATOL = 1e-4
 """Largest |onnxruntime - PyTorch| allowed on any command component of an fp32 export, m/s^2 or rad/s."""
@@ -102,6 +102,9 @@ def _structure_problems(model: onnx.ModelProto) -> tuple[list[str], FilterSpec |
         spec = FilterSpec.from_metadata(props)
     except ValueError as err:
         problems.append(str(err))
+    absent = [key for key in U_NOM_RANGE_KEYS if key not in props]  # the runtime reads older files without them; export writes them
+    if absent:
+        problems.append(f"metadata is missing key(s) {absent} (the range of u_nom the training data covered); re-export the file with `dcbf export`")
     names_in = [i.name for i in model.graph.input]
     names_out = [o.name for o in model.graph.output]
     if names_in != list(INPUT_NAMES):

@@ -55,7 +55,8 @@ def filter_spec(meta: dict[str, Any], config) -> FilterSpec:
     """The file metadata for a student with ``config`` (a ``StudentConfig``) and checkpoint ``meta``.
 
     The timing allowances are in control periods T: a frame gap over 1.5 T brakes (one dropped frame), a
-    history frame may be T / 2 from t-D, and 1.5 T without a fresh frame is a stale camera.
+    history frame may be T / 2 from t-D, and 1.5 T without a fresh frame is a stale camera. The u_nom range is
+    the action box (``u_nom_*``).
     """
     period = float(meta["control_period_s"])
     return FilterSpec(
@@ -76,6 +77,12 @@ def filter_spec(meta: dict[str, Any], config) -> FilterSpec:
         package_version=str(meta.get("package_version") or "unknown"),
         schema_version=SCHEMA_VERSION,
         trained=bool(meta.get("trained")),
+        # The training data's nominal commands all lie in the action box: the nominal policies clip to it and
+        # augmentation draws inside it. The runtime clamps a u_nom outside this range and brakes far outside it.
+        u_nom_a_min=config.a_min,
+        u_nom_a_max=config.a_max,
+        u_nom_omega_min=-config.omega_max,
+        u_nom_omega_max=config.omega_max,
     )
 
 

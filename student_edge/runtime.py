@@ -5,8 +5,9 @@ runs on a robot (a Jetson, a laptop) that has neither the simulator nor PyTorch
 (`pip install dcbf` without extras). A test checks ``sys.modules``.
 
 The file describes itself (``FilterSpec``, stored as ONNX ``metadata_props``): image
-size, history stride D, control period T, action box, top speed, the training camera's
-horizontal field of view, the timing allowances, the training data's config hash,
+size, history stride D, control period T, action box, top speed, the range of nominal
+commands the training data covered, the training camera's horizontal field of view, the
+timing allowances, the training data's config hash,
 versions, and whether the weights were trained. The graph has inputs ``frames`` uint8
 [B, 3, H, W, 3] (RGB at t-2D, t-D, t, oldest first, rows x columns x channels as a
 camera gives them), ``speed`` float32 [B, 1] (m/s) and ``u_nom`` float32 [B, 2]
@@ -40,12 +41,19 @@ arrives, it returns a finite command inside the action box.
   an ``InputWarning`` (odometry noise: the plant itself cannot leave that range); further
   out (a wrong unit, reversing, being pushed) the model has never seen the state, so it
   is a fail-safe.
+- Nominal command: the same rule. Each component of u_nom inside the range the training data
+  covered (``FilterSpec.u_nom_range``, from the file) is used as it is; one outside it is clamped
+  into it with an ``InputWarning`` (a Twist turned into an acceleration overshoots the box as a
+  matter of course: 0.5 m/s from rest is 5 m/s^2 at T = 0.1 s); one outside it by more than
+  ``U_NOM_UNIT_FACTOR`` times the range's width is a unit error upstream, and a fail-safe (the
+  network would extrapolate: an untrained file commanded a = +1 m/s^2 for [1e12, -1e12]).
 - Fail-safes return ``SafetyFilter.safe_action`` = (a_min, 0), the file's braking
   command: full braking, no turning, with a ``FailSafeWarning`` and the reason in
   ``SafetyFilter.last_fail_safe`` (None when the model decided): a missing or malformed
   frame, a bad stamp, a frame gap over ``max_frame_gap_s`` or a stamp going back, a
   stale camera, no frame near t-D or t-2D, a NaN/inf or malformed speed or command, a
-  speed far outside [0, v_max], a non-finite model output, or any error inside the step.
+  speed far outside [0, v_max], a command far outside the training range, a non-finite
+  model output, or any error inside the step.
   A missing or malformed frame, a gap and a stale camera also restart the history.
 - The model's output is clipped to the action box (the graph clips too; the runtime does
   not rely on it).
@@ -84,6 +92,13 @@ SPEED_MARGIN = 0.1
 """A speed up to this fraction of v_max below 0 or above v_max is clamped (with a warning); further out it is a fail-safe."""
 STILL_SPEED_MPS = 0.05
 """Below this speed identical frames are expected (a static scene) and do not count as stale, m/s."""
+U_NOM_UNIT_FACTOR = 10.0
+"""A u_nom component up to this many widths of the training range outside it is clamped (with a warning); further out
+it is a unit error and a fail-safe (for the box [-2, 1] m/s^2 x [-1.5, 1.5] rad/s: a beyond [-32, 31] m/s^2, omega
+beyond +-31.5 rad/s, so deg/s passed as rad/s brakes from 32 deg/s on)."""
+U_NOM_RANGE_KEYS = ("u_nom_a_min", "u_nom_a_max", "u_nom_omega_min", "u_nom_omega_max")
+"""Metadata keys of the training range of u_nom; files written before they existed lack them (the range is then the
+action box, which bounded the nominal commands of every dataset: see ``FilterSpec.u_nom_range``)."""
 
 _log = logging.getLogger(__name__)
 
@@ -127,6 +142,14 @@ class FilterSpec:
     """File format version (``SCHEMA_VERSION``)."""
     trained: bool
     """False for an ``--untrained`` export (random weights: for latency and integration checks only)."""
+    u_nom_a_min: float | None = None
+    """Lowest nominal acceleration the training data covered, m/s^2 (None: the file predates the key; see ``u_nom_range``)."""
+    u_nom_a_max: float | None = None
+    """Highest nominal acceleration the training data covered, m/s^2."""
+    u_nom_omega_min: float | None = None
+    """Lowest nominal yaw rate the training data covered, rad/s."""
+    u_nom_omega_max: float | None = None
+    """Highest nominal yaw rate the training data covered, rad/s."""
 
     def __post_init__(self) -> None:
         if self.image_height < 1 or self.image_width < 1 or self.history_stride < 1:
@@ -139,6 +162,22 @@ class FilterSpec:
             raise ValueError(f"filter metadata: need 0 < stamp_tolerance_s < control_period_s and max_stale_s >= 0: {self}")
         if not self.head:
             raise ValueError(f"filter metadata: head must name the action head: {self}")
+        stored = [getattr(self, key) for key in U_NOM_RANGE_KEYS]
+        if any(x is None for x in stored) and any(x is not None for x in stored):
+            raise ValueError(f"filter metadata: the u_nom range needs all of {list(U_NOM_RANGE_KEYS)} or none: {self}")
+        if stored[0] is not None and not (stored[0] < stored[1] and stored[2] < stored[3]):
+            raise ValueError(f"filter metadata: the u_nom range needs u_nom_a_min < u_nom_a_max and u_nom_omega_min < u_nom_omega_max: {self}")
+
+    @property
+    def u_nom_range(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi), each (2,) (a m/s^2, omega rad/s): the nominal commands the training data covered.
+
+        From the file's ``u_nom_*`` keys; a file written before they existed gets the action box, which is what its
+        training data covered: the nominal policies clip their commands to the box and augmentation draws inside it.
+        """
+        if self.u_nom_a_min is None:
+            return np.array([self.a_min, -self.omega_max]), np.array([self.a_max, self.omega_max])
+        return np.array([self.u_nom_a_min, self.u_nom_omega_min]), np.array([self.u_nom_a_max, self.u_nom_omega_max])
 
     @property
     def min_frame_spacing_s(self) -> float:
@@ -146,23 +185,30 @@ class FilterSpec:
         return self.control_period_s - self.stamp_tolerance_s
 
     def to_metadata(self) -> dict[str, str]:
-        """The ONNX metadata_props: key -> string (booleans as 'true'/'false', floats round-trip exactly)."""
+        """The ONNX metadata_props: key -> string (booleans as 'true'/'false', floats round-trip exactly; an unset u_nom range is left out)."""
         out = {}
         for key, value in asdict(self).items():
+            if value is None:
+                continue
             out[key] = ("true" if value else "false") if isinstance(value, bool) else repr(value) if isinstance(value, float) else str(value)
         return out
 
     @classmethod
     def from_metadata(cls, props: Mapping[str, str]) -> FilterSpec:
-        """Parse ONNX metadata_props; ValueError naming every missing or malformed key (extra keys are kept by the file, ignored here)."""
+        """Parse ONNX metadata_props; ValueError naming every missing or malformed key (extra keys are kept by the file, ignored here).
+
+        The u_nom range keys (``U_NOM_RANGE_KEYS``) may be absent (files written before them): they are then None.
+        """
         if "schema_version" in props and props["schema_version"] != str(SCHEMA_VERSION):
             raise ValueError(f"filter file has schema_version {props['schema_version']}, this runtime reads {SCHEMA_VERSION}; re-export it with `dcbf export`")
-        missing = [f.name for f in fields(cls) if f.name not in props]
+        missing = [f.name for f in fields(cls) if f.name not in props and f.name not in U_NOM_RANGE_KEYS]
         if missing:
             raise ValueError(f"filter metadata is missing key(s) {missing}; re-export the file with `dcbf export`")
         values: dict[str, object] = {}
         bad = []
         for f in fields(cls):
+            if f.name not in props:
+                continue  # an optional key (checked above)
             text = props[f.name]
             try:
                 if f.type == "bool":
@@ -171,7 +217,7 @@ class FilterSpec:
                     values[f.name] = text == "true"
                 elif f.type == "int":
                     values[f.name] = int(text)
-                elif f.type == "float":
+                elif f.type in ("float", "float | None"):
                     values[f.name] = float(text)
                     if not math.isfinite(values[f.name]):  # type: ignore[arg-type]
                         raise ValueError(text)
@@ -185,7 +231,8 @@ class FilterSpec:
 
 
 METADATA_KEYS = tuple(f.name for f in fields(FilterSpec))
-"""Metadata keys every filter file carries (writers may add more, e.g. ``model_config``)."""
+"""Metadata keys every file ``dcbf export`` writes carries (writers may add more, e.g. ``model_config``); the runtime
+also reads older files without ``U_NOM_RANGE_KEYS``."""
 
 
 class FailSafeWarning(RuntimeWarning):
@@ -366,6 +413,8 @@ class SafetyFilter:
         """(2,) the fail-safe command: full braking (a_min m/s^2), omega 0."""
         self._u_lo = np.array([s.a_min, -s.omega_max])
         self._u_hi = np.array([s.a_max, s.omega_max])
+        self._u_nom_lo, self._u_nom_hi = s.u_nom_range
+        self._u_nom_margin = U_NOM_UNIT_FACTOR * (self._u_nom_hi - self._u_nom_lo)
         self._feed = {
             "frames": np.zeros((1, HISTORY_LENGTH, s.image_height, s.image_width, 3), np.uint8),
             "speed": np.zeros((1, 1), np.float32),
@@ -448,6 +497,7 @@ class SafetyFilter:
         if not (math.isfinite(v) and np.isfinite(u).all()):
             raise _Brake(f"non-finite input: speed {v}, u_nom {u.tolist()}")
         v = self._speed_in_range(v)
+        u = self._u_nom_in_range(u)
         frames = self._feed["frames"][0]
         for j, frame in enumerate(self._select()):
             frames[j] = frame
@@ -540,6 +590,20 @@ class SafetyFilter:
             warnings.warn("speed outside [0, v_max] clamped (see SafetyFilter.last_warning)", InputWarning, stacklevel=4)
             return clamped
         raise _Brake(f"speed {v:.4g} m/s is outside [0, {v_max:g}] m/s by more than {margin:g} m/s: a state the model never saw (wrong unit? reversing?)")
+
+    def _u_nom_in_range(self, u: np.ndarray) -> np.ndarray:
+        lo, hi = self._u_nom_lo, self._u_nom_hi
+        if ((lo <= u) & (u <= hi)).all():
+            return u
+        ranges = f"a [{lo[0]:g}, {hi[0]:g}] m/s^2, omega [{lo[1]:g}, {hi[1]:g}] rad/s"
+        if ((u < lo - self._u_nom_margin) | (u > hi + self._u_nom_margin)).any():
+            raise _Brake(f"u_nom ({u[0]:.4g}, {u[1]:.4g}) is outside the range the training data covered ({ranges}) by more than "
+                         f"{U_NOM_UNIT_FACTOR:g} times its width: a unit error upstream?")
+        clamped = np.clip(u, lo, hi)
+        note = f"u_nom ({u[0]:.4g}, {u[1]:.4g}) clamped to ({clamped[0]:g}, {clamped[1]:g}) (the training data covered {ranges})"
+        self.last_warning = note if self.last_warning is None else f"{self.last_warning}; {note}"
+        warnings.warn("u_nom outside the training range clamped (see SafetyFilter.last_warning)", InputWarning, stacklevel=4)
+        return clamped
 
     def history(self) -> np.ndarray:
         """uint8 (3, H, W, 3): the frames t-2D, t-D, t the next model call would see if no new frame came (for tests and logs)."""

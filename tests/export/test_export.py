@@ -100,6 +100,8 @@ def test_file_describes_itself(exported, random_checkpoint, tiny_dataset):
     assert (float(props["a_min"]), float(props["a_max"]), float(props["omega_max"])) == (-2.0, 1.0, 1.5)
     assert props["trained"] == "true" and props["schema_version"] == "2" and props["precision"] == "fp32"
     assert float(props["v_max"]) == 1.0 and props["head"] == "mlp"
+    # the training data's u_nom range: the action box (nominal policies clip to it, augmentation draws inside it)
+    assert [float(props[k]) for k in ("u_nom_a_min", "u_nom_a_max", "u_nom_omega_min", "u_nom_omega_max")] == [-2.0, 1.0, -1.5, 1.5]
     # timing allowances in control periods T (0.1 s): a gap of 1.5 T (not 1.5 D T), a history frame within T / 2 of
     # t-D, one step without a fresh frame
     assert float(props["max_frame_gap_s"]) == pytest.approx(0.15) and float(props["stamp_tolerance_s"]) == pytest.approx(0.05)

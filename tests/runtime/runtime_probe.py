@@ -36,6 +36,10 @@ SPEC = FilterSpec(
     package_version="test",
     schema_version=SCHEMA_VERSION,
     trained=False,
+    u_nom_a_min=-2.0,
+    u_nom_a_max=1.0,
+    u_nom_omega_min=-1.5,
+    u_nom_omega_max=1.5,
 )
 
 

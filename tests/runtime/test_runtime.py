@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from onnx import TensorProto
 from runtime_probe import SPEC, probe_expected, probe_model
 
-from student_edge.runtime import METADATA_KEYS, FailSafeWarning, FilterSpec, SafetyFilter
+from student_edge.runtime import METADATA_KEYS, FailSafeWarning, FilterSpec, InputWarning, SafetyFilter
 
 H, Wd, D = SPEC.image_height, SPEC.image_width, SPEC.history_stride
 SAFE = np.array([SPEC.a_min, 0.0])
@@ -104,13 +104,14 @@ def test_frames_are_resized_to_the_model_size(probe_file):
 
 
 @pytest.mark.parametrize("graph_clips", [True, False])
-def test_output_is_clipped_to_the_action_box(write_probe, graph_clips):
-    """The runtime clips by itself: a graph without its own clip (graph_clips=False) still gives commands in the box."""
-    filt = SafetyFilter(write_probe("clip.onnx", clip=graph_clips))
-    for u_nom, expected in [((5.0, 9.0), (SPEC.a_max, SPEC.omega_max)), ((-9.0, -9.0), (SPEC.a_min, -SPEC.omega_max)), ((5.0, -9.0), (SPEC.a_max, -SPEC.omega_max))]:
-        filt.reset()
-        np.testing.assert_array_equal(filt.step(frame(100), 0.2, u_nom, stamp_s=0.0), expected)
-    filt.reset()
+@pytest.mark.parametrize("push, expected", [((8.0, 8.0), (SPEC.a_max, SPEC.omega_max)), ((-8.0, -8.0), (SPEC.a_min, -SPEC.omega_max)), ((8.0, -8.0), (SPEC.a_max, -SPEC.omega_max))])
+def test_output_is_clipped_to_the_action_box(write_probe, graph_clips, push, expected):
+    """The runtime clips by itself: a graph without its own clip (graph_clips=False) still gives commands in the box.
+    The frame at t pushes the model's output out of the box (a u_nom outside the box would be clamped before the model)."""
+    filt = SafetyFilter(write_probe("clip.onnx", clip=graph_clips, weights=np.array([[0.0, 0.0], [0.0, 0.0], push], np.float32)))
+    np.testing.assert_array_equal(filt.step(frame(255), 0.2, (0.1, 0.2), stamp_s=0.0), expected)
+    assert filt.last_warning is None
+    filt = SafetyFilter(write_probe("inside.onnx", clip=graph_clips))
     inside = filt.step(frame(100), 0.2, (0.1, 0.2), stamp_s=0.0)
     np.testing.assert_allclose(inside, probe_expected(np.stack([frame(100)] * 3), 0.2, (0.1, 0.2)), atol=1e-5)
 
@@ -271,6 +272,7 @@ def test_any_input_sequence_gives_a_finite_command_in_the_box(steps):
         t, stamped = 0.0, False
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", FailSafeWarning)
+            warnings.simplefilter("ignore", InputWarning)  # commands up to 5 are clamped into the training range
             for kind, value, a, w in steps:
                 if kind != "repeat":
                     t += 1.0 if kind == "gap" else SPEC.control_period_s
