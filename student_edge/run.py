@@ -1,8 +1,21 @@
-"""The robot script: stream a video file or a camera through an exported filter (no ROS, no simulator).
+"""The robot script: stream a video file, a camera or a recorded ROS bag through an exported filter (no ROS install, no simulator).
 
   python -m student_edge.run --model filter.onnx --video in.mp4
   python -m student_edge.run --model filter.onnx --camera 0 --camera-hfov 120 --steps 300 --u-nom 0.5,0.0 --speed 0.4
   python -m student_edge.run --model filter.onnx --video in.mp4 --commands nominal.csv
+  python -m student_edge.run --model filter.onnx --bag RUN.mcap --out replay/ --video
+  python -m student_edge.run --model filter.onnx --bag run.bag --image-topic /camera/image_raw/compressed --cmd-topic /nav/cmd_vel --out replay/
+
+A ROS bag (--bag: ROS 1 .bag, ROS 2 .db3 or .mcap, or a ROS 2 bag folder; needs pip install "dcbf[ros]")
+is replayed offline (student_edge.replay): each message on --cmd-topic (geometry_msgs/Twist or
+TwistStamped) is one control step, with the image (--image-topic: sensor_msgs/Image or CompressedImage)
+and odometry (--odom-topic: nav_msgs/Odometry, v = twist.twist.linear.x) received before it whose
+header stamps are the latest at or before the command's stamp (its header stamp; a plain Twist has no
+header, so the time the bag received it). The Twist becomes the filter's acceleration command
+u_nom = ((linear.x - v) / T, angular.z), T the file's control period, and the filtered command goes
+out as a Twist with linear.x = v + a_safe T, angular.z = omega_safe. --out DIR gets commands.csv,
+a copy of the bag with the filtered command on <cmd-topic>_safe, commands.png and, with --video (no
+file name after it), commands.mp4; a summary line ends the run.
 
 Frames of any size are cropped to the model's view (``SafetyFilter``: by default the camera's
 horizontal field of view is taken to be the model's, so only the aspect ratio is cropped;
@@ -20,7 +33,8 @@ the fail-safe command (the file's braking command) with its reason on that step'
 the loop goes on; only start-up errors (the model file, the video or camera, the CSV file)
 exit, with status 2. Each step prints the nominal and the safe command and the latency of
 ``SafetyFilter.step`` (crop, resize, history, inference); the end prints the p50/p99 latency.
-Imports only numpy, onnxruntime, OpenCV and the standard library, like ``student_edge.runtime``.
+Imports only numpy, onnxruntime, OpenCV and the standard library, like ``student_edge.runtime``; the --bag
+path also imports rosbags and matplotlib, lazily (the ``ros`` extra).
 """
 
 from __future__ import annotations
@@ -39,6 +53,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from student_edge.replay import DEFAULT_CMD_TOPIC, DEFAULT_IMAGE_TOPIC, DEFAULT_ODOM_TOPIC, Topics, replay_bag
 from student_edge.runtime import FailSafeWarning, InputWarning, SafetyFilter
 
 
@@ -53,9 +68,16 @@ def _pair(text: str) -> tuple[float, float]:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m student_edge.run", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--model", required=True, help="the filter file written by `dcbf export`")
-    source = parser.add_mutually_exclusive_group(required=True)
-    source.add_argument("--video", help="a video file (any format OpenCV reads)")
-    source.add_argument("--camera", type=int, help="camera index for cv2.VideoCapture")
+    parser.add_argument("--video", nargs="?", const=True, default=None, metavar="FILE",
+                        help="a video file to stream (any format OpenCV reads); with --bag, no FILE: also write OUT/commands.mp4")
+    parser.add_argument("--camera", type=int, help="camera index for cv2.VideoCapture")
+    parser.add_argument("--bag", help="a ROS bag to replay offline: a ROS 1 .bag, a ROS 2 .db3 or .mcap file, or a ROS 2 bag folder")
+    parser.add_argument("--out", metavar="DIR", help="with --bag: where commands.csv, the bag with the filtered command, commands.png (and commands.mp4) go")
+    parser.add_argument("--image-topic", default=DEFAULT_IMAGE_TOPIC, help=f"with --bag: sensor_msgs/Image or CompressedImage topic (default {DEFAULT_IMAGE_TOPIC})")
+    parser.add_argument("--odom-topic", default=DEFAULT_ODOM_TOPIC, help=f"with --bag: nav_msgs/Odometry topic, v = twist.twist.linear.x (default {DEFAULT_ODOM_TOPIC})")
+    parser.add_argument("--cmd-topic", default=DEFAULT_CMD_TOPIC,
+                        help=f"with --bag: geometry_msgs/Twist or TwistStamped nominal command, one control step per message; "
+                             f"a_nom = (linear.x - v) / T, out: linear.x = v + a_safe T, angular.z = omega_safe (default {DEFAULT_CMD_TOPIC})")
     parser.add_argument("--camera-hfov", type=float, default=None, metavar="DEG",
                         help="the camera's horizontal field of view, degrees: frames are cropped to the model's (default: assume it is the model's)")
     parser.add_argument("--u-nom", type=_pair, default=(0.5, 0.0), help="constant nominal command A,OMEGA (m/s^2, rad/s; default 0.5,0.0)")
@@ -212,8 +234,47 @@ def _constant(a: float, omega: float, speed: float) -> Iterator[tuple[float, flo
         yield a, omega, speed
 
 
+def _source_errors(args) -> str | None:
+    """Why the source options do not name exactly one source (a video file, a camera or a bag), or None."""
+    video_file = isinstance(args.video, str)
+    sources = [name for name, given in (("--video FILE", video_file), ("--camera", args.camera is not None), ("--bag", args.bag is not None)) if given]
+    if len(sources) != 1:
+        return f"give exactly one of --video FILE, --camera, --bag (got {', '.join(sources) or 'none'})"
+    if args.bag is None and (args.video is True or args.out is not None):
+        return "--out and --video without a file name go with --bag"
+    if args.bag is not None and args.out is None:
+        return "--bag needs --out DIR (where commands.csv, the filtered bag and the plots go)"
+    return None
+
+
+def run_bag(args) -> int:
+    """The --bag path: ``replay_bag`` and its summary; start-up errors (the model, the bag, a missing topic) exit 2."""
+    providers = [p.strip() for p in args.providers.split(",")] if args.providers else None
+    topics = Topics(image=args.image_topic, odom=args.odom_topic, cmd=args.cmd_topic)
+    try:
+        result = replay_bag(args.model, args.bag, args.out, topics=topics, video=bool(args.video), camera_hfov_deg=args.camera_hfov,
+                            providers=providers, threads=args.threads)
+    except ValueError as err:
+        print(f"student_edge.run: error: {err}", file=sys.stderr)
+        return 2
+    if not args.quiet:
+        for path in (result.csv, result.bag, result.png, result.video):
+            if path is not None:
+                print(f"wrote {path}")
+    print(result.summary)
+    if args.json:
+        Path(args.json).write_text(json.dumps(result.rows))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    problem = _source_errors(args)
+    if problem:
+        parser.error(problem)
+    if args.bag is not None:
+        return run_bag(args)
     try:
         providers = [p.strip() for p in args.providers.split(",")] if args.providers else None
         safety_filter = SafetyFilter(args.model, providers, threads=args.threads, camera_hfov_deg=args.camera_hfov)

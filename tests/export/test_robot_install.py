@@ -54,3 +54,9 @@ def test_install_without_extras_runs_the_robot_script(untrained_file, tmp_path):
     assert lines[-1].startswith("8 steps") and "p50" in lines[-1] and "fail-safes 0" in lines[-1]
     # the untrained student is the pass-through filter: the nominal command comes back (in float32)
     assert all("u_safe=(+0.300, +0.100)" in line for line in lines if line.startswith("step "))
+    # a bag without the ros extra: a start-up error that says what to install
+    bag = subprocess.run(
+        [str(py), "-m", "student_edge.run", "--model", str(untrained_file), "--bag", str(video), "--out", str(tmp_path / "replay")],
+        capture_output=True, text=True, timeout=300, env=env, cwd=tmp_path,
+    )
+    assert bag.returncode == 2 and 'pip install "dcbf[ros]"' in bag.stderr, bag.stderr[-3000:]

@@ -38,6 +38,8 @@ BACK_EDGES = {
     "dataset imports the filter registry": ("teacher_drake/dataset/collect.py", "from dcbf.evaluation import filters\n", "Wings are layered"),
     "dataset imports a baseline": ("teacher_drake/dataset/store.py", "def _back_edge():\n    import teacher_drake.baselines.ellipses\n", "independent"),
     "runtime imports torch": ("student_edge/runtime.py", "def _back_edge():\n    import torch\n", "installs without the simulator"),
+    "bag replay imports the simulator's video": ("student_edge/replay.py", "def _back_edge():\n    import teacher_drake.world.video\n", "installs without the simulator"),
+    "bag reader imports torch": ("student_edge/bag.py", "def _back_edge():\n    import torch\n", "installs without the simulator"),
     "cbf imports Drake": ("teacher_drake/cbf/barriers.py", "def _back_edge():\n    import pydrake\n", "mathematics is pure"),
     # between the top-level packages: dcbf > export > student_edge > teacher_drake, dcbf > reconstruct > teacher_drake
     "the teacher's root imports the application, lazily": ("teacher_drake/seeds.py", "def _back_edge():\n    from dcbf import cli\n", "Wings are layered"),
