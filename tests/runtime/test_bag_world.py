@@ -12,8 +12,8 @@ from bag_writer import Msg, write_bag
 from runtime_probe import SPEC, probe_model
 
 from student_edge.replay import replay_bag
-from teacher_drake.evaluation.onnx_filter import INTERVENE_TOL as WORLD_INTERVENE_TOL
-from teacher_drake.evaluation.onnx_filter import OnnxWorldFilter
+from dcbf.evaluation.onnx_filter import INTERVENE_TOL as WORLD_INTERVENE_TOL
+from dcbf.evaluation.onnx_filter import OnnxWorldFilter
 from teacher_drake.nominal.registry import load_nominal
 from teacher_drake.world.episode import run_episode
 from teacher_drake.world.scenarios import sample_trial
