@@ -66,6 +66,13 @@ class TeacherConfig:
     """Std of the human velocity estimate across its direction of motion, m/s (<= sigma_par)."""
     human_radius: float = 0.3
     """Human footprint radius where a batch carries none, m."""
+    static_clearance: float = 0.015
+    """Clearance beyond contact the teacher keeps from static geometry, m: at rest the static barrier's zero lies where
+    the robot's disc is this far from a ray hit (0.015 m = the published (s - 1) x (robot radius + ray disc radius)
+    with s = 1.05, the robot radius 0.25 m and the disc 0.05 m)."""
+    human_clearance: float = 0.025
+    """Clearance beyond contact the teacher keeps from the human, m (before the margin beta sigma_h): 0.025 m = the
+    published (s - 1) x (robot radius + human radius) for the world's 0.25 m human."""
     limits: RobotLimits = field(default_factory=RobotLimits)
     """Robot radius, the QP's box a_min <= a <= a_max, |omega| <= omega_max, and v_max (the speed clip
     that, with ``control_period_s``, narrows the box per state: ``action_box``)."""
@@ -83,6 +90,9 @@ class TeacherConfig:
         for name in ("ray_disc_radius", "alpha", "human_radius", "control_period_s"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"TeacherConfig.{name} must be > 0, got {getattr(self, name)}")
+        for name in ("static_clearance", "human_clearance"):
+            if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0.0):
+                raise ValueError(f"TeacherConfig.{name} must be a finite clearance >= 0 m, got {getattr(self, name)}")
         if not (self.beta >= 0.0 and 0.0 <= self.sigma_perp <= self.sigma_par):
             raise ValueError(f"TeacherConfig needs beta >= 0 and 0 <= sigma_perp <= sigma_par: {self}")
 
@@ -100,6 +110,12 @@ class TeacherConfig:
         """(B, 2) lower and upper corners of the box of realisable commands at speeds ``v`` (B,) m/s
         (``RobotLimits.action_box`` over this config's control period)."""
         return self.limits.action_box(v, self.control_period_s)
+
+    def barrier_radius(self, contact: np.ndarray | float, clearance: float) -> np.ndarray | float:
+        """The combined radius r (m) handed to the DP-CBF for a contact distance ``contact`` (robot radius + obstacle
+        radius, m) and a ``clearance`` (m): the barrier's safety radius R_s = s r then equals contact + clearance,
+        so at rest the teacher stops ``clearance`` beyond contact (the parabola's shape s is kept)."""
+        return (contact + clearance) / self.barrier.s
 
     def ray_bearings(self) -> np.ndarray:
         """(n_rays,) bearings relative to the heading, rad, evenly spaced over the field of view (CCW positive)."""
@@ -286,11 +302,11 @@ class Teacher:
 
         rows, cols = np.nonzero(discs.valid)
         if rows.size:
-            static = dpcbf_terms(x[rows], discs.p_WO[rows, cols], np.zeros(2), cfg.limits.radius + cfg.ray_disc_radius, cfg.barrier)
+            static = dpcbf_terms(x[rows], discs.p_WO[rows, cols], np.zeros(2), cfg.barrier_radius(cfg.limits.radius + cfg.ray_disc_radius, cfg.static_clearance), cfg.barrier)
             self._fill(G, b, h, rows, cols, static.h, static.lf_h, static.lg_h)
         seen = np.flatnonzero(human.seen)
         if seen.size:
-            r = cfg.limits.radius + np.broadcast_to(radius, (n_batch,))[seen]
+            r = cfg.barrier_radius(cfg.limits.radius + np.broadcast_to(radius, (n_batch,))[seen], cfg.human_clearance)
             # Fallback of a single sighting (v^ = 0): the covariance isotropic at its largest, sigma_par.
             sigma_perp = np.where(human.velocity_known[seen], cfg.sigma_perp, cfg.sigma_par)
             terms = human_terms(x[seen], human.p_WH[seen], human.v_WH[seen], r, cfg.sigma_par, sigma_perp, cfg.beta, cfg.barrier)
@@ -411,7 +427,7 @@ class Teacher:
             angle = x[2:3] + bearings
             reach = np.where(hit, ranges + cfg.ray_disc_radius, 0.0)
             p = x[None, 0:2] + reach[:, None] * np.stack([np.cos(angle), np.sin(angle)], axis=-1)
-            radius = np.array([[cfg.limits.radius + cfg.ray_disc_radius]])
+            radius = np.array([[cfg.barrier_radius(cfg.limits.radius + cfg.ray_disc_radius, cfg.static_clearance)]])
             hv, _, lf, lg = _evaluator("dpcbf", "auto")([x.reshape(1, 4), np.ascontiguousarray(p[cols]), np.zeros((1, 2)), radius, params], cols.size)
             G[cols] = lg
             b[cols] = -lf[:, 0] - cfg.alpha * hv[:, 0]
@@ -433,7 +449,7 @@ class Teacher:
             p_hat = p2 + a2 * v
             if not (np.isfinite(p_hat).all() and np.isfinite(v).all()):  # history ages a denormal apart: as the batch, refuse
                 raise ValueError("p_hat contains NaN or inf")
-            r = np.array([[cfg.limits.radius + float(obs.human_radius)]])
+            r = np.array([[cfg.barrier_radius(cfg.limits.radius + float(obs.human_radius), cfg.human_clearance)]])
             unc = np.array([[cfg.sigma_par, cfg.sigma_perp if known else cfg.sigma_par, cfg.beta]])
             hv, _, lf, lg, _ = _evaluator("human", "auto")([x.reshape(1, 4), p_hat.reshape(1, 2), v.reshape(1, 2), r, params, unc], 1)
             G[n] = lg[0]

@@ -35,6 +35,8 @@ def obs(x=(0.0, 0.0, 0.0, 0.5), hit=None, track=FAR_TRACK, visible=(False, False
     )
 
 
+HUMAN_R = CFG.barrier_radius(CFG.limits.radius + 0.3, CFG.human_clearance)
+"""The human barrier's combined radius for the 0.3 m human of ``obs``: R_s = s r = 0.25 + 0.3 + human_clearance m."""
 AHEAD = CFG.n_rays // 2  # bearing +fov / (2 (n_rays - 1)), nearly straight ahead
 
 
@@ -67,7 +69,7 @@ def test_rows_are_the_barrier_terms():
     assert rows.b[0, 3] == pytest.approx(-t.lf_h - CFG.alpha * t.h, abs=0.0)
     # Human last seen at t-D: v^ from t-2D -> t-D, extrapolated one stride.
     v_hat = (np.array([2.6, 0.1]) - [2.8, 0.0]) / 0.3
-    hu = human_terms(o.x, np.array([2.6, 0.1]) + 0.3 * v_hat, v_hat, CFG.limits.radius + 0.3, CFG.sigma_par, CFG.sigma_perp, CFG.beta)
+    hu = human_terms(o.x, np.array([2.6, 0.1]) + 0.3 * v_hat, v_hat, HUMAN_R, CFG.sigma_par, CFG.sigma_perp, CFG.beta)
     assert rows.h[0, -1] == pytest.approx(hu.h, rel=1e-12)
     assert rows.sigma_h[0] == pytest.approx(hu.sigma_h, rel=1e-12)
     assert np.all(rows.b[0, ~rows.valid[0]] == -np.inf) and np.all(rows.G[0, ~rows.valid[0]] == 0.0)
@@ -198,7 +200,7 @@ def test_single_sighting_uses_zero_velocity_and_isotropic_covariance():
     track = [[3.0, 0.0], [2.8, 0.0], [2.6, 0.1], [2.4, 0.1]]
     o = obs(x=(0.5, -0.2, 0.3, 0.6), track=track, visible=(False, True, False))
     rows = TEACHER.constraints(PrivilegedBatch.from_observations([o]))
-    r = CFG.limits.radius + 0.3
+    r = HUMAN_R
     hu = human_terms(o.x, np.array([2.6, 0.1]), np.zeros(2), r, CFG.sigma_par, CFG.sigma_par, CFG.beta)
     assert rows.h[0, -1] == pytest.approx(hu.h, rel=1e-12) and rows.sigma_h[0] == pytest.approx(hu.sigma_h, rel=1e-12)
     # The anisotropic covariance would give a different (smaller) margin: the fallback is the largest one.
@@ -212,7 +214,7 @@ def test_human_uses_actual_time_gaps_at_episode_start():
     o = obs(x=(0.0, 0.0, 0.0, 0.5), track=track, visible=(True, True, True))
     early = PrivilegedObservation(**{**o.__dict__, "history_age_s": np.array([0.1, 0.1, 0.0])})
     rows = TEACHER.constraints(PrivilegedBatch.from_observations([early]))
-    hu = human_terms(early.x, np.array([1.9, 0.0]), np.array([-1.0, 0.0]), CFG.limits.radius + 0.3, CFG.sigma_par, CFG.sigma_perp, CFG.beta)
+    hu = human_terms(early.x, np.array([1.9, 0.0]), np.array([-1.0, 0.0]), HUMAN_R, CFG.sigma_par, CFG.sigma_perp, CFG.beta)
     assert rows.h[0, -1] == pytest.approx(hu.h, rel=1e-12)
 
 
