@@ -29,13 +29,19 @@ FILTERS = ("student", "passthrough", "teacher")
 IOU_WEIGHT = 0.1
 """Weight of (1 - boundary IoU) in the epoch selection score beside the logged commands' MSE (``selection_score``):
 the MSE of a trained student is ~0.05-0.1, so an IoU gap of 0.05 counts as an MSE gap of 0.005."""
+HOLD_WEIGHT = 0.05
+"""Weight of the at-rest creep and yaw shares near an obstacle (``metrics.hold_still``) in the selection score: a
+10-point drop in either counts as an MSE gap of 0.005, as an IoU gap of 0.05 does (the shipped lobby student
+creeps in a third of those states, and an MSE average over every state cannot see it)."""
 
 
 def selection_score(held_out: dict) -> float:
     """What the best epoch minimises: the mean squared error on the held-out logged commands (the only commands the
-    closed loop asks about) + IOU_WEIGHT (1 - boundary IoU)."""
+    closed loop asks about) + IOU_WEIGHT (1 - boundary IoU) + HOLD_WEIGHT (at-rest creep share + yaw share near an
+    obstacle; 0 where no held-out state is at rest near one)."""
     iou = held_out.get("boundary_iou")
-    return float(held_out["logged_mse"]) + IOU_WEIGHT * (1.0 - (iou if iou is not None else 0.0))
+    hold = sum(held_out.get(k) or 0.0 for k in ("logged_rest_creep_share", "logged_rest_yaw_share"))
+    return float(held_out["logged_mse"]) + IOU_WEIGHT * (1.0 - (iou if iou is not None else 0.0)) + HOLD_WEIGHT * hold
 
 
 @dataclass(frozen=True)
@@ -126,7 +132,8 @@ def evaluate(
     Returns a flat dict: sample counts, ``loss`` (student only), intervention precision/recall, action
     errors (all samples: the logged and the stored augmented ones), the same on the logged commands alone
     (``logged_*``: the teacher's label, or for a QP-infeasible state its executed fallback; ``infeasible='drop'``
-    leaves those states out), visibility accuracy (student only), boundary IoU.
+    leaves those states out), how the deployed command holds still near an obstacle on the logged commands
+    (``logged_rest_*``, ``logged_slow_*``: ``metrics.hold_still``), visibility accuracy (student only), boundary IoU.
     """
     if filter_name not in FILTERS:
         raise ValueError(f"unknown filter {filter_name!r} (choose from {', '.join(FILTERS)})")
@@ -135,7 +142,7 @@ def evaluate(
     if net is not None:
         net.eval()
     u_all, label_all, pred_all, logit_all, vis_all = [], [], [], [], []
-    logged_u, logged_label, logged_pred = [], [], []
+    logged_u, logged_label, logged_pred, logged_speed, logged_nearest = [], [], [], [], []
     t_adm, s_unt = [], []
     for d, (ds, ds_rows) in enumerate(zip(datasets, rows)):
         ds_rows = np.sort(np.asarray(ds_rows, dtype=np.int64))
@@ -163,6 +170,9 @@ def evaluate(
             lu, ll, keep = _logged_labels(ds, teacher, chunk, infeasible)
             logged_u.append(lu[keep])
             logged_label.append(ll[keep])
+            logged_speed.append(block.speed[keep])
+            ahead = metrics.ahead_mask(np.asarray(ds.meta["ray_bearings"], dtype=np.float64))
+            logged_nearest.append(metrics.nearest_ahead(ds.read("ray_ranges", chunk), ahead)[keep])
             if filter_name == "student":
                 logged_pred.append(_student_logged(net, block, lu, device)[keep])
             else:
@@ -187,6 +197,8 @@ def evaluate(
     out.update(metrics.intervention_metrics(u, label, pred, config.eps))
     logged = metrics.intervention_metrics(np.concatenate(logged_u), np.concatenate(logged_label), np.concatenate(logged_pred), config.eps)
     out.update({f"logged_{k}": v for k, v in logged.items()})
+    hold = metrics.hold_still(np.concatenate(logged_speed), np.concatenate(logged_nearest), np.concatenate(logged_label), np.concatenate(logged_pred))
+    out.update({f"logged_{k}": v for k, v in hold.items()})
     if logit_all:
         logits = np.concatenate(logit_all)
         visible = np.concatenate(vis_all)

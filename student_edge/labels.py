@@ -17,10 +17,16 @@ computed once and cached (``TeacherRows``); from them, per batch:
   candidates share the rest (the closed loop only ever asks about the logged command); states are
   weighted (not resampled, so every state is still seen once an epoch): ``decisive_weight`` for a state
   where the robot moves (v > 0.3 m/s) and the teacher brakes hard (a <= a_min / 2) or an obstacle is
-  ahead (a ray within 20 deg of the heading hits within 1.5 m), or where the teacher changes the yaw
-  rate by at least 2/3 omega_max; ``rest_weight`` for a state at rest (v < 0.05 m/s) that is not
-  decisive; 1 otherwise. (A constraint is active in over half of the logged lobby states, so "the teacher
-  changes the command" cannot mark the rare ones; lobby: 7.8 % decisive states, 33 % at rest.)
+  ahead (a ray within 20 deg of the heading hits within 1.5 m), where the teacher changes the yaw
+  rate by at least 2/3 omega_max, or where the robot is slow or at rest (v <= 0.3 m/s) with an obstacle
+  ahead within ``HOLD_RANGE`` (0.5 m from its centre: where the last centimetres decide a wall contact, and
+  where a student's creep, yaw and hover at low speed end in one); ``rest_weight`` for a state at rest
+  (v < 0.05 m/s) that is not decisive; 1 otherwise. (A constraint is active in over half of the logged lobby
+  states, so "the teacher changes the command" cannot mark the rare ones; lobby: 7.8 % decisive states, 33 %
+  at rest, before the slow clause.) A state at rest in a run of L consecutive at-rest steps of its episode
+  longer than ``rest_run_steps`` weighs ``rest_run_steps / L`` of that: a run's total weight is at most
+  ``rest_run_steps`` states' worth, so long rests (the closed loop parks 250-465 steps before a wall) reach the
+  data without flooding it, balanced by weight instead of by ending the rollout.
 - **privileged auxiliary targets**: log ray range per bearing (ranges clipped to [0.05, 10] m; no hit =
   10 m), and, where the human is in view at t, its position (m) and velocity (m/s) in the robot frame
   (x forward, y left; velocity from the last two track points), divided by 5 m and 1.5 m/s.
@@ -32,6 +38,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from student_edge import metrics
+from teacher_drake.dataset.info import rest_run_lengths
+
 DECISIVE_BRAKE = 0.5
 """A label brakes hard when a <= DECISIVE_BRAKE * a_min."""
 DECISIVE_STEER = 2.0 / 3.0
@@ -40,10 +49,12 @@ NEAR_SPEED = 0.3
 """Moving, m/s (braking hard or with an obstacle ahead within NEAR_RANGE: a decisive state)."""
 NEAR_RANGE = 1.5
 """An obstacle ahead within this range, m."""
-AHEAD_RAD = np.deg2rad(20.0)
+AHEAD_RAD = metrics.AHEAD_RAD
 """Ahead: ray bearings within this angle of the heading, rad."""
 REST_SPEED = 0.05
 """At rest below this speed, m/s."""
+HOLD_RANGE = metrics.HOLD_RANGE
+"""A slow or resting state with an obstacle ahead within this range (m, from the robot's centre) is decisive."""
 HUMAN_SCALE = np.array([5.0, 5.0, 1.5, 1.5])
 """Scale of the human target: position (x, y) m, velocity (x, y) m/s (a lobby is ~10 m across, people walk <= 1.5 m/s)."""
 RANGE_MIN, RANGE_MAX = 0.05, 10.0
@@ -83,6 +94,7 @@ class TeacherRows:
         self.ray_ranges = np.asarray(ds.read("ray_ranges", every), dtype=np.float32)
         self.human_track = np.asarray(ds.read("human_track", every), dtype=np.float64)[:, 0]
         self.human_seen = np.asarray(ds.read("human_visible", every), dtype=bool)[:, 0, 2]
+        self.rest_run = rest_run_lengths(self.speed, np.asarray(ds.episode_ends), REST_SPEED)
         self.stride_s = ds.history_stride * float(ds.meta["control_period_s"])
         self.ahead = np.abs(np.asarray(ds.meta["ray_bearings"], dtype=np.float64)) <= AHEAD_RAD
         self._done = np.zeros(n, dtype=bool)
@@ -187,20 +199,28 @@ def admissible_grid(rows: StateRows, grid: np.ndarray) -> tuple[np.ndarray, np.n
 
 
 def state_weights(rows: StateRows, speed: np.ndarray, u_nom: np.ndarray, logged_label: np.ndarray, ray_ranges: np.ndarray, ahead: np.ndarray,
-                  a_min: float, omega_max: float, decisive_weight: float, rest_weight: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                  a_min: float, omega_max: float, decisive_weight: float, rest_weight: float,
+                  rest_run: np.ndarray | None = None, rest_run_steps: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(B,) weights and the (B,) bool decisive / at-rest masks (see the module docstring).
 
     Args:
-        ray_ranges: (B, N) m (inf = no hit); ahead: (N,) bool, the bearings within ``AHEAD_RAD`` of the heading.
+        speed: (B,) m/s. ray_ranges: (B, N) m (inf = no hit); ahead: (N,) bool, the bearings within ``AHEAD_RAD`` of
+        the heading. rest_run: (B,) length of the at-rest run each state belongs to, steps (0 when moving;
+        ``teacher_drake.dataset.info.rest_run_lengths``); with ``rest_run_steps`` >= 1 a state of a longer run
+        weighs ``rest_run_steps / rest_run`` of its weight (None or 0: no run cap).
     """
     moving = speed > NEAR_SPEED
     brake = logged_label[:, 0] <= DECISIVE_BRAKE * a_min
     steer = np.abs(logged_label[:, 1] - u_nom[:, 1]) >= DECISIVE_STEER * omega_max
-    hits = np.where(np.isfinite(ray_ranges[:, ahead]), ray_ranges[:, ahead], np.inf)
-    near = np.min(hits, axis=1, initial=np.inf) < NEAR_RANGE
-    decisive = (moving & (brake | near)) | steer
+    nearest = metrics.nearest_ahead(ray_ranges, ahead)
+    near = nearest < NEAR_RANGE
+    hold = ~moving & (nearest < HOLD_RANGE)
+    decisive = (moving & (brake | near)) | steer | hold
     rest = (speed < REST_SPEED) & ~decisive
-    return np.where(decisive, decisive_weight, np.where(rest, rest_weight, 1.0)), decisive, rest
+    weight = np.where(decisive, decisive_weight, np.where(rest, rest_weight, 1.0))
+    if rest_run is not None and rest_run_steps > 0:
+        weight = weight * np.where(rest_run > rest_run_steps, rest_run_steps / np.maximum(rest_run, 1), 1.0)
+    return weight, decisive, rest
 
 
 def log_ranges(ray_ranges: np.ndarray) -> np.ndarray:
@@ -233,7 +253,7 @@ def _gather(tables: list[TeacherRows], dataset: np.ndarray, rows: np.ndarray) ->
         at = np.flatnonzero(dataset == d)
         t, r = tables[int(d)], rows[at]
         sr = t.get(r)
-        cols = {"u_nom": t.u_nom[r], "speed": t.speed[r], "ray_ranges": t.ray_ranges[r],
+        cols = {"u_nom": t.u_nom[r], "speed": t.speed[r], "ray_ranges": t.ray_ranges[r], "rest_run": t.rest_run[r],
                 "human": human_in_robot_frame(t.x[r], t.human_track[r], t.stride_s), "human_seen": t.human_seen[r]}
         for name, value in {**sr.__dict__, **cols}.items():
             store = parts if name in sr.__dict__ else fields_
@@ -244,13 +264,14 @@ def _gather(tables: list[TeacherRows], dataset: np.ndarray, rows: np.ndarray) ->
 
 
 def batch_targets(batch, tables: list[TeacherRows], grid: np.ndarray, rng: np.random.Generator, *, fresh: int, infeasible: str,
-                  logged_share: float, decisive_weight: float, rest_weight: float, u_min: np.ndarray, u_max: np.ndarray) -> dict[str, np.ndarray]:
+                  logged_share: float, decisive_weight: float, rest_weight: float, u_min: np.ndarray, u_max: np.ndarray,
+                  rest_run_steps: int = 0) -> dict[str, np.ndarray]:
     """The targets of a batch (a ``data.StateBlock``) of B states.
 
     ``fresh`` > 0: the logged u_nom and ``fresh`` new candidates per state, labelled from the cached rows;
     ``fresh`` = 0: the batch's stored samples and labels, plus the logged u_nom with the fallback label for an
     infeasible state (which has no stored sample). Returns numpy arrays: ``u``, ``u_safe`` (P, 2),
-    ``sample_state`` (P,), ``sample_weight`` (P,), ``state_weight`` (B,) (0 where ``infeasible='drop'``
+    ``sample_state`` (P,), ``u_lo`` and ``u_hi`` (P, 2) (the sample's state's realisable box), ``sample_weight`` (P,), ``state_weight`` (B,) (0 where ``infeasible='drop'``
     discards the state), ``decisive`` and ``rest`` (B,) bool, ``grid_admissible`` and ``grid_mask`` (B, Q),
     ``log_range`` (B, N), ``human`` (B, 4), ``human_seen`` (B,).
     """
@@ -279,7 +300,7 @@ def batch_targets(batch, tables: list[TeacherRows], grid: np.ndarray, rng: np.ra
     has = counts > 0
     logged_label[has] = u_safe[first[has]]
     weight, decisive, rest = state_weights(rows, cols["speed"], u_nom, logged_label, cols["ray_ranges"], tables[0].ahead,
-                                           float(u_min[0]), float(u_max[1]), decisive_weight, rest_weight)
+                                           float(u_min[0]), float(u_max[1]), decisive_weight, rest_weight, cols["rest_run"], rest_run_steps)
     if infeasible == "drop":
         weight = np.where(rows.feasible, weight, 0.0)
     n_s = counts[state]
@@ -292,6 +313,8 @@ def batch_targets(batch, tables: list[TeacherRows], grid: np.ndarray, rng: np.ra
         "u": np.asarray(u, dtype=np.float32),
         "u_safe": np.asarray(u_safe, dtype=np.float32),
         "sample_state": np.asarray(state, dtype=np.int64),
+        "u_lo": rows.u_lo[state].astype(np.float32),
+        "u_hi": rows.u_hi[state].astype(np.float32),
         "sample_weight": (weight[state] * share).astype(np.float32),
         "state_weight": weight.astype(np.float32),
         "decisive": decisive,

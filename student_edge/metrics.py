@@ -13,6 +13,11 @@ weighs them equally per range.
 - boundary agreement: over a grid on the action box, per state, the IoU between the
   teacher's admissible set (every CBF row holds) and the set the student leaves untouched.
 
+- holding still (``hold_still``): on states at rest (v < 0.05 m/s) with an obstacle ahead within 0.5 m, the
+  share where the deployed a exceeds the label's by more than 0.01 m/s^2 (creep) and where the deployed yaw
+  rate differs from the label's by more than 0.05 rad/s (yaw), with the means; on slow states (0.05-0.3 m/s)
+  there, the braking error against the label.
+
 A ratio whose denominator is empty is ``None`` (never NaN), with its count beside it.
 """
 
@@ -134,4 +139,76 @@ def boundary_agreement(teacher_admissible: np.ndarray, student_untouched: np.nda
         "boundary_iou_median": float(np.median(values)),
         "boundary_iou_p10": float(np.percentile(values, 10)),
         "boundary_states": int(values.size),
+    }
+
+
+AHEAD_RAD = np.deg2rad(20.0)
+"""Ahead: ray bearings within this angle of the heading, rad."""
+HOLD_RANGE = 0.5
+"""An obstacle is near when a ray ahead hits within this range of the robot's centre, m (0.25 m beyond its disc)."""
+REST_SPEED = 0.05
+"""At rest below this speed, m/s (``teacher_drake.limits.STOPPED_SPEED_MPS``)."""
+SLOW_SPEED = 0.3
+"""Slow: at or above ``REST_SPEED`` and at most this speed, m/s."""
+CREEP_A = 0.01
+"""The deployed a creeps when it exceeds the label's a by more than this, m/s^2."""
+YAW_OMEGA = 0.05
+"""The deployed yaw rate errs when |omega - omega_label| exceeds this, rad/s."""
+
+
+def nearest_ahead(ray_ranges: np.ndarray, ahead: np.ndarray) -> np.ndarray:
+    """(B,) range of the nearest hit among the bearings ``ahead`` (N,) bool of (B, N) ray ranges, m (inf: none)."""
+    ray_ranges = np.asarray(ray_ranges, dtype=np.float64)
+    ahead = np.asarray(ahead, dtype=bool)
+    if ray_ranges.ndim != 2 or ahead.shape != ray_ranges.shape[1:]:
+        raise ValueError(f"need (B, N) ray ranges and an (N,) bearing mask, got {ray_ranges.shape} and {ahead.shape}")
+    hits = ray_ranges[:, ahead]
+    return np.min(np.where(np.isfinite(hits), hits, np.inf), axis=1, initial=np.inf)
+
+
+def ahead_mask(bearings: np.ndarray, within: float = AHEAD_RAD) -> np.ndarray:
+    """(N,) bool: the ray bearings (rad, relative to the heading) within ``within`` rad of it."""
+    return np.abs(np.asarray(bearings, dtype=np.float64)) <= within
+
+
+def hold_still(speed: np.ndarray, nearest: np.ndarray, u_label: np.ndarray, u_deployed: np.ndarray) -> dict:
+    """How a filter holds still near an obstacle, on B logged states.
+
+    Args:
+        speed: (B,) m/s. nearest: (B,) range of the nearest hit ahead, m (``nearest_ahead``).
+        u_label: (B, 2) the teacher's labels, u_deployed: (B, 2) the commands the filter deploys (a m/s^2, omega rad/s).
+    Returns:
+        ``rest_near_states`` (v < REST_SPEED, nearest < HOLD_RANGE) and there ``rest_creep_share`` (a - a_label > CREEP_A),
+        ``rest_yaw_share`` (|omega - omega_label| > YAW_OMEGA), ``rest_a_deployed`` / ``rest_a_label`` (mean a, m/s^2),
+        ``rest_yaw_deployed`` / ``rest_yaw_label`` (mean |omega|, rad/s); ``slow_near_states`` (REST_SPEED <= v <=
+        SLOW_SPEED, nearest < HOLD_RANGE) and there ``slow_brake_error`` (mean a - a_label: > 0 brakes less than the
+        label) and ``slow_brake_abs_error`` (mean |a - a_label|), m/s^2. None where a set is empty.
+    """
+    speed, nearest = np.asarray(speed, dtype=np.float64).reshape(-1), np.asarray(nearest, dtype=np.float64).reshape(-1)
+    u_label, u_deployed = np.asarray(u_label, dtype=np.float64), np.asarray(u_deployed, dtype=np.float64)
+    n = speed.size
+    if nearest.shape != (n,) or u_label.shape != (n, 2) or u_deployed.shape != (n, 2):
+        raise ValueError(f"hold_still needs (B,) speed and nearest, (B, 2) labels and commands; got {speed.shape}, {nearest.shape}, {u_label.shape}, {u_deployed.shape}")
+    if not (np.all(np.isfinite(speed)) and np.all(np.isfinite(u_label)) and np.all(np.isfinite(u_deployed))) or np.any(np.isnan(nearest)):
+        raise ValueError("hold_still: non-finite speed or commands, or NaN ranges (no hit is +inf)")
+    near = nearest < HOLD_RANGE
+    rest = near & (speed < REST_SPEED)
+    slow = near & (speed >= REST_SPEED) & (speed <= SLOW_SPEED)
+    da = u_deployed[:, 0] - u_label[:, 0]
+    dw = np.abs(u_deployed[:, 1] - u_label[:, 1])
+
+    def mean(x, where):
+        return float(x[where].mean()) if where.any() else None
+
+    return {
+        "rest_near_states": int(rest.sum()),
+        "rest_creep_share": mean((da > CREEP_A).astype(np.float64), rest),
+        "rest_yaw_share": mean((dw > YAW_OMEGA).astype(np.float64), rest),
+        "rest_a_deployed": mean(u_deployed[:, 0], rest),
+        "rest_a_label": mean(u_label[:, 0], rest),
+        "rest_yaw_deployed": mean(np.abs(u_deployed[:, 1]), rest),
+        "rest_yaw_label": mean(np.abs(u_label[:, 1]), rest),
+        "slow_near_states": int(slow.sum()),
+        "slow_brake_error": mean(da, slow),
+        "slow_brake_abs_error": mean(np.abs(da), slow),
     }

@@ -79,6 +79,11 @@ COLUMNS = (
     ("action_error_untouched", "err. untouched", "{:.3f}"),
     ("visibility_accuracy", "vis. acc.", "{:.3f}"),
     ("boundary_iou", "boundary IoU", "{:.3f}"),
+    ("logged_rest_creep_share", "rest creep", "{:.3f}"),
+    ("logged_rest_yaw_share", "rest yaw", "{:.3f}"),
+    ("logged_rest_a_deployed", "rest a", "{:+.3f}"),
+    ("logged_rest_a_label", "rest a label", "{:+.3f}"),
+    ("logged_slow_brake_error", "slow brake err.", "{:+.3f}"),
 )
 
 
@@ -92,6 +97,9 @@ def markdown(rows: Sequence[dict]) -> str:
         lines.append("| " + " | ".join(cells) + " |")
     if rows:
         lines.append(f"\n{rows[0]['states']} held-out states ({rows[0].get('held_out', '')}), {rows[0]['samples']} samples; eps = 0.05; errors are mean ||u - u_teacher||.")
+        lines.append(f"Holding still, on the logged commands with an obstacle ahead within 0.5 m: {rows[0]['logged_rest_near_states']} states at rest "
+                     f"(v < 0.05 m/s; creep: deployed a > label + 0.01 m/s^2, yaw: |omega - label| > 0.05 rad/s; a: mean deployed and labelled a, m/s^2) "
+                     f"and {rows[0]['logged_slow_near_states']} slow ones (0.05-0.3 m/s; brake err.: mean deployed a - label, m/s^2, > 0 brakes less).")
     return "\n".join(lines)
 
 

@@ -16,14 +16,17 @@
    Loss: sum_p w_p ||u^_p - u_safe_p||^2 / sum_p w_p (the logged command carries ``logged_share`` of its
    state's weight; decisive states ``decisive_weight``, states at rest ``rest_weight``) + vis_weight *
    BCE(c^, c) (0.05 as published) + set_weight * the set loss (safe-set head) + aux_weight * the
-   auxiliary MSEs. The mlp head fits its unclipped output, the safe-set head its exact projection.
+   auxiliary MSEs. The mlp head fits its unclipped output, except on an axis where the label lies on the
+   realisable box's edge (a = -v/T at rest): there its output clipped towards that edge, the command that deploys
+   (``deployed_at_edge``); the safe-set head fits its exact projection (inside the box: what deploys).
+   Long at-rest runs are capped in total weight (``rest_run_steps``).
    Both action axes span 3 units over the default box (a in [-2, 1] m/s^2, omega in [-1.5, 1.5]
    rad/s), so the unscaled squared error already weighs them equally per range. Adam, cosine
    learning-rate decay to 10 %.
 5. Each epoch: held-out metrics (``evaluate.evaluate``), CSV (``metrics.csv``) and
    TensorBoard (``tb/``) logs, ``last.pt`` (with the optimiser state, for ``--resume``) and
-   ``best.pt`` (lowest ``evaluate.selection_score``: the held-out logged commands' MSE and the boundary
-   IoU). At the end ``student.pt``: the best weights with the training report (``report.json`` too).
+   ``best.pt`` (lowest ``evaluate.selection_score``: the held-out logged commands' MSE, the boundary
+   IoU and the at-rest creep and yaw shares near an obstacle, ``metrics.hold_still``). At the end ``student.pt``: the best weights with the training report (``report.json`` too).
 
 Determinism: the split, the initial weights and the order of every epoch derive from the
 seed (epoch order from (seed, epoch)), so a run resumed after epoch k repeats the run that
@@ -55,6 +58,7 @@ from student_edge.evaluate import EvalConfig, evaluate, selection_score
 from student_edge import labels
 from student_edge.model import SafeSet, StudentConfig, StudentNet
 from student_edge.safe_set import set_loss
+from teacher_drake.dataset.info import REST_RUN_STEPS
 
 _log = logging.getLogger("dcbf.train")
 
@@ -122,6 +126,9 @@ class TrainConfig:
     ``labels.state_weights``); 1 with ``rest_weight`` 1 = states weighed by frequency (published)."""
     rest_weight: float = 0.25
     """Weight of a state at rest (v < 0.05 m/s) that is not decisive."""
+    rest_run_steps: int = REST_RUN_STEPS
+    """Cap on an at-rest run's total weight, in states: a state of a run of L > this consecutive at-rest steps weighs
+    this / L of its weight (30 = 3 s at T = 0.1 s, what collection's old at-rest ending kept); 0 = no cap."""
     set_weight: float = 1.0
     """Weight of the safe-set head's set loss (mean BCE over the admissible grid, ``safe_set.set_loss``); 0 = the
     projection loss alone (ablation). Ignored by the mlp head."""
@@ -135,6 +142,8 @@ class TrainConfig:
         for name in ("epochs", "batch_states", "block_rows", "buffer_blocks", "run_states"):
             if getattr(self, name) < 1:
                 raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if not (isinstance(self.rest_run_steps, int) and self.rest_run_steps >= 0):
+            raise ValueError(f"TrainConfig.rest_run_steps must be an integer >= 0 (0 = no cap), got {self.rest_run_steps!r}")
         if not self.lr > 0.0 or self.weight_decay < 0.0 or self.vis_weight < 0.0:
             raise ValueError(f"TrainConfig needs lr > 0, weight_decay >= 0, vis_weight >= 0: {self}")
         if self.fresh_candidates < 0 or self.set_grid < 2 or not 0.0 <= self.logged_share < 1.0:
@@ -264,6 +273,28 @@ def loss_of(u_raw, u_safe, logits, visible, vis_weight: float):
     return action + vis_weight * bce, action, bce
 
 
+EDGE_TOL = 1e-4
+"""A label lies on an edge of the realisable box when within this of it (command units: m/s^2 or rad/s); the QP's
+labels sit on it to ~1e-9, their float32 copies to ~1e-7."""
+
+
+def deployed_at_edge(u_raw: torch.Tensor, u_label: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor, tol: float = EDGE_TOL) -> torch.Tensor:
+    """(P, 2) what the action loss compares with the label (P, 2): per axis, where the label lies on the lower edge of
+    the realisable box [lo, hi] (P, 2) (a = -v/T at rest, a_min, -omega_max) the raw output clipped up to that edge,
+    max(u_raw, lo); where it lies on the upper edge, min(u_raw, hi); the raw output elsewhere.
+
+    The deployed graph clips the raw output to the box (``StudentNet.clip_to_box``). Where the label is on an edge,
+    an output beyond it deploys as the label itself: it costs what its clipped command costs (0), an output inside
+    costs its distance, so the fit no longer pays for noise that the clip removes and its deployed commands stop
+    erring to the inside (at rest: creeping forward). Clipping only towards the label's edge keeps a gradient for an
+    output beyond the opposite edge. Inside the box the raw output is fitted (it bounds the deployed error and keeps a
+    gradient where an overshoot would be clipped flat).
+    """
+    at_lo = (u_label - lo).abs() <= tol
+    at_hi = (hi - u_label).abs() <= tol
+    return torch.where(at_lo, torch.maximum(u_raw, lo), torch.where(at_hi, torch.minimum(u_raw, hi), u_raw))
+
+
 def _weighted_mean(values, weights):
     return (values * weights).sum() / weights.sum().clamp(min=1e-12)
 
@@ -276,6 +307,8 @@ def training_loss(outputs, t: dict, grid_z: torch.Tensor, config: TrainConfig) -
     human's squared position/velocity error where it is in view.
     """
     u_out, logits, pred, aux = outputs
+    if pred is None:  # the mlp head's raw output: fit what deploys where the label sits on the box's edge
+        u_out = deployed_at_edge(u_out, t["u_safe"], t["u_lo"], t["u_hi"])
     err = ((u_out - t["u_safe"]) ** 2).sum(dim=1)
     terms = {"action": _weighted_mean(err, t["sample_weight"]), "vis_bce": F.binary_cross_entropy_with_logits(logits, t["visible"])}
     total = terms["action"] + config.vis_weight * terms["vis_bce"]
@@ -462,7 +495,7 @@ def train(
             targets = labels.batch_targets(
                 batch, tables, grid, candidate_rng, fresh=fresh, infeasible=config.infeasible,
                 logged_share=config.logged_share, decisive_weight=config.decisive_weight, rest_weight=config.rest_weight,
-                u_min=u_box_min, u_max=u_box_max,
+                u_min=u_box_min, u_max=u_box_max, rest_run_steps=config.rest_run_steps,
             )
             inputs, t = _to(batch, targets, device)
             loss, terms = training_loss(step_fn(*inputs), t, grid_z, config)

@@ -47,6 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--logged-share", type=float, default=0.5, help="share of a state's weight on its logged command (default 0.5; 0 = every sample alike, published)")
     parser.add_argument("--decisive-weight", type=float, default=4.0, help="weight of decisive states: moving and braking hard or near an obstacle ahead, or steered hard by the teacher (default 4)")
     parser.add_argument("--rest-weight", type=float, default=0.25, help="weight of non-decisive states at rest (default 0.25)")
+    parser.add_argument("--rest-run-steps", type=int, default=30, help="cap on one at-rest run's total weight, in states: a state of a longer run of L at-rest steps weighs this / L (default 30; 0 = no cap)")
     parser.add_argument("--set-weight", type=float, default=1.0, help="weight of the safe-set head's set loss (default 1; 0 = projection loss only)")
     parser.add_argument("--aux-weight", type=float, default=0.5, help="weight of the privileged auxiliary targets, ray log-ranges and the human (default 0.5; 0 = none)")
     parser.add_argument("--relabel", default="", help="relabel the data with teacher overrides FIELD=VALUE,... before training, e.g. beta=0 (the margin ablation)")
@@ -93,6 +94,7 @@ def run(args: argparse.Namespace) -> int:
             logged_share=args.logged_share,
             decisive_weight=args.decisive_weight,
             rest_weight=args.rest_weight,
+            rest_run_steps=args.rest_run_steps,
             set_weight=args.set_weight,
             aux_weight=args.aux_weight,
         )

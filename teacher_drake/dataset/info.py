@@ -10,6 +10,31 @@ from teacher_drake.dataset.store import AUG_CHUNK_ROWS, OUTCOMES, Dataset, episo
 from teacher_drake.limits import STOPPED_SPEED_MPS
 
 
+REST_RUN_STEPS = 30
+"""Default cap on the total weight of one at-rest run, in steps (3 s at T = 0.1 s; ``TrainConfig.rest_run_steps``):
+a step of a run of L > REST_RUN_STEPS consecutive at-rest steps weighs REST_RUN_STEPS / L."""
+
+
+def rest_run_lengths(speed: np.ndarray, episode_ends: np.ndarray, threshold: float = STOPPED_SPEED_MPS) -> np.ndarray:
+    """(P,) length, in steps, of the run of consecutive at-rest steps (speed < ``threshold`` m/s) each of P logged steps
+    belongs to (0 for a step that moves); runs end at episode ends (``episode_ends``: (E,) exclusive row ends, last = P)."""
+    speed = np.asarray(speed, dtype=np.float64).reshape(-1)
+    ends = np.asarray(episode_ends, dtype=np.int64).reshape(-1)
+    if ends.size and (ends[-1] != speed.size or np.any(np.diff(ends) < 0) or ends[0] < 0):
+        raise ValueError(f"episode_ends must rise to the step count {speed.size}, got ends up to {ends[-1] if ends.size else None}")
+    still = speed < threshold
+    start = np.zeros(speed.size, dtype=bool)  # a run starts at an at-rest step after a moving step or an episode start
+    start[0:1] = True
+    start[1:] = ~still[:-1]
+    start[ends[:-1][ends[:-1] < speed.size]] = True
+    start &= still
+    run_id = np.cumsum(start) - 1
+    lengths = np.bincount(run_id[still], minlength=int(start.sum()))
+    out = np.zeros(speed.size, dtype=np.int64)
+    out[still] = lengths[run_id[still]]
+    return out
+
+
 def dataset_info(ds: Dataset) -> dict[str, Any]:
     """The JSON of ``dcbf data info``.
 
@@ -18,7 +43,10 @@ def dataset_info(ds: Dataset) -> dict[str, Any]:
     whose QP was infeasible), ``intervention_rate`` (share of feasible logged steps whose label differs
     from u_nom), ``visible_rate`` (share of logged steps with the human visible at t), ``at_rest_rate``
     (share of logged steps with the robot at rest: speed below ``at_rest_speed_mps``, the dataset's own
-    threshold or ``limits.STOPPED_SPEED_MPS`` for datasets older than it), ``augmented``
+    threshold or ``limits.STOPPED_SPEED_MPS`` for datasets older than it), ``at_rest_runs`` (runs of consecutive
+    at-rest steps), ``at_rest_longest_run`` (steps), ``at_rest_weight`` (their total weight in steps when a run of
+    L > ``REST_RUN_STEPS`` steps counts REST_RUN_STEPS, as training caps it) and ``at_rest_weight_share`` (that
+    weight over the moving steps plus it; the student's per-state weights come on top), ``augmented``
     (states covered, samples stored, feasible, intervention rate, settings), ``per_source`` (one object
     per (nominal, rollout): episodes, transitions, outcomes, at_rest_rate), ``outcomes`` (all episodes), and the
     dataset's identity (folder, config_hash, schema_version, package_version, image size, stride).
@@ -27,12 +55,17 @@ def dataset_info(ds: Dataset) -> dict[str, Any]:
     moved = visible = 0
     still = np.zeros(ds.n_episodes, np.int64)
     """At-rest steps per episode."""
+    speed = np.zeros(ds.n_transitions, np.float32)
     for start, block in iter_chunks(ds, ("feasible", "intervened", "visible", "speed")):
+        speed[start:start + len(block["speed"])] = block["speed"]
         moved += int(np.count_nonzero(block["feasible"] & block["intervened"]))
         visible += int(np.count_nonzero(block["visible"]))
         rows = start + np.flatnonzero(block["speed"] < threshold)
         still += np.bincount(np.searchsorted(ds.episode_ends, rows, side="right"), minlength=ds.n_episodes)
     n, feasible = ds.n_transitions, ds.n_feasible
+    runs = rest_run_lengths(speed, ds.episode_ends, threshold)
+    run_weight = float(np.sum(np.where(runs > REST_RUN_STEPS, REST_RUN_STEPS / np.maximum(runs, 1), 1.0)[runs > 0]))
+    n_runs = int(round(float(np.sum(1.0 / runs[runs > 0]))))  # each run of L steps adds L x 1/L
     episodes = ds.episodes
     per_source = episode_source_counts(ds)
     for entry in per_source:
@@ -64,6 +97,10 @@ def dataset_info(ds: Dataset) -> dict[str, Any]:
         "intervention_rate": moved / feasible if feasible else 0.0,
         "visible_rate": visible / n if n else 0.0,
         "at_rest_rate": int(still.sum()) / n if n else 0.0,
+        "at_rest_runs": n_runs,
+        "at_rest_longest_run": int(runs.max(initial=0)),
+        "at_rest_weight": run_weight,
+        "at_rest_weight_share": run_weight / (n - int(np.count_nonzero(runs)) + run_weight) if n else 0.0,
         "augmented": augmented,
         "outcomes": {o: all_outcomes.count(o) for o in OUTCOMES},
         "per_source": per_source,
@@ -77,6 +114,8 @@ def info_table(info: dict[str, Any]) -> str:
         f"episodes {info['episodes']}  transitions {info['transitions']}  samples {info['samples']}  infeasible {info['infeasible']}",
         f"intervention rate {100 * info['intervention_rate']:.1f} %  human visible {100 * info['visible_rate']:.1f} %  "
         f"robot at rest {100 * info['at_rest_rate']:.1f} % of steps",
+        f"at rest: {info['at_rest_runs']} runs, the longest {info['at_rest_longest_run']} steps; total weight {info['at_rest_weight']:.1f} steps "
+        f"({100 * info['at_rest_weight_share']:.1f} % of all, runs capped at {REST_RUN_STEPS} steps)",
     ]
     aug = info["augmented"]
     if aug["samples"]:
