@@ -7,7 +7,8 @@ the teacher's answer as a counterfactual label, 'teacher' rollouts execute the t
 Every step logs the RGB frame (once), the history index (t-2D, t-D, t), v, u_nom, the label,
 feasibility, intervention, the human-visibility label and the privileged state for relabelling.
 
-A rollout whose robot has stood still for --rest-stop seconds (default 3) ends there (outcome at_rest).
+With --rest-stop S a rollout whose robot has stood still for S seconds ends there (outcome at_rest); by default every
+rollout runs to its world ending, as evaluation does (training caps a long rest's total weight instead).
 
 Crash safe: a killed run keeps every committed episode (finished episodes are committed together at
 least every 10 s, each whole or not at all); the same command resumes it and ends with
@@ -36,7 +37,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--episodes", type=int, required=True, help="episodes per (nominal, rollout) pair")
     parser.add_argument("--seed", type=int, default=0, help="collection seed K: trial seed 1e6 + K, disjoint from evaluation (default 0)")
     parser.add_argument("--out", required=True, help="dataset folder (created, or resumed when it holds the same config)")
-    parser.add_argument("--rest-stop", type=float, default=3.0, help="end a rollout once the robot has been at rest this long, s (outcome at_rest; 0 = never, run to the time limit; default 3)")
+    parser.add_argument("--rest-stop", type=float, default=0.0, help="end a rollout once the robot has been at rest this long, s (outcome at_rest; default 0 = never, run to the world's ending as evaluation does)")
     parser.add_argument("--workers", type=int, default=1, help="parallel episode workers through Ray (default 1 = this process, no Ray)")
     parser.add_argument("--address", default=None, help="Ray cluster address (e.g. ray://head:10001 or auto); default a local Ray")
     parser.add_argument("--json", default=None, help="also write the final report here as JSON")

@@ -47,7 +47,7 @@ from teacher_drake.progress import progress
 
 _log = logging.getLogger(__name__)
 
-STAGE_VERSIONS = {"probe": 1, "collect": 1, "augment": 1, "train": 2, "round": 2, "export": 1, "evaluate": 1}
+STAGE_VERSIONS = {"probe": 1, "collect": 2, "augment": 1, "train": 3, "round": 3, "export": 1, "evaluate": 1}
 """Bump a stage's version when its code changes what it writes: the next run redoes it and every later stage."""
 STAGE_JSON = "stage.json"
 DONE_JSON = "done.json"
@@ -571,7 +571,8 @@ def _round(run: _Run, folder: Path, r: int, current: dict, datasets: list[Path])
     """DAgger round ``r``: student rollouts of ``current``, augmentation, fine-tuning on the aggregate, validation, the better kept."""
     out, c = run.out, run.config
     data = folder / "data"
-    collected = run.collect(data, rollouts=("student",), episodes=c.round_episodes, seed=c.seed + r, student=f"onnx:{out / current['onnx']}")
+    # Like evaluation, no at-rest ending: the student's own long rests, yaws and hovers before a wall get labels.
+    collected = run.collect(data, rollouts=("student",), episodes=c.round_episodes, seed=c.seed + r, student=f"onnx:{out / current['onnx']}", rest_stop_s=None)
     aug = run.augment(data)
     trained = run.train([*datasets, data], folder / "student", epochs=c.round_epochs, lr=c.round_lr, init=str(out / current["checkpoint"]))
     run.export(folder / "student" / "student.pt", folder / FILTER_ONNX, data)

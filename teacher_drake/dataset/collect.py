@@ -72,9 +72,11 @@ class CollectConfig:
     student: str | None = None
     """Filter spec executed by ``student`` rollouts (``student``: the shipped one for the scene, or ``onnx:PATH``);
     required by, and only allowed with, the ``student`` rollout type."""
-    rest_stop_s: float | None = 3.0
+    rest_stop_s: float | None = None
     """End a rollout once the robot has been at rest (speed < ``limits.STOPPED_SPEED_MPS``) for this long, s;
-    its outcome is 'at_rest'. None runs every rollout to the world's own ending (goal, collision, time limit)."""
+    its outcome is 'at_rest'. None (default) runs every rollout to the world's own ending (goal, collision, time
+    limit), as evaluation does: the closed loop parks before a wall for hundreds of steps, and training balances
+    those long rests by weight (``TrainConfig.rest_run_steps``), not by ending the rollout."""
 
     def __post_init__(self) -> None:
         if not self.nominals:

@@ -46,7 +46,7 @@ def test_a_standing_rollout_ends_at_rest_after_the_stated_time(standing):
 def test_rest_stop_must_be_positive_or_none():
     with pytest.raises(ValueError, match="rest_stop_s"):
         replace(STANDING, rest_stop_s=0.0)
-    assert CollectConfig(scene="lobby").rest_stop_s == 3.0
+    assert CollectConfig(scene="lobby").rest_stop_s is None  # as evaluation: long rests balanced by weight in training
 
 
 def test_data_info_reports_the_share_of_steps_at_rest(tmp_path, make_meta, make_episode):
