@@ -86,3 +86,19 @@ def test_the_rest_rule_counts_ceil_rest_over_period_steps(rest_s, steps):
     rule = AtRest(rest_s, 0.1)
     ends = [rule(_Record(0.0)) for _ in range(steps - 1)] + [rule(_Record(2 * STOPPED_SPEED_MPS))] + [rule(_Record(0.0)) for _ in range(steps)]
     assert ends == [None] * (2 * steps - 1) + ["at_rest"]
+
+
+def test_data_info_states_the_rest_runs_and_their_capped_weight(tmp_path, make_meta, make_episode):
+    # Episode 0: moving 2 steps, then 40 at rest (one run, capped at REST_RUN_STEPS = 30); episode 1: 3 at rest, 1 moving,
+    # 2 at rest (runs of 3 and 2, episode 0's run does not continue into it). Weight: 30 + 3 + 2 = 35 steps of 35 + 3 moving.
+    rng = np.random.default_rng(5)
+    writer = DatasetWriter.open(tmp_path / "ds", make_meta())
+    for i, v in enumerate([np.r_[0.5, 0.5, np.zeros(40)], np.array([0.0, 0.0, 0.0, 0.4, 0.0, 0.0])]):
+        ep = make_episode(rng, len(v), nominal=0, rollout=0, index=i)
+        ep.steps["speed"] = v
+        writer.append_episode(ep)
+    writer.close()
+    info = dataset_info(open_dataset(tmp_path / "ds"))
+    assert (info["at_rest_runs"], info["at_rest_longest_run"]) == (3, 40)
+    assert info["at_rest_weight"] == pytest.approx(35.0) and info["at_rest_weight_share"] == pytest.approx(35.0 / 38.0)
+    assert "3 runs, the longest 40 steps; total weight 35.0 steps (92.1 % of all" in info_table(info)
