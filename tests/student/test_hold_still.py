@@ -126,17 +126,19 @@ def test_rest_run_lengths_by_hand():
 
 
 def test_hold_still_by_hand():
-    # Four at-rest states near a wall: deployed a exceeds the label by 0.02 (creep), 0.005 (not), 0 with omega off by 0.1
-    # (yaw), 0; one at rest far away and one moving fast (left out); two slow states near it, braking 0.1 less / 0.3 more.
-    speed = np.array([0.0, 0.0, 0.01, 0.04, 0.0, 0.8, 0.1, 0.3])
-    nearest = np.array([0.3, 0.45, 0.2, 0.49, 0.6, 0.3, 0.35, 0.4])
-    label = np.array([[0.0, 0.0], [0.0, 0.0], [0.0, 0.2], [0.0, 0.0], [0.0, 0.0], [-2.0, 0.0], [-1.0, 0.0], [-0.5, 0.0]])
-    deployed = label + np.array([[0.02, 0.0], [0.005, 0.0], [0.0, 0.1], [0.0, 0.04], [0.9, 0.9], [2.0, 0.0], [0.1, 0.0], [-0.3, 0.0]])
+    # Five at-rest states near a wall: deployed a exceeds the label by 0.02 (creep), 0.005 (not), 0 with omega off by 0.1
+    # (yaw), 0, -0.02 (brakes more: not creep); one at rest far away, one moving fast and one slow far away (left out);
+    # two slow states near it, braking 0.1 less / 0.3 more.
+    speed = np.array([0.0, 0.0, 0.01, 0.04, 0.0, 0.0, 0.8, 0.2, 0.1, 0.3])
+    nearest = np.array([0.3, 0.45, 0.2, 0.49, 0.3, 0.6, 0.3, 0.6, 0.35, 0.4])
+    label = np.array([[0.0, 0.0], [0.0, 0.0], [0.0, 0.2], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0], [-2.0, 0.0], [-1.0, 0.0], [-1.0, 0.0], [-0.5, 0.0]])
+    deployed = label + np.array([[0.02, 0.0], [0.005, 0.0], [0.0, 0.1], [0.0, 0.04], [-0.02, 0.0], [0.9, 0.9], [2.0, 0.0], [1.0, 0.0],
+                                 [0.1, 0.0], [-0.3, 0.0]])
     out = metrics.hold_still(speed, nearest, label, deployed)
-    assert out["rest_near_states"] == 4 and out["slow_near_states"] == 2
-    assert out["rest_creep_share"] == pytest.approx(0.25) and out["rest_yaw_share"] == pytest.approx(0.25)
-    assert out["rest_a_deployed"] == pytest.approx(0.025 / 4) and out["rest_a_label"] == 0.0
-    assert out["rest_yaw_deployed"] == pytest.approx((0.3 + 0.04) / 4) and out["rest_yaw_label"] == pytest.approx(0.05)
+    assert out["rest_near_states"] == 5 and out["slow_near_states"] == 2
+    assert out["rest_creep_share"] == pytest.approx(0.2) and out["rest_yaw_share"] == pytest.approx(0.2)
+    assert out["rest_a_deployed"] == pytest.approx(0.005 / 5) and out["rest_a_label"] == 0.0
+    assert out["rest_yaw_deployed"] == pytest.approx((0.3 + 0.04) / 5) and out["rest_yaw_label"] == pytest.approx(0.04)
     assert out["slow_brake_error"] == pytest.approx(-0.1) and out["slow_brake_abs_error"] == pytest.approx(0.2)
 
 
