@@ -6,14 +6,14 @@ from dataclasses import replace
 
 import pytest
 
-from teacher_drake.evaluation.distill import DistillConfig
+from dcbf.evaluation.distill import DistillConfig
 
 BASE = DistillConfig(scene="lobby", nominals=("expert", "forward"), rounds=1, round_episodes=3, validation_trials=5, trials=10)
 
 
 def test_round_rollouts_have_no_rest_ending_whatever_collection_defaults_to(tmp_path, monkeypatch):
     import teacher_drake.dataset.collect as collect_module
-    from teacher_drake.evaluation import distill
+    from dcbf.evaluation import distill
 
     made = []
     real = collect_module.CollectConfig
