@@ -68,7 +68,8 @@ class PrivilegedObservation:
     frames' steps; the teacher estimates the human from those only (``perception.estimate_human``), the
     first (one stride before the oldest frame) is kept for offline analysis."""
     human_visible: np.ndarray
-    """(3,) bool: human inside the field of view and not occluded at t-2D, t-D, t."""
+    """(3,) bool: the human visible at t-2D, t-D, t: some point of its body inside the image and not hidden by a
+    static obstacle (``teacher_drake.world.visibility``, the one rule)."""
     human_radius: float
     """Radius of the human's footprint disc, m."""
     stride_s: float
@@ -78,6 +79,10 @@ class PrivilegedObservation:
     steps have passed; before that the indices clamp at the episode's first step, so the ages are smaller
     (at step k: (min(k, 2D), min(k, D), 0) control periods). The teacher divides by these actual gaps.
     None: evenly spaced (2D, D, 0)."""
+    human_box_px: np.ndarray | None = None
+    """(4,) the human's box in frame t, (u_left, u_right, v_top, v_bottom) px, pixel-edge coordinates (column j
+    spans [j, j + 1)): the bounding box of its unoccluded body, clipped to the image; NaN where not visible (the image-space
+    auxiliary target; ``teacher_drake.world.visibility``). None: not recorded."""
 
 
 @dataclass(frozen=True)

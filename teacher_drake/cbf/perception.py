@@ -6,8 +6,9 @@ frames, so the distilled filter has a chance to match it:
 - Static geometry: the nearest hit per bearing inside the camera's field of view
   becomes one small disc whose surface touches the hit point. Bearings with no hit
   (``inf`` range) give masked rows.
-- The human: only if seen (inside the field of view, not occluded) in one of the
-  history frames t-2D, t-D, t, and estimated only from those frames (never from a
+- The human: only if seen (some body point inside the image, not occluded:
+  ``teacher_drake.world.visibility``) in one of the history frames t-2D, t-D, t
+  (``human_seen``, also the student's visibility label), and estimated only from those frames (never from a
   step the student does not see). Each frame j has an age a_j >= 0 (s before t);
   normally (2D, D, 0), less at the start of an episode, where the history repeats
   the first frame. With j2 the most recent sighting (tau = a_j2) and j1 the most
@@ -91,6 +92,14 @@ def history_ages(stride_s: np.ndarray | float) -> np.ndarray:
     return stride[..., None] * np.array([2.0, 1.0, 0.0])
 
 
+def human_seen(visible: np.ndarray) -> np.ndarray:
+    """(...) bool: the human seen in any of the history frames t-2D, t-D, t, from (..., 3) per-frame visibility.
+
+    The teacher keeps the human's row exactly where this holds (``HumanEstimate.seen``), and the student's
+    visibility head is trained on it, so what the student is told it saw is what the teacher used."""
+    return np.asarray(visible, dtype=bool).any(axis=-1)
+
+
 def estimate_human(
     track: np.ndarray, visible: np.ndarray, stride_s: np.ndarray | float, age_s: np.ndarray | None = None
 ) -> HumanEstimate:
@@ -124,7 +133,7 @@ def estimate_human(
         if not (np.all(np.isfinite(age)) and np.all(age >= 0.0) and np.all(np.diff(age, axis=-1) <= 0.0)):
             raise ValueError("history_age_s must be finite, >= 0 and non-increasing (oldest frame first)")
     frames = track[..., 1:, :]
-    seen = visible.any(axis=-1)
+    seen = human_seen(visible)
     # j2: most recent sighting in {0: t-2D, 1: t-D, 2: t}.
     j2 = 2 - np.argmax(visible[..., ::-1], axis=-1)
     a2 = np.take_along_axis(age, j2[..., None], axis=-1)[..., 0]

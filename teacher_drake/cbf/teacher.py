@@ -36,7 +36,7 @@ import numpy as np
 from teacher_drake.cbf.barriers import N_PARAMS, DPCBFParams, _evaluator, dpcbf_terms, human_terms
 from teacher_drake.limits import RobotLimits
 from teacher_drake.observation import Observation, PrivilegedObservation
-from teacher_drake.cbf.perception import estimate_human, history_ages, ray_discs
+from teacher_drake.cbf.perception import estimate_human, history_ages, human_seen, ray_discs
 from teacher_drake.cbf.qp import _solve_one, braking_fallback, solve_cbf_qp, solve_cbf_qp_indexed
 
 ACTIVE_TOL = 1e-9
@@ -433,7 +433,7 @@ class Teacher:
             b[cols] = -lf[:, 0] - cfg.alpha * hv[:, 0]
             h[cols] = hv[:, 0]
         # The human (perception.estimate_human for one state).
-        if visible.any():
+        if human_seen(visible):
             stride = float(obs.stride_s)
             age = history_ages(stride) if obs.history_age_s is None else np.asarray(obs.history_age_s, dtype=np.float64)
             j2 = 2 - int(np.argmax(visible[::-1]))

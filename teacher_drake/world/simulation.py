@@ -8,10 +8,11 @@ After the control step the camera renders one frame (Drake SceneGraph,
 RenderEngineVtk) and the observation is assembled: what the robot sees
 (``Observation.robot``) and what only the teacher sees (``Observation.privileged``).
 
-Distances, rays and visibility use the exact 2-D footprint queries of
+Distances and rays use the exact 2-D footprint queries of
 ``scene_geometry.Footprints`` (every obstacle is a vertical prism), tested
-against Drake's queries. Frames: W world; R robot (x forward, y left);
-C camera (+z forward, +x right, +y down).
+against Drake's queries; the human's visibility and image box are
+``visibility.human_view`` (body points against the obstacles' prisms).
+Frames: W world; R robot (x forward, y left); C camera (+z forward, +x right, +y down).
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from teacher_drake.world.robot import clip_command, integrate, wrap_angle
 from teacher_drake.world.scene import CameraConfig, Scene, load_scene
 from teacher_drake.world.scenarios import Trial
 from teacher_drake.world.scene_geometry import Footprints
+from teacher_drake.world.visibility import HumanView, Occluders, human_view
 
 
 
@@ -129,6 +131,7 @@ class World:
         self.config = config
         self.camera = config.camera or self.scene.camera
         self.footprints = Footprints.from_scene(self.scene)
+        self.occluders = Occluders.from_scene(self.scene)
         half_fov = 0.5 * np.deg2rad(self.camera.fov_x_deg)
         self.ray_bearings = np.linspace(-half_fov, half_fov, config.n_rays) if config.n_rays > 1 else np.zeros(1)
         """(N,) ray bearings relative to the heading, rad, counter-clockwise positive (right to left)."""
@@ -165,7 +168,7 @@ class World:
         self._frames: dict[int, np.ndarray] = {}
         """Control step -> camera frame; only the last 2D + 1 are kept."""
         self._human_track: list[np.ndarray] = []
-        self._visible: list[bool] = []
+        self._views: list[HumanView] = []
         self._observe()
         return self._observation()
 
@@ -244,18 +247,12 @@ class World:
         """(N,) distance from the robot centre to the nearest static surface per bearing, m (inf: no hit within far_m)."""
         return self.footprints.ray_ranges(self.x[:2], self.x[2] + self.ray_bearings, self.camera.far_m)
 
-    def human_visible(self) -> bool:
-        """Whether the human's centre is inside the camera's horizontal field of view and not hidden by static geometry."""
-        p_WC = self.camera_pose()[:2, 3]
-        rel = self.walker.state.p_WH - p_WC
-        dist = float(np.linalg.norm(rel))
-        if dist > self.camera.far_m or dist < 1e-9:
-            return dist < 1e-9
-        bearing = float(wrap_angle(np.arctan2(rel[1], rel[0]) - self.x[2]))
-        if abs(bearing) > 0.5 * np.deg2rad(self.camera.fov_x_deg):
-            return False
-        hit = self.footprints.ray_ranges(p_WC, np.array([np.arctan2(rel[1], rel[0])]))[0]
-        return bool(hit >= dist)
+    def human_view(self) -> HumanView:
+        """The human in the camera's frame now: visible (some body point in the image, not occluded) and its
+        image box, px (``visibility.human_view``, the one visibility rule)."""
+        cam, body = self.camera, self.trial.human.body  # type: ignore[union-attr]
+        return human_view(self.camera_pose(), cam.width, cam.height, np.deg2rad(cam.fov_x_deg), cam.near_m, cam.far_m,
+                          self.walker.state.p_WH, body.height_m, body.radius_m, self.occluders)
 
     def _observe(self) -> None:
         if self._render:
@@ -263,7 +260,7 @@ class World:
         self._frames[self.steps] = self.render_frame()
         self._frames.pop(self.steps - (HISTORY_LENGTH - 1) * self.config.history.stride_steps - 1, None)
         self._human_track.append(self.walker.state.p_WH.copy())
-        self._visible.append(self.human_visible())
+        self._views.append(self.human_view())
         self._rays = self.ray_ranges()
 
     def _observation(self) -> Observation:
@@ -284,9 +281,10 @@ class World:
             ray_bearings=self.ray_bearings.copy(),
             ray_ranges=self._rays,
             human_track=np.stack([self._human_track[i] for i in track_idx]),
-            human_visible=np.array([self._visible[i] for i in idx], bool),
+            human_visible=np.array([self._views[i].visible for i in idx], bool),
             human_radius=float(self.trial.human.body.radius_m),  # type: ignore[union-attr]
             stride_s=self.config.history.stride_s,
             history_age_s=np.array([(k - i) * period for i in idx]),
+            human_box_px=self._views[k].box_px.copy(),
         )
         return Observation(robot=robot, privileged=privileged)
