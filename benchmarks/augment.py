@@ -42,13 +42,14 @@ def tiled_store(source: Path, out: Path, states: int) -> Path:
     ds = open_dataset(source)
     meta = {k: v for k, v in ds.meta.items() if k not in ("schema_version", "config_hash")}
     meta = {**meta, "image_height": 1, "image_width": 1, "config": {**meta["config"], "benchmark_tiled_from": str(source)}}
-    names = [n for n in step_schema(1, 1, int(meta["n_rays"])) if n != "frames"]
+    names = [n for n in step_schema(1, 1, int(meta["n_rays"]), version=ds.schema_version) if n != "frames"]
     episodes = []
     for ep in ds.episodes:
         rows = slice(ep["start"], ep["stop"])
         steps = {n: ds.read(n, rows) for n in names}
         steps["history"] = steps["history"] - ep["start"]
         steps["frames"] = np.zeros((ep["stop"] - ep["start"], 1, 1, 3), np.uint8)
+        steps.setdefault("human_box", np.full((ep["stop"] - ep["start"], 1, 4), np.nan, np.float32))  # a version-1 source has none
         episodes.append(EpisodeData(steps, 0, 0, ep["trial_seed"], ep["trial_index"], 0))
     written = 0
     with DatasetWriter.open(out, meta) as writer:

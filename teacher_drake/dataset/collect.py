@@ -41,6 +41,7 @@ from typing import Any
 
 import numpy as np
 
+from teacher_drake.cbf.perception import human_seen
 from teacher_drake.config import to_dict
 from teacher_drake.dataset.store import OUTCOMES, ROLLOUTS, DatasetWriter, EpisodeData, open_dataset
 from teacher_drake.limits import STOPPED_SPEED_MPS
@@ -212,12 +213,13 @@ class _Recorder:
             "u_exec": u_exec,
             "feasible": step.feasible,
             "intervened": step.intervened,
-            "visible": bool(p.human_visible[-1]),
+            "visible": bool(human_seen(p.human_visible)),
             "x": p.x,
             "ray_ranges": rounded.ray_ranges,
             "human_track": np.asarray(p.human_track)[None],
             "human_visible": np.asarray(p.human_visible)[None],
             "human_radius": [rounded.human_radius],
+            "human_box": np.asarray(p.human_box_px)[None],
         }
         for key, value in row.items():
             self.log.setdefault(key, []).append(value)

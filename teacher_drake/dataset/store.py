@@ -49,8 +49,13 @@ import numpy as np
 import zarr
 from zarr.codecs import ZstdCodec
 
-SCHEMA_VERSION = 1
-"""Bumped whenever the layout changes incompatibly; readers refuse other versions."""
+SCHEMA_VERSION = 2
+"""Bumped whenever the layout changes; readers take every version in ``READABLE_VERSIONS``, writers append
+episodes only to a dataset of this version (augmenting an older one is fine: it adds no per-step rows).
+1: the first layout. 2: ``human_box`` added, and ``human_visible`` / ``visible`` follow the body-point rule
+(``teacher_drake.world.visibility``; version 1 tested the human's centre only)."""
+READABLE_VERSIONS = (1, 2)
+"""Schema versions this package reads; a version-1 dataset has no ``human_box``."""
 META_FILE = "dataset.json"
 STORE_DIR = "store.zarr"
 LOCK_FILE = "writer.lock"
@@ -97,17 +102,19 @@ class DatasetError(ValueError):
     """A dataset folder that cannot be read or written as asked (the message says why and what to do)."""
 
 
-def step_schema(height: int, width: int, n_rays: int, n_humans: int = 1) -> dict[str, tuple[str, tuple[int, ...]]]:
-    """Per-step arrays: name -> (dtype, shape after the leading T axis). Units SI, frame W.
+def step_schema(height: int, width: int, n_rays: int, n_humans: int = 1, version: int = SCHEMA_VERSION) -> dict[str, tuple[str, tuple[int, ...]]]:
+    """Per-step arrays of schema ``version``: name -> (dtype, shape after the leading T axis). Units SI, frame W.
 
     frames uint8 (H, W, 3) RGB at the step; history int64 (3,) global rows of t-2D, t-D, t; speed m/s;
     u_nom (a m/s^2, omega rad/s); u_safe the teacher's label for u_nom (NaN where infeasible);
     u_exec the command sent to the world (u_nom, or the teacher's output incl. its braking fallback);
-    feasible, intervened (label differs from u_nom); visible (label c: the human inside the camera's
-    view and not occluded at t); x robot state (px, py, psi, v); ray_ranges m (inf = no hit);
-    human_track (per human) positions at t-3D, t-2D, t-D, t; human_visible at t-2D, t-D, t; human_radius m.
+    feasible, intervened (label differs from u_nom); visible (the first human seen at t-2D, t-D or t:
+    ``perception.human_seen``; version 1: at t); x robot state (px, py, psi, v); ray_ranges m (inf = no hit);
+    human_track (per human) positions at t-3D, t-2D, t-D, t; human_visible at t-2D, t-D, t; human_radius m;
+    human_box (version >= 2, per human) its box in the step's frame, (u_left, u_right, v_top, v_bottom) px,
+    NaN where not visible (``visibility.HumanView.box_px``).
     """
-    return {
+    schema = {
         "frames": ("uint8", (height, width, 3)),
         "history": ("int64", (3,)),
         "speed": ("float32", ()),
@@ -123,6 +130,9 @@ def step_schema(height: int, width: int, n_rays: int, n_humans: int = 1) -> dict
         "human_visible": ("bool", (n_humans, 3)),
         "human_radius": ("float32", (n_humans,)),
     }
+    if version >= 2:
+        schema["human_box"] = ("float32", (n_humans, 4))
+    return schema
 
 
 def config_hash(config: Mapping[str, Any]) -> str:
@@ -145,9 +155,9 @@ def _read_meta(folder: Path) -> dict[str, Any]:
     except json.JSONDecodeError as err:
         raise DatasetError(f"{path}: not valid JSON ({err}); the folder is damaged, collect it again") from err
     version = meta.get("schema_version")
-    if version != SCHEMA_VERSION:
+    if version not in READABLE_VERSIONS:
         raise DatasetError(
-            f"{path}: schema_version {version!r}, this package reads {SCHEMA_VERSION}; collect the dataset again with this version"
+            f"{path}: schema_version {version!r}, this package reads {READABLE_VERSIONS}; collect the dataset again with this version"
         )
     return meta
 
@@ -213,7 +223,7 @@ class DatasetWriter:
         self._pending: list[EpisodeData] = []
         self._pending_rows = 0
         self._last_commit = time.monotonic()
-        self._schema = step_schema(meta["image_height"], meta["image_width"], meta["n_rays"])
+        self._schema = step_schema(meta["image_height"], meta["image_width"], meta["n_rays"], version=int(meta["schema_version"]))
 
     def close(self) -> None:
         """Commit the buffered episodes and release the folder's lock; the writer cannot be used afterwards."""
@@ -309,7 +319,7 @@ class DatasetWriter:
     def _repair(self) -> None:
         """Truncate every array to the committed prefix (rows of an episode or block a crash left half-written)."""
         c = self.committed
-        names = list(step_schema(self.meta["image_height"], self.meta["image_width"], self.meta["n_rays"]))
+        names = list(self._schema)
         for name in names:
             if self.group[name].shape[0] != c["transitions"]:
                 self.group[name].resize((c["transitions"], *self.group[name].shape[1:]))
@@ -329,6 +339,11 @@ class DatasetWriter:
 
     def append_episode(self, episode: EpisodeData) -> None:
         """Check ``episode`` and buffer it; the buffer is committed once it is ``commit_s`` old or ``commit_rows`` long."""
+        if int(self.meta["schema_version"]) != SCHEMA_VERSION:
+            raise DatasetError(
+                f"{self.folder} has schema_version {self.meta['schema_version']}, this package writes {SCHEMA_VERSION} "
+                "(another visibility rule): its episodes cannot be extended; collect into a new folder"
+            )
         n = episode.n_steps
         if set(episode.steps) != set(self._schema):
             raise DatasetError(f"episode arrays {sorted(episode.steps)} differ from the schema {sorted(self._schema)}")
@@ -533,8 +548,13 @@ class Dataset:
             raise DatasetError(f"no per-step array {name!r}; known: {', '.join(self._step_names())}")
         return self._gather(name, self._rows(rows, self.n_transitions))
 
+    @property
+    def schema_version(self) -> int:
+        """The layout the dataset was written with (``SCHEMA_VERSION``; 1 has no ``human_box``)."""
+        return int(self.meta["schema_version"])
+
     def _step_names(self) -> list[str]:
-        return list(step_schema(*self.image_shape, int(self.meta["n_rays"])))
+        return list(step_schema(*self.image_shape, int(self.meta["n_rays"]), version=self.schema_version))
 
     def history_frames(self, rows: Any) -> np.ndarray:
         """uint8 (n, 3, H, W, 3): the frames t-2D, t-D, t of each row (oldest first), gathered through ``history``."""

@@ -66,6 +66,7 @@ def _episode(rng, n, nominal=0, rollout=0, index=0, stride=2):
         "human_track": rng.uniform(-3, 3, (n, 1, 4, 2)),
         "human_visible": rng.random((n, 1, 3)) > 0.5,
         "human_radius": np.full((n, 1), 0.25),
+        "human_box": rng.uniform(0.0, 40.0, (n, 1, 4)).astype(np.float32),
     }
     return EpisodeData(steps, nominal, rollout, 1_000_000, index, 3)
 

@@ -70,6 +70,7 @@ def write_tiny_dataset(root, *, episodes: int = 2, steps: int = 12, seed: int = 
             "human_track": np.zeros((steps, 1, 4, 2)),
             "human_visible": np.zeros((steps, 1, 3), bool),
             "human_radius": np.full((steps, 1), 0.3, np.float32),
+            "human_box": np.full((steps, 1, 4), np.nan, np.float32),
         }
         writer.append_episode(EpisodeData(arrays, nominal=0, rollout=0, trial_seed=1_000_000 + e, trial_index=e, outcome=3))
     return root
