@@ -1,6 +1,8 @@
 """Training data for the student, streamed from dataset stores (``teacher_drake.dataset.store``).
 
-A *state* is a transition row: its three frames, speed and visibility label. Its
+A *state* is a transition row: its three frames, speed, visibility label (the human seen in any of the
+three frames: ``teacher_drake.cbf.perception.human_seen``, the rule the teacher keeps its row by) and the
+human's image box in each frame (the image-space auxiliary target). Its
 *samples* are the labelled commands at that state: the logged u_nom and, with
 augmentation, the extra candidates (``ds.samples``). Batches hold whole states
 with all of their samples, so each state's frames are encoded once per batch.
@@ -104,7 +106,7 @@ class StateBlock:
     speed: np.ndarray
     """float32 (B,), m/s."""
     visible: np.ndarray
-    """bool (B,)."""
+    """bool (B,): the human seen at t-2D, t-D or t (``perception.human_seen`` of the stored ``human_visible``)."""
     rows: np.ndarray
     """int64 (B,) transition rows in their dataset."""
     dataset: np.ndarray
@@ -117,6 +119,9 @@ class StateBlock:
     """float32 (P, 2) teacher labels."""
     frame_rows: np.ndarray
     """int64 (B, 3) the stored frame row of each of a state's frames (t-2D, t-D, t): consecutive states share rows."""
+    human_box: np.ndarray
+    """float32 (B, 3, 4) the human's box (u_left, u_right, v_top, v_bottom) px in each frame t-2D, t-D, t; NaN where
+    not visible, and everywhere in a version-1 dataset (which stored none)."""
 
     def __len__(self) -> int:
         return int(self.rows.shape[0])
@@ -135,7 +140,7 @@ class StateBlock:
         keep = keep[np.argsort(pos[keep], kind="stable")]
         return StateBlock(
             self.frames[order], self.speed[order], self.visible[order], self.rows[order], self.dataset[order],
-            pos[keep], self.u[keep], self.u_safe[keep], self.frame_rows[order],
+            pos[keep], self.u[keep], self.u_safe[keep], self.frame_rows[order], self.human_box[order],
         )
 
     def batches(self, batch_states: int) -> Iterator[StateBlock]:
@@ -147,6 +152,7 @@ class StateBlock:
             yield StateBlock(
                 self.frames[start:stop], self.speed[start:stop], self.visible[start:stop], self.rows[start:stop],
                 self.dataset[start:stop], self.sample_state[lo:hi] - start, self.u[lo:hi], self.u_safe[lo:hi], self.frame_rows[start:stop],
+                self.human_box[start:stop],
             )
 
 
@@ -160,7 +166,9 @@ def load_states(ds, rows: np.ndarray, *, augment: bool, dataset_index: int = 0) 
     rows = np.sort(np.asarray(rows, dtype=np.int64))
     frames = ds.history_frames(rows)
     speed = ds.read("speed", rows).astype(np.float32)
-    visible = ds.read("visible", rows).astype(bool)
+    from teacher_drake.cbf.perception import human_seen
+
+    visible = human_seen(ds.read("human_visible", rows)[:, 0])
     if augment:
         s = ds.samples(rows)
         state, u, u_safe = np.asarray(s["state"], dtype=np.int64), s["u"], s["u_safe"]
@@ -178,7 +186,11 @@ def load_states(ds, rows: np.ndarray, *, augment: bool, dataset_index: int = 0) 
     if not (np.all(np.isfinite(u)) and np.all(np.isfinite(u_safe))):
         raise ValueError("dataset has non-finite feasible samples (u or u_safe): the store is corrupt; re-run dcbf augment")
     history = np.asarray(ds.read("history", rows), dtype=np.int64)
-    return StateBlock(frames, speed, visible, rows, np.full(rows.size, dataset_index, dtype=np.int64), pos[order], u, u_safe, history)
+    if ds.schema_version >= 2:
+        box = np.asarray(ds.read("human_box", history.reshape(-1))[:, 0], dtype=np.float32).reshape(rows.size, 3, 4)
+    else:
+        box = np.full((rows.size, 3, 4), np.nan, dtype=np.float32)
+    return StateBlock(frames, speed, visible, rows, np.full(rows.size, dataset_index, dtype=np.int64), pos[order], u, u_safe, history, box)
 
 
 def concat(blocks: Sequence[StateBlock]) -> StateBlock:
@@ -194,6 +206,7 @@ def concat(blocks: Sequence[StateBlock]) -> StateBlock:
         np.concatenate([b.u for b in blocks]),
         np.concatenate([b.u_safe for b in blocks]),
         np.concatenate([b.frame_rows for b in blocks]),
+        np.concatenate([b.human_box for b in blocks]),
     )
 
 

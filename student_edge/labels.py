@@ -30,6 +30,8 @@ computed once and cached (``TeacherRows``); from them, per batch:
 - **privileged auxiliary targets**: log ray range per bearing (ranges clipped to [0.05, 10] m; no hit =
   10 m), and, where the human is in view at t, its position (m) and velocity (m/s) in the robot frame
   (x forward, y left; velocity from the last two track points), divided by 5 m and 1.5 m/s.
+- **image-space auxiliary target** (``human_columns``): per history frame and image column, whether the
+  human's stored box (``human_box``, the simulator's projection of its visible body points) covers it.
 """
 
 from __future__ import annotations
@@ -242,6 +244,15 @@ def human_in_robot_frame(x: np.ndarray, track: np.ndarray, stride_s: float) -> n
     p_RH = np.einsum("bij,bj->bi", R_RW, track[:, -1] - x[:, :2])
     v_R = np.einsum("bij,bj->bi", R_RW, (track[:, -1] - track[:, -2]) / stride_s)
     return (np.concatenate([p_RH, v_R], axis=1) / HUMAN_SCALE).astype(np.float32)
+
+
+def human_columns(box_px: np.ndarray, width: int) -> np.ndarray:
+    """(..., W) float32 1 where image column j (spanning u in [j, j + 1) px) overlaps the box's [u_left, u_right],
+    else 0 (all 0 where the box is NaN: the human not visible), from boxes (..., 4) (u_left, u_right, v_top, v_bottom) px."""
+    box = np.asarray(box_px, dtype=np.float64)
+    j = np.arange(width, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        return ((j < box[..., 1:2]) & (j + 1.0 > box[..., 0:1])).astype(np.float32)
 
 
 def _gather(tables: list[TeacherRows], dataset: np.ndarray, rows: np.ndarray) -> tuple[StateRows, dict[str, np.ndarray]]:

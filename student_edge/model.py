@@ -13,7 +13,10 @@ filters into (``TeacherConfig.action_box``), so a label never lies outside it.
 
 Architecture (as published): each frame goes through one shared ten-conv-layer
 residual CNN (a stride-2 stem, four two-conv residual blocks, a 1x1 projection,
-then a linear map of the flattened grid) to a ``feature_dim`` (20) vector; a
+then a linear map of the flattened grid) to a ``feature_dim`` (20) vector; the
+last grid has stride 8 (10 x 5 cells at 80 x 40 px), or 4 with ``grid_stride=4``
+(block 3 keeps the resolution: 20 x 10 cells, so a person 2-3 px wide at 6 m still
+covers half a cell or more); a
 three-layer MLP maps the 3 x 20 features, v and u_nom to the command; an auxiliary
 visibility head maps the 60 image features alone (never v or u_nom) to a logit
 for "human inside the field of view", used only in training.
@@ -25,8 +28,8 @@ Two action heads (``StudentConfig.head``):
   n_k . z >= c_k in normalised action units and a fallback yaw rate (``StudentNet.safe_set``, a named
   ``SafeSet``); the graph projects u_nom onto their intersection with the realisable box exactly, in
   closed form (``student_edge.safe_set.project``): a command inside passes unchanged, an empty set brakes.
-  Auxiliary privileged heads (ray log-ranges, the human in the robot frame) train the features and are
-  left out of the graph like the visibility head.
+  Auxiliary privileged heads (ray log-ranges, the human in the robot frame, and per frame the image
+  columns the human covers) train the features and are left out of the graph like the visibility head.
 
 Design choices:
 
@@ -64,6 +67,8 @@ HEADS = ("mlp", "safe-set")
 """Action heads (``StudentConfig.head``)."""
 AUX_HUMAN = 4
 """Outputs of the human auxiliary head: position (x forward, y left) / 5 m and velocity / 1.5 m/s, in the robot frame."""
+GRID_STRIDES = (8, 4)
+"""Strides of the encoder's last grid, px (``StudentConfig.grid_stride``)."""
 
 
 class SafeSet(NamedTuple):
@@ -91,6 +96,10 @@ class StudentConfig:
     """CNN channels in every conv layer but the projection."""
     projection_channels: int = 8
     """Channels of the final 1x1 conv whose flattened grid maps linearly to the feature."""
+    grid_stride: int = 8
+    """Stride of the encoder's last grid, px: 8 (published; the stem and residual blocks 2 and 3 halve the image,
+    10 x 5 cells at 80 x 40 px) or 4 (block 3 keeps the resolution: 20 x 10 cells, four times the linear map's inputs).
+    The layers and their weights' shapes are the same but for the linear map."""
     hidden: int = 128
     """Width of the action MLP's two hidden layers."""
     vis_hidden: int = 64
@@ -127,6 +136,9 @@ class StudentConfig:
     aux_human: bool = False
     """Privileged auxiliary target, training only: predict the human's position (m) and velocity (m/s) in the
     robot frame when visible."""
+    aux_image: bool = False
+    """Image-space auxiliary target, training only: from each frame's feature alone, one logit per image column of
+    "the human's box covers this column" in that frame (``labels.human_columns``). Dropped at export."""
 
     def __post_init__(self) -> None:
         for name in ("image_height", "image_width", "feature_dim", "width", "projection_channels", "hidden", "vis_hidden"):
@@ -134,6 +146,8 @@ class StudentConfig:
                 raise ValueError(f"StudentConfig.{name} must be a positive integer, got {getattr(self, name)!r}")
         if self.image_height < 8 or self.image_width < 8:
             raise ValueError(f"StudentConfig needs images of at least 8x8 px (four stride-2 halvings), got {self.image_height}x{self.image_width}")
+        if self.grid_stride not in GRID_STRIDES:
+            raise ValueError(f"StudentConfig.grid_stride must be one of {GRID_STRIDES}, got {self.grid_stride!r}")
         if self.head not in HEADS:
             raise ValueError(f"StudentConfig.head must be one of {HEADS}, got {self.head!r}")
         if not (isinstance(self.half_planes, int) and self.half_planes >= 1) or not (isinstance(self.aux_rays, int) and self.aux_rays >= 0):
@@ -188,16 +202,18 @@ class ResidualBlock(nn.Module):
 
 
 class FrameEncoder(nn.Module):
-    """float (N, 3, H, W) normalised image -> (N, feature_dim): ten conv layers, four residual blocks."""
+    """float (N, 3, H, W) normalised image -> (N, feature_dim): ten conv layers, four residual blocks, the last grid
+    at stride ``config.grid_stride``."""
 
     def __init__(self, config: StudentConfig):
         super().__init__()
         c = config.width
+        third = 2 if config.grid_stride == 8 else 1
         self.stem = nn.Conv2d(3, c, 3, stride=2, padding=1)
-        self.blocks = nn.Sequential(ResidualBlock(c, 1), ResidualBlock(c, 2), ResidualBlock(c, 2), ResidualBlock(c, 1))
+        self.blocks = nn.Sequential(ResidualBlock(c, 1), ResidualBlock(c, 2), ResidualBlock(c, third), ResidualBlock(c, 1))
         self.project = nn.Conv2d(c, config.projection_channels, 1)
         h, w = config.image_height, config.image_width
-        for _ in range(3):  # stem, block 2, block 3
+        for _ in range(2 if third == 1 else 3):  # stem, block 2 (and block 3 at stride 8)
             h, w = _halved(h), _halved(w)
         self.grid = (h, w)
         self.linear = nn.Linear(config.projection_channels * h * w, config.feature_dim)
@@ -232,6 +248,8 @@ class StudentNet(nn.Module):
             self.range_head = nn.Sequential(nn.Linear(n_feat, config.vis_hidden), nn.ReLU(), nn.Linear(config.vis_hidden, config.aux_rays))
         if config.aux_human:
             self.human_head = nn.Sequential(nn.Linear(n_feat, config.vis_hidden), nn.ReLU(), nn.Linear(config.vis_hidden, AUX_HUMAN))
+        if config.aux_image:
+            self.image_head = nn.Sequential(nn.Linear(config.feature_dim, config.vis_hidden), nn.ReLU(), nn.Linear(config.vis_hidden, config.image_width))
         lo = torch.tensor(config.u_min, dtype=torch.float32)
         hi = torch.tensor(config.u_max, dtype=torch.float32)
         self.register_buffer("u_mid", 0.5 * (lo + hi), persistent=False)
@@ -321,12 +339,15 @@ class StudentNet(nn.Module):
 
     def aux_outputs(self, features: torch.Tensor) -> dict[str, torch.Tensor]:
         """Training-only privileged predictions from (B, 60) image features: 'log_range' (B, aux_rays) log(m),
-        'human' (B, 4) position / 5 m and velocity / 1.5 m/s in the robot frame (``labels.HUMAN_SCALE``); the heads the config has."""
+        'human' (B, 4) position / 5 m and velocity / 1.5 m/s in the robot frame (``labels.HUMAN_SCALE``), 'columns'
+        (B, 3, W) logits per frame (t-2D first) and image column of the human covering it; the heads the config has."""
         out = {}
         if self.config.aux_rays:
             out["log_range"] = self.range_head(features)
         if self.config.aux_human:
             out["human"] = self.human_head(features)
+        if self.config.aux_image:
+            out["columns"] = self.image_head(features.reshape(-1, N_FRAMES, self.config.feature_dim))
         return out
 
     def forward(self, frames: torch.Tensor, speed: torch.Tensor, u_nom: torch.Tensor) -> torch.Tensor:

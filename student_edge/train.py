@@ -15,11 +15,12 @@
 4. Model: ``StudentNet`` sized from the datasets (camera size, action box, period; ``model['head']``).
    Loss: sum_p w_p ||u^_p - u_safe_p||^2 / sum_p w_p (the logged command carries ``logged_share`` of its
    state's weight; decisive states ``decisive_weight``, states at rest ``rest_weight``) + vis_weight *
-   BCE(c^, c) (0.05 as published) + set_weight * the set loss (safe-set head) + aux_weight * the
-   auxiliary MSEs. The mlp head fits its unclipped output, except on an axis where the label lies on the
-   realisable box's edge (a = -v/T at rest): there its output clipped towards that edge, the command that deploys
-   (``deployed_at_edge``); the safe-set head fits its exact projection (inside the box: what deploys).
-   Long at-rest runs are capped in total weight (``rest_run_steps``).
+   BCE(c^, c) (0.05 as published; c: the human seen in any of the three frames, the rule the teacher keeps
+   its row by) + set_weight * the set loss (safe-set head) + aux_weight * the auxiliary MSEs + image_weight *
+   the image-column BCE (``labels.human_columns``; 0 by default). The mlp head fits its unclipped output,
+   except on an axis where the label lies on the realisable box's edge (a = -v/T at rest): there its output
+   clipped towards that edge, the command that deploys (``deployed_at_edge``); the safe-set head fits its exact
+   projection (inside the box: what deploys). Long at-rest runs are capped in total weight (``rest_run_steps``).
    Both action axes span 3 units over the default box (a in [-2, 1] m/s^2, omega in [-1.5, 1.5]
    rad/s), so the unscaled squared error already weighs them equally per range. Adam, cosine
    learning-rate decay to 10 %.
@@ -137,6 +138,10 @@ class TrainConfig:
     aux_weight: float = 0.5
     """Weight of the privileged auxiliary targets (log ray range per bearing, the human's position and velocity in
     the robot frame when visible; MSE each); 0 = no auxiliary heads (published)."""
+    image_weight: float = 0.0
+    """Weight of the image-space auxiliary target: BCE, per history frame and image column, of "the human's box
+    covers this column", covered and free cells weighing half each (``labels.human_columns`` of the stored ``human_box``; needs datasets of schema version >= 2);
+    0 = no image head."""
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_states", "block_rows", "buffer_blocks", "run_states"):
@@ -148,13 +153,13 @@ class TrainConfig:
             raise ValueError(f"TrainConfig needs lr > 0, weight_decay >= 0, vis_weight >= 0: {self}")
         if self.fresh_candidates < 0 or self.set_grid < 2 or not 0.0 <= self.logged_share < 1.0:
             raise ValueError(f"TrainConfig needs fresh_candidates >= 0, set_grid >= 2, 0 <= logged_share < 1: {self}")
-        if min(self.decisive_weight, self.rest_weight) <= 0.0 or min(self.set_weight, self.aux_weight) < 0.0:
-            raise ValueError(f"TrainConfig needs decisive_weight, rest_weight > 0 and set_weight, aux_weight >= 0: {self}")
+        if min(self.decisive_weight, self.rest_weight) <= 0.0 or min(self.set_weight, self.aux_weight, self.image_weight) < 0.0:
+            raise ValueError(f"TrainConfig needs decisive_weight, rest_weight > 0 and set_weight, aux_weight, image_weight >= 0: {self}")
         if self.infeasible not in ("fallback", "drop"):
             raise ValueError(f"--infeasible must be fallback or drop, got {self.infeasible!r}")
         if self.device not in ("cpu", "cuda"):
             raise ValueError(f"--device must be cpu or cuda, got {self.device!r}")
-        fixed = {"image_height", "image_width", "a_min", "a_max", "omega_max", "v_max", "control_period_s", "aux_rays", "aux_human"}
+        fixed = {"image_height", "image_width", "a_min", "a_max", "omega_max", "v_max", "control_period_s", "aux_rays", "aux_human", "aux_image"}
         known = {f.name for f in fields(StudentConfig)} - fixed
         bad = sorted(set(self.model) - known)
         if bad:
@@ -224,12 +229,17 @@ def _nominals(datasets) -> list[str]:
     return sorted({f"{e['nominal']}:{e['rollout']}" for ds in datasets for e in ds.episodes})
 
 
-def student_config_for(datasets, overrides: dict, aux: bool = False) -> StudentConfig:
+def student_config_for(datasets, overrides: dict, aux: bool = False, image: bool = False) -> StudentConfig:
     """The student's config: the camera size, box, speed and period of the data (and, with ``aux``, one log-range
-    output per ray bearing and the human head), plus ``overrides``."""
+    output per ray bearing and the human head; with ``image``, the image-column head), plus ``overrides``."""
     m = datasets[0].meta
     if aux:
         overrides = {**overrides, "aux_rays": int(m["n_rays"]), "aux_human": True}
+    if image:
+        old = [str(ds.folder) for ds in datasets if ds.schema_version < 2]
+        if old:
+            raise ValueError(f"image_weight > 0 needs the human's image box, which datasets of schema version 1 lack: {old}; collect them again")
+        overrides = {**overrides, "aux_image": True}
     h, w = datasets[0].image_shape
     return StudentConfig(
         image_height=int(h),
@@ -304,7 +314,9 @@ def training_loss(outputs, t: dict, grid_z: torch.Tensor, config: TrainConfig) -
 
     action: sum_p w_p ||u^_p - u_safe_p||^2 / sum_p w_p (``labels.batch_targets`` weights; all 1 = the published mean);
     set: sum_s w_s set_loss_s / sum_s w_s (safe-set head); aux: mean squared log-range error per bearing and the
-    human's squared position/velocity error where it is in view.
+    human's squared position/velocity error where it is in view; image (image_weight): BCE of the
+    human-covers-this-column logits, the mean over covered cells (frame, column) and the mean over free cells
+    weighing half each.
     """
     u_out, logits, pred, aux = outputs
     if pred is None:  # the mlp head's raw output: fit what deploys where the label sits on the box's edge
@@ -316,7 +328,13 @@ def training_loss(outputs, t: dict, grid_z: torch.Tensor, config: TrainConfig) -
         per_state = set_loss(pred.normal, pred.offset, grid_z, t["grid_admissible"], t["grid_mask"])
         terms["set"] = _weighted_mean(per_state, t["state_weight"])
         total = total + config.set_weight * terms["set"]
-    if aux:
+    if "columns" in aux:
+        # balanced: covered and free cells weigh half each (a person 2-3 px wide at 6 m covers 3 % of a frame's columns)
+        cell = F.binary_cross_entropy_with_logits(aux["columns"], t["human_columns"], reduction="none")
+        covered = t["human_columns"]
+        terms["aux_image"] = 0.5 * (_weighted_mean(cell, covered) + _weighted_mean(cell, 1.0 - covered))
+        total = total + config.image_weight * terms["aux_image"]
+    if "log_range" in aux:
         terms["aux_range"] = ((aux["log_range"] - t["log_range"]) ** 2).mean()
         seen = t["human_seen"].to(err.dtype)
         terms["aux_human"] = _weighted_mean(((aux["human"] - t["human"]) ** 2).sum(dim=1), seen) if bool(seen.any()) else aux["human"].sum() * 0.0
@@ -328,6 +346,7 @@ def _to(block: sdata.StateBlock, targets: dict, device: str):
     """(frames, speed, u, sample_state, frame keys) inputs and the target tensors of a batch, on ``device``."""
     t = {k: torch.from_numpy(np.ascontiguousarray(v)).to(device) for k, v in targets.items()}
     t["visible"] = torch.from_numpy(block.visible.astype(np.float32)).to(device)
+    t["human_columns"] = torch.from_numpy(labels.human_columns(block.human_box, block.frames.shape[3])).to(device)
     keys = torch.from_numpy(sdata.frame_keys(block)).to(device)
     inputs = (torch.from_numpy(block.frames).to(device), torch.from_numpy(block.speed).to(device)[:, None], t["u"], t["sample_state"], keys)
     return inputs, t
@@ -373,11 +392,11 @@ def _load_init(net: StudentNet, student_config: StudentConfig, spec: str) -> str
     path = resolve_spec(spec)
     record = read_checkpoint(path)
     saved, wanted = record["model_config"], student_config.to_dict()
-    training_only = ("aux_rays", "aux_human")  # auxiliary heads: training-only, started fresh where the file has none
+    training_only = ("aux_rays", "aux_human", "aux_image")  # auxiliary heads: training-only, started fresh where the file has none
     diff = {k: (saved.get(k), v) for k, v in wanted.items() if saved.get(k) != v and k not in training_only}
     if diff:
         raise ValueError(f"--init {spec}: its model differs from the one these datasets need (saved, needed): {diff}")
-    aux = ("range_head.", "human_head.")
+    aux = ("range_head.", "human_head.", "image_head.")
     state = {k: v for k, v in record["state_dict"].items() if not k.startswith(aux) or k in net.state_dict()}
     missing, _ = net.load_state_dict(state, strict=False)
     if any(not k.startswith(aux) for k in missing):
@@ -421,7 +440,7 @@ def train(
         datasets = [Relabelled(ds, config.relabel) for ds in datasets]
     split = make_split(datasets, config)
     hashes = [ds.config_hash for ds in datasets]
-    student_config = student_config_for(datasets, config.model, aux=config.aux_weight > 0.0)
+    student_config = student_config_for(datasets, config.model, aux=config.aux_weight > 0.0, image=config.image_weight > 0.0)
     train_rows = split.rows(datasets, "train")
     val_rows = split.rows(datasets, "val")
     blocks = [b for d, ds in enumerate(datasets) for b in sdata.episode_blocks(ds, split.train_episodes[d], config.block_rows, d)]

@@ -50,6 +50,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rest-run-steps", type=int, default=30, help="cap on one at-rest run's total weight, in states: a state of a longer run of L at-rest steps weighs this / L (default 30; 0 = no cap)")
     parser.add_argument("--set-weight", type=float, default=1.0, help="weight of the safe-set head's set loss (default 1; 0 = projection loss only)")
     parser.add_argument("--aux-weight", type=float, default=0.5, help="weight of the privileged auxiliary targets, ray log-ranges and the human (default 0.5; 0 = none)")
+    parser.add_argument("--image-weight", type=float, default=0.0, help="weight of the image-space target, the human's image columns per frame (default 0 = none; needs schema-2 datasets)")
     parser.add_argument("--relabel", default="", help="relabel the data with teacher overrides FIELD=VALUE,... before training, e.g. beta=0 (the margin ablation)")
     parser.add_argument("--init", default="", help="start from this checkpoint's weights (path or student:SCENE; same architecture): fine-tuning, DAgger rounds")
     parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="training device (default cpu)")
@@ -97,6 +98,7 @@ def run(args: argparse.Namespace) -> int:
             rest_run_steps=args.rest_run_steps,
             set_weight=args.set_weight,
             aux_weight=args.aux_weight,
+            image_weight=args.image_weight,
         )
         path = train(args.datasets, args.out, config, resume=args.resume, quiet=args.quiet, max_minutes=args.max_minutes)
     except ValueError as err:  # bad data, flags or run folder: DatasetError is a ValueError too

@@ -5,8 +5,9 @@
 
 Every frame is grey noise; in some steps a red square appears at a random place. The
 teacher rule written into the labels: when the blob is in frame t, u_safe = (a_min, omega)
-(full braking, yaw rate kept), else u_safe = u. ``visible`` is "blob in frame t". The
-privileged part is empty (no ray hits, no human), so the teacher's admissible set of such
+(full braking, yaw rate kept), else u_safe = u. ``human_visible`` is "blob in the frame" per history
+frame (so the visibility label is "blob in any of the three frames") and ``human_box`` the blob's square.
+The rest of the privileged part is empty (no ray hits, no human), so the teacher's admissible set of such
 a state is the whole action box.
 """
 
@@ -56,6 +57,7 @@ def write_blob_dataset(
     T = n_episodes * steps
     frames = rng.integers(90, 160, size=(T, height, width, 3), dtype=np.uint8)
     blob = np.zeros(T, dtype=bool)
+    box = np.full((T, 1, 4), np.nan, dtype=np.float32)
     for e in range(n_episodes):
         # blobs come in runs so that histories see them in several frames
         on = rng.random(steps) < 0.5
@@ -64,6 +66,7 @@ def write_blob_dataset(
         r = rng.integers(0, height - 5)
         c = rng.integers(0, width - 5)
         frames[t, r : r + 5, c : c + 5] = (230, 20, 20)
+        box[t, 0] = (c, c + 5, r, r + 5)
     history = _histories(n_episodes, steps)
     u_nom = np.stack([rng.uniform(A_MIN, A_MAX, T), rng.uniform(-OMEGA_MAX, OMEGA_MAX, T)], axis=1).astype(np.float32)
     u_safe = blob_rule(u_nom, blob)
@@ -82,12 +85,13 @@ def write_blob_dataset(
         "u_exec": u_nom,
         "feasible": np.ones(T, dtype=bool),
         "intervened": np.abs(u_safe - u_nom).max(axis=1) > 1e-9,
-        "visible": blob,
+        "visible": blob[history].any(axis=1),
         "x": x,
         "ray_ranges": np.full((T, N_RAYS), np.inf, dtype=np.float32),
         "human_track": np.zeros((T, 1, 4, 2)),
-        "human_visible": np.zeros((T, 1, 3), dtype=bool),
+        "human_visible": blob[history][:, None],
         "human_radius": np.full((T, 1), 0.3, dtype=np.float32),
+        "human_box": box,
     }
     aug = {"aug/state": aug_state.astype(np.int64), "aug/u": aug_u, "aug/u_safe": aug_safe, "aug/feasible": np.ones(aug_state.size, dtype=bool),
            "aug/intervened": np.abs(aug_safe - aug_u).max(axis=1) > 1e-9, "aug/kind": np.zeros(aug_state.size, dtype=np.int8)}
@@ -169,12 +173,14 @@ def write_wall_dataset(root: str | Path, *, n_episodes: int = 10, steps: int = 2
     track = np.zeros((T, 1, 4, 2))
     for k in range(4):
         track[:, 0, k, 0] = np.where(human, h_dist + h_speed * teacher.config.control_period_s * STRIDE * (3 - k), 50.0)
+    box = np.full((T, 1, 4), np.nan, dtype=np.float32)
     for t in range(T):
         if wall[t]:
             frames[t, height - max(1, int(round(height * (1.3 - d[t])))) :, :] = (230, 20, 20)
         if human[t]:
             size = max(2, int(round(8 / h_dist[t])))
             frames[t, 2 : 2 + size, width // 2 - size // 2 : width // 2 - size // 2 + size] = (20, 20, 230)
+            box[t, 0] = (width // 2 - size // 2, width // 2 - size // 2 + size, 2, 2 + size)
     speed = np.where(rng.random(T) < 0.2, 0.0, rng.uniform(0.0, 1.0, T)).astype(np.float32)
     x = np.zeros((T, 4))
     x[:, 3] = speed
@@ -200,6 +206,7 @@ def write_wall_dataset(root: str | Path, *, n_episodes: int = 10, steps: int = 2
         "human_track": track,
         "human_visible": visible[:, None],
         "human_radius": np.full((T, 1), 0.3, dtype=np.float32),
+        "human_box": box,
     }
     aug = {"aug/state": np.repeat(np.arange(T), n_aug).astype(np.int64), "aug/u": aug_u.reshape(-1, 2), "aug/u_safe": aug_l.u_safe.reshape(-1, 2).astype(np.float32),
            "aug/feasible": aug_l.feasible.reshape(-1), "aug/intervened": aug_l.intervened.reshape(-1), "aug/kind": np.ones(T * n_aug, dtype=np.int8)}
