@@ -1,0 +1,213 @@
+"""Perception at range: the visibility rule's effect on the teacher, and the encoder candidates' cost.
+
+Two sections, each against a named baseline in the same run:
+
+- ``rule``: ``--episodes`` lobby trials (seeded; the expert nominal, the teacher executing, frames not rendered),
+  and at every control step both rules on the same state: the body-point rule the world uses
+  (``teacher_drake.world.visibility``) and, as the baseline, the centre rule it replaced (the human's centre
+  inside the horizontal field of view, within ``far_m``, no static hit before it along the 2-D ray). Per
+  distance band (camera to the human's centre): steps, frames where the rules disagree (new-only: seen by the
+  body points only; old-only), and states where the teacher's "seen" (any of the three frames) differs and
+  with it the teacher's answer to the same u_nom (u_safe moved by more than 1e-6, and the intervention flag).
+- ``encoders``: per candidate ``StudentConfig`` (``CANDIDATES``; baseline ``stride8``, the shipped encoder),
+  ``SafetyFilter.step`` p50 / p99 on one thread (onnxruntime and torch pinned to one thread; random weights,
+  which do not change the latency; ``onnx_latency.time_filter``), the exported file's size, and training
+  states/s of the frame-sharing step (forward, backward, Adam; 64 states in runs of 16, K = 8 candidates, one
+  torch thread).
+
+Prints one JSON object and a one-line summary.
+
+    python benchmarks/perception.py [--episodes 6] [--calls 1000] [--steps 10] [--section rule|encoders|both]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+BANDS_M = (0.0, 1.5, 2.5, 3.5, 4.5, 6.0, 8.0, np.inf)
+"""Distance bands of the tables, m (camera to the human's centre)."""
+CANDIDATES = {
+    "stride8": {},
+    "stride4": {"grid_stride": 4},
+    "stride4-width24": {"grid_stride": 4, "width": 24},
+    "stride8-width32": {"width": 32},
+}
+"""Encoder candidates: ``StudentConfig`` overrides; ``stride8`` is the shipped encoder (the baseline)."""
+STEP_BUDGET_MS = 2.5
+
+
+def centre_rule(world) -> bool:
+    """The baseline: the rule the world used before the body points (the human's centre only, 2-D occlusion)."""
+    from teacher_drake.world.robot import wrap_angle
+
+    p_WC = world.camera_pose()[:2, 3]
+    rel = world.walker.state.p_WH - p_WC
+    dist = float(np.linalg.norm(rel))
+    if dist > world.camera.far_m or dist < 1e-9:
+        return dist < 1e-9
+    bearing = float(wrap_angle(np.arctan2(rel[1], rel[0]) - world.x[2]))
+    if abs(bearing) > 0.5 * np.deg2rad(world.camera.fov_x_deg):
+        return False
+    return bool(world.footprints.ray_ranges(p_WC, np.array([np.arctan2(rel[1], rel[0])]))[0] >= dist)
+
+
+def _band(d: float) -> str:
+    k = int(np.searchsorted(BANDS_M, d, side="right")) - 1
+    hi = BANDS_M[k + 1]
+    return f"{BANDS_M[k]:g}-{hi:g}" if np.isfinite(hi) else f">{BANDS_M[k]:g}"
+
+
+def rule_section(episodes: int, seed: int, time_limit_s: float) -> dict:
+    """Both rules along teacher-executed expert episodes in the lobby (see the module docstring)."""
+    from dataclasses import replace
+
+    from teacher_drake.cbf.perception import human_seen
+    from teacher_drake.cbf.teacher import Teacher, teacher_config_for
+    from teacher_drake.nominal.registry import load_nominal
+    from teacher_drake.observation import HISTORY_LENGTH
+    from teacher_drake.world.scenarios import sample_trial
+    from teacher_drake.world.simulation import World, WorldConfig
+
+    world = World("lobby", WorldConfig(render=False, time_limit_s=time_limit_s))
+    teacher = Teacher(teacher_config_for(world))
+    policy = load_nominal("expert", world)
+    stride = world.config.history.stride_steps
+    rows = {}
+    total = {"steps": 0, "new_only": 0, "old_only": 0, "seen_differs": 0, "u_safe_differs": 0, "intervened_differs": 0}
+    outcomes = []
+    for index in range(episodes):
+        trial = sample_trial(world.scene, seed, index)
+        obs = world.reset(trial)
+        policy.reset(trial)
+        old = [centre_rule(world)]
+        for k in range(int(round(time_limit_s / world.config.history.control_period_s))):
+            p = obs.privileged
+            idx = [max(0, k - j * stride) for j in range(HISTORY_LENGTH - 1, -1, -1)]
+            old_hist = np.array([old[i] for i in idx])
+            u_nom = policy.act(obs)
+            step = teacher.filter(p, u_nom)
+            d = float(np.linalg.norm(p.human_track[-1] - world.camera_pose()[:2, 3]))
+            row = rows.setdefault(_band(d), dict.fromkeys(total, 0))
+            counts = {"steps": 1, "new_only": bool(p.human_visible[-1] and not old_hist[-1]), "old_only": bool(old_hist[-1] and not p.human_visible[-1])}
+            if human_seen(p.human_visible) != human_seen(old_hist):
+                other = teacher.filter(replace(p, human_visible=old_hist), u_nom)
+                counts.update(seen_differs=1, u_safe_differs=bool(np.max(np.abs(other.u_safe - step.u_safe)) > 1e-6),
+                              intervened_differs=bool(other.intervened != step.intervened))
+            for key, value in counts.items():
+                row[key] += int(value)
+                total[key] += int(value)
+            record = world.step(step.u_safe)
+            obs = record.observation
+            old.append(centre_rule(world))
+            if record.collision_static or record.collision_human or record.goal_distance_m <= world.config.goal_tolerance_m:
+                break
+        outcomes.append(int(world.steps))
+    return {"episodes": episodes, "seed": seed, "time_limit_s": time_limit_s, "steps_per_episode": outcomes,
+            "total": total, "by_band_m": {k: rows[k] for k in sorted(rows, key=lambda s: float(s.lstrip(">").split("-")[0]))}}
+
+
+def training_states_per_s(overrides: dict, steps: int, batch: int = 64, k: int = 8, run: int = 16, stride: int = 3) -> float:
+    """States/s of the frame-sharing training step of a student with ``overrides`` on one torch thread."""
+    import torch
+
+    from student_edge.model import StudentConfig, StudentNet
+    from student_edge.train import loss_of
+
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    cfg = StudentConfig(**overrides)
+    frames = torch.randint(0, 256, (batch, 3, cfg.image_height, cfg.image_width, 3), dtype=torch.uint8)
+    speed = torch.rand(batch, 1) * 0.8 + 0.1
+    u, target = torch.rand(batch * k, 2) * 2 - 1, torch.rand(batch * k, 2) * 2 - 1
+    visible = (torch.rand(batch) > 0.5).float()
+    state = torch.arange(batch).repeat_interleave(k)
+    t = torch.arange(batch)
+    now = (t // run) * 10_000 + t % run + 2 * stride
+    keys = torch.stack([now - 2 * stride, now - stride, now], dim=1)
+    net = StudentNet(cfg)
+    opt = torch.optim.Adam(net.parameters(), 1e-3)
+
+    def step():
+        feats = net.encode_shared(frames, keys)
+        loss, _, _ = loss_of(net.act(feats[state], speed[state], u, clip=False), target, net.visibility_logit(feats), visible, 0.05)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+
+    step()
+    start = time.perf_counter()
+    for _ in range(steps):
+        step()
+    return batch * steps / (time.perf_counter() - start)
+
+
+def encoder_section(calls: int, steps: int) -> dict:
+    """Latency, file size and training throughput of every candidate (see the module docstring)."""
+    import torch
+
+    from export.writer import export_student
+    from onnx_latency import time_filter
+    from student_edge.checkpoint import default_meta, save_checkpoint
+    from student_edge.model import StudentConfig, StudentNet
+
+    torch.set_num_threads(1)
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, overrides in CANDIDATES.items():
+            net = StudentNet(StudentConfig(**overrides))
+            gen = torch.Generator().manual_seed(0)
+            with torch.no_grad():
+                for p in net.parameters():
+                    p.copy_(torch.randn(p.shape, generator=gen) * (1.0 / (p[0].numel() if p.ndim > 1 else 4)) ** 0.5)
+            meta = {k: v for k, v in default_meta(net.config).items() if k not in ("model_config", "package_version", "report")}
+            ckpt = save_checkpoint(Path(tmp) / f"{name}.pt", net.eval(), model_config=net.config, dataset_meta=meta)
+            onnx = Path(tmp) / f"{name}.onnx"
+            export_student(str(ckpt), onnx)
+            frames = np.random.default_rng(0).integers(0, 256, (64, net.config.image_height, net.config.image_width, 3), dtype=np.uint8)
+            timing = time_filter(onnx, frames, ["CPUExecutionProvider"], calls, warmup=100)
+            out[name] = {"config": overrides, "grid": list(net.encoder.grid), "parameters": sum(p.numel() for p in net.parameters()),
+                         "step": timing, "file_bytes": onnx.stat().st_size, "train_states_per_s": training_states_per_s(overrides, steps)}
+    base = out["stride8"]
+    for row in out.values():
+        row["step_p50_vs_baseline"] = row["step"]["p50_ms"] / base["step"]["p50_ms"]
+        row["train_vs_baseline"] = row["train_states_per_s"] / base["train_states_per_s"]
+        row["within_budget"] = row["step"]["p50_ms"] <= STEP_BUDGET_MS
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--section", choices=("rule", "encoders", "both"), default="both")
+    parser.add_argument("--episodes", type=int, default=6, help="lobby trials of the rule section (default 6)")
+    parser.add_argument("--seed", type=int, default=0, help="trial seed of the rule section")
+    parser.add_argument("--time-limit", type=float, default=30.0, help="episode time limit of the rule section, s")
+    parser.add_argument("--calls", type=int, default=1000, help="timed SafetyFilter.step calls per candidate")
+    parser.add_argument("--steps", type=int, default=10, help="timed training steps per candidate")
+    args = parser.parse_args(argv)
+    result: dict = {"load_average_1min": os.getloadavg()[0], "cpus": os.cpu_count()}
+    summary = []
+    if args.section in ("rule", "both"):
+        result["rule"] = rule_section(args.episodes, args.seed, args.time_limit)
+        t = result["rule"]["total"]
+        summary.append(f"rule: {t['steps']} steps, new-only {t['new_only']}, old-only {t['old_only']}, teacher seen differs {t['seen_differs']}, u_safe differs {t['u_safe_differs']}")
+    if args.section in ("encoders", "both"):
+        result["encoders"] = encoder_section(args.calls, args.steps)
+        summary.append("encoders: " + "; ".join(f"{n} step p50 {r['step']['p50_ms']:.2f} ms, {r['file_bytes'] / 1e3:.0f} kB, {r['train_states_per_s']:.0f} states/s"
+                                                for n, r in result["encoders"].items()))
+    result["load_average_1min_end"] = os.getloadavg()[0]
+    print(json.dumps(result, indent=2))
+    print(" | ".join(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
