@@ -49,7 +49,7 @@ def test_round_trip_against_an_independent_rerun(tiny_dataset, tiny_config):
             np.testing.assert_array_equal(columns["frames"][row], obs.robot.frames[-1])
             np.testing.assert_array_equal(columns["x"][row], p.x)
             np.testing.assert_array_equal(columns["human_track"][row, 0], p.human_track)
-            assert columns["visible"][row] == p.human_visible[-1]
+            assert columns["visible"][row] == p.human_visible.any()  # seen in any of the three frames (perception.human_seen)
             assert columns["feasible"][row] == step.feasible and columns["intervened"][row] == step.intervened
             assert columns["speed"][row] == np.float32(obs.robot.speed)
             np.testing.assert_array_equal(columns["u_nom"][row], u.astype(np.float32))

@@ -59,8 +59,9 @@ def write_blob_dataset(
     blob = np.zeros(T, dtype=bool)
     box = np.full((T, 1, 4), np.nan, dtype=np.float32)
     for e in range(n_episodes):
-        # blobs come in runs so that histories see them in several frames
-        on = rng.random(steps) < 0.5
+        # blobs come in runs of 6 frames on, 6 off (random phase), so that histories see them in several frames and
+        # "in any of the three frames" (the visibility label) holds in 2/3 of the states, not in 7/8 as for coin flips
+        on = (np.arange(steps) + rng.integers(0, 12)) % 12 < 6
         blob[e * steps : (e + 1) * steps] = on
     for t in np.flatnonzero(blob):
         r = rng.integers(0, height - 5)
@@ -88,7 +89,7 @@ def write_blob_dataset(
         "visible": blob[history].any(axis=1),
         "x": x,
         "ray_ranges": np.full((T, N_RAYS), np.inf, dtype=np.float32),
-        "human_track": np.zeros((T, 1, 4, 2)),
+        "human_track": np.tile(np.array([50.0, 0.0]), (T, 1, 4, 1)),  # the "human" the blob stands for, far away
         "human_visible": blob[history][:, None],
         "human_radius": np.full((T, 1), 0.3, dtype=np.float32),
         "human_box": box,

@@ -44,11 +44,12 @@ def test_boundary_grids_match_the_student_and_teacher(blob):
     ds_path, _, student, _ = blob
     net, _ = load_student(student)
     ds = open_dataset(ds_path)
-    g = boundary_grids(net, ds, 30, grid=5)
-    assert np.isinf(g["margin"]).all()  # the synthetic states see nothing
+    state = int(np.flatnonzero(~ds.read("visible", slice(None)))[0])  # no blob ("human") in its three frames
+    g = boundary_grids(net, ds, state, grid=5)
+    assert np.isinf(g["margin"]).all()  # no ray hits and nothing seen: no CBF row
     u = torch.tensor([[g["a"][1], g["omega"][3]]], dtype=torch.float32)
     with torch.no_grad():
-        out = net(torch.from_numpy(ds.history_frames([30])), torch.from_numpy(ds.read("speed", [30]))[:, None], u)
+        out = net(torch.from_numpy(ds.history_frames([state])), torch.from_numpy(ds.read("speed", [state]))[:, None], u)
     assert g["student_move"][1, 3] == pytest.approx(float(torch.linalg.norm(out - u)), abs=1e-6)
 
 

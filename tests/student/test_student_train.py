@@ -174,6 +174,8 @@ def test_training_loss_weighs_each_sample_and_each_state_by_hand():
         "state_weight": torch.tensor([1.0, 0.0]),
         "visible": torch.tensor([1.0, 0.0]),
         "grid_mask": torch.ones(2, 3, dtype=torch.bool),
+        "u_lo": torch.tensor([[-2.0, -1.5], [-2.0, -1.5]]),  # no label on the box's edge: the raw output is what is fitted
+        "u_hi": torch.tensor([[2.0, 1.5], [2.0, 1.5]]),
     }
     logits = torch.tensor([2.0, -1.0])
     grid_z = torch.tensor([[-0.5, 0.0], [0.0, 0.0], [0.5, 0.0]])
