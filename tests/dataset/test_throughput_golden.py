@@ -1,8 +1,9 @@
-"""The fast collection and evaluation paths give what the baseline commit dd8e449 gave on fixed seeds.
+"""The fast collection and evaluation paths give what the golden commit gave on fixed seeds.
 
-The golden files (``tests/golden``) were written once by ``tests/golden/make_throughput_golden.py``
-run against dd8e449, before the single-state teacher, the compiled distances, the IL forward
-without torch overhead and the buffered writer. The at-rest ending (which the baseline lacks) is off.
+The golden files (``tests/golden``) were written by ``tests/golden/make_throughput_golden.py`` at the
+commit its docstring names: dd8e449, before the single-state teacher, the compiled distances, the IL
+forward without torch overhead and the buffered writer; then f630f11, where the teacher's visibility
+rule changed on purpose (the script lists every array that moved). The at-rest ending is off.
 
 What is compared, and how closely, depends on whether a network is in the loop:
 

@@ -1,7 +1,18 @@
-"""Write the throughput golden files from the baseline commit dd8e449 (run once; the files are committed).
+"""Write the throughput golden files from a named commit (the files are committed; each regeneration is a commit saying why).
 
-    git -C /work/main worktree add /tmp/base dd8e449
-    PYTHONPATH=/tmp/base python tests/golden/make_throughput_golden.py tests/golden
+    git -C /work/main worktree add /tmp/base COMMIT
+    PYTHONPATH=/tmp/base python /tmp/base/tests/golden/make_throughput_golden.py tests/golden
+
+The files in ``tests/golden`` were written at:
+
+- dd8e449, the commit before the throughput work (issue 22): the fast paths had to give its answers;
+- f630f11 (issue 37, one visibility rule for the teacher and the student's label: a body point inside the
+  image and not occluded, in any of the three history frames). Against dd8e449's files, exactly these
+  changed: ``human_visible`` (67 rows, episodes 0, 2, 3) and ``visible`` (66 rows, now "seen in any of the
+  three frames"), the teacher's counterfactual label in the nominal rollouts of the expert and IL
+  (``u_safe`` 15 rows, ``intervened`` 14), the new ``human_box``; in the evaluation, the interventions
+  and closest distances of il and forward under the teacher (forward: 0 -> 2 interventions). Frames,
+  executed commands, states, episode ends and every outcome stayed the same.
 
 It collects ``GOLDEN_COLLECT`` and evaluates ``GOLDEN_EVAL`` with the code it imports and stores what
 ``tests/dataset/test_throughput_golden.py`` compares: every per-step array but the frames (a
