@@ -13,8 +13,19 @@ from dataclasses import dataclass, field
 class FramesConfig:
     """Frame extraction from the video."""
 
+    mode: str = "stride"
+    """'stride': ``num_frames`` frames evenly spread over the video; 'motion': a frame each time the view has moved
+    ``min_flow`` since the last kept one (reconstruct.frames.motion_keyframes), at most ``num_frames``."""
     num_frames: int = 120
-    """Frames kept, evenly spread over the video (fewer if the video is shorter)."""
+    """Frames kept, evenly spread over the video (fewer if the video is shorter); in 'motion' mode, the cap."""
+    min_flow: float = 0.05
+    """'motion': median displacement of the points tracked since the last kept frame that keeps the next one, as a
+    fraction of the image's longest side (0.05: 32 px at 640 px, 3.5 deg of turn at a 50 deg vertical field of view)."""
+    min_tracked_share: float = 0.6
+    """'motion': a frame is also kept once fewer than this share of the points found on the last kept frame are still
+    tracked (walking forward pushes them out of the view while the median displacement stays small)."""
+    track_size_px: int = 320
+    """'motion': longest side of the grey copy the points are tracked on, px."""
     max_size_px: int = 640
     """Longest image side after downscaling, px."""
     min_sharpness_ratio: float = 0.4
