@@ -56,6 +56,12 @@ class SfmConfig:
     """Sequential matching: each frame is matched to this many following frames (pycolmap's default)."""
     quadratic_overlap: bool = True
     """Sequential matching also pairs each frame with the frames 2^k after it (pycolmap's default)."""
+    chain_max_deg: float = 0.0
+    """Long-range pairs (not consecutive in the kept sequence) whose relative rotation differs from the rotation chained
+    through the consecutive pairs between them by more than this (plus ``chain_per_step_deg`` per link beyond the
+    first) are deleted before mapping (reconstruct.pairs), deg; 0: no check."""
+    chain_per_step_deg: float = 0.5
+    """Allowance for the chain's own error, deg per consecutive pair it goes through beyond the first."""
     min_model_frames_ratio: float = 0.5
     """The largest model must register at least this fraction of the frames."""
     num_threads: int = -1

@@ -1,6 +1,7 @@
 """Stage 2: sparse structure from motion with pycolmap on CPU.
 
-SIFT extraction (one shared camera), sequential matching, incremental mapping
+SIFT extraction (one shared camera), sequential matching, optionally the long-range pairs checked against the
+rotations chained through consecutive pairs (reconstruct.pairs; ``SfmConfig.chain_max_deg``), incremental mapping
 (pycolmap's defaults but for the SIFT settings, see SfmConfig); the largest model is kept. Poses in the model are ``cam_from_world`` in the
 arbitrary model frame M of COLMAP (no scale, no gravity: the next stage fixes both).
 """
@@ -13,6 +14,7 @@ import shutil
 import time
 from pathlib import Path
 
+from reconstruct import pairs
 from reconstruct.config import SfmConfig
 from reconstruct.errors import ReconstructionError
 from reconstruct.frames import IMAGES_DIR
@@ -90,7 +92,10 @@ def _run(conf: SfmConfig, frames_json: Path, out_dir: Path) -> Path:
     pairing.overlap = conf.overlap
     pairing.quadratic_overlap = conf.quadratic_overlap
     pairing.num_threads = conf.num_threads
-    pycolmap.match_sequential(database, matching_options=matching, pairing_options=pairing, device=pycolmap.Device.cpu)
+    verification = pycolmap.TwoViewGeometryOptions()
+    verification.compute_relative_pose = conf.chain_max_deg > 0
+    pycolmap.match_sequential(database, matching_options=matching, pairing_options=pairing, verification_options=verification, device=pycolmap.Device.cpu)
+    pair_check = _check_pairs_against_chain(conf, database, names) if conf.chain_max_deg > 0 else None
     with pycolmap.Database.open(str(database)) as db:
         _, inliers = db.read_two_view_geometry_num_inliers()
     verified = sum(1 for n in inliers if n >= MIN_PAIR_INLIERS)
@@ -138,10 +143,43 @@ def _run(conf: SfmConfig, frames_json: Path, out_dir: Path) -> Path:
         "camera": _camera_summary(camera),
         "initial_focal_px": reader.default_focal_length_factor * max(camera.width, camera.height),
         "timings": timings,
+        "pair_check": pair_check,
     }
     summary_file.write_text(json.dumps(summary, indent=1))
     _log.info("sfm: %d/%d frames, %d points, %.2f px", registered, len(names), summary["points"], summary["mean_reprojection_error_px"])
     return summary_file
+
+
+def _check_pairs_against_chain(conf: SfmConfig, database: Path, names: list[str]) -> dict:
+    """Delete from ``database`` the verified long-range pairs whose relative rotation contradicts the chain of
+    consecutive pairs between them (reconstruct.pairs.pairs_against_chain); returns what was checked and deleted.
+
+    Pairs and chain links are the two-view geometries with MIN_PAIR_INLIERS+ inliers and a relative pose
+    (``cam2_from_cam1``, from COLMAP's ``compute_relative_pose``); frames are numbered by their place in ``names``
+    (the video's order).
+    """
+    import numpy as np
+    import pycolmap
+
+    with pycolmap.Database.open(str(database)) as db:
+        position = {img.image_id: names.index(img.name) for img in db.read_all_images()}
+        pair_ids, geometries = db.read_two_view_geometries()
+        rotations, image_ids = {}, {}
+        for pair_id, geometry in zip(pair_ids, geometries):
+            if len(geometry.inlier_matches) < MIN_PAIR_INLIERS:
+                continue
+            id1, id2 = pycolmap.pair_id_to_image_pair(pair_id)
+            R_21 = np.asarray(geometry.cam2_from_cam1.rotation.matrix())
+            a, b = position[id1], position[id2]
+            rotations[(min(a, b), max(a, b))] = R_21 if a < b else R_21.T
+            image_ids[(min(a, b), max(a, b))] = (id1, id2)
+        disagreement = pairs.chain_disagreement(rotations)
+        rejected = pairs.pairs_against_chain(rotations, conf.chain_max_deg, conf.chain_per_step_deg)
+        for key in rejected:
+            db.delete_two_view_geometry(*image_ids[key])
+    _log.info("sfm: %d of %d long-range pairs checked against the chain, %d deleted", len(disagreement), sum(j > i + 1 for i, j in rotations), len(rejected))
+    return {"max_deg": conf.chain_max_deg, "per_step_deg": conf.chain_per_step_deg, "long_range_pairs": sum(j > i + 1 for i, j in rotations),
+            "checked": len(disagreement), "rejected": [[names[i], names[j], round(disagreement[(i, j)], 2)] for i, j in rejected]}
 
 
 def _camera_summary(camera) -> dict:
