@@ -12,6 +12,9 @@ frame, marker size) comes back with the video.
 draws a seeded one from the family (size, textures, obstacles, marker, camera
 height and tilt, walk pattern, frame rate); :func:`render_case` renders it.
 :func:`render_video` is the original test room and loop (the CI round trip).
+:func:`phone_case` films a family room the way a phone does (:class:`PhoneSpec`: 30 fps, the walk in real time
+and repeated, there and back with turns on the spot, smooth sway and hand shake, motion blur, auto-exposure steps,
+a breathing focal length); :func:`render_phone` renders it.
 Frames: W (metres, z up, floor at z = 0); C OpenCV (+z forward, +x right, +y down).
 """
 
@@ -104,6 +107,8 @@ class SyntheticVideo:
     height: int = 480
     meta: dict = field(default_factory=dict)
     """What the case is (room and walk parameters), for benchmark tables."""
+    focal_scale: np.ndarray | None = None
+    """(N,) focal length of decoded frame n over ``focal_px`` (a phone's breathing focus; None: 1 throughout)."""
 
     @property
     def focal_px(self) -> float:
@@ -620,10 +625,175 @@ def _render(folder: Path, room: RoomSpec, X_WC: np.ndarray, width: int, height: 
                           objects=objects, fov_y_deg=fov_y_deg, width=width, height=height, meta=meta)
 
 
-def render_depth(video: SyntheticVideo, X_WC: np.ndarray, width: int | None = None, height: int | None = None) -> np.ndarray:
+@dataclass(frozen=True)
+class PhoneSpec:
+    """How a phone films a walk (:func:`phone_poses`, :func:`phone_frame`); times in s, angles in deg."""
+
+    fps: float = 30.0
+    duration_s: float = 60.0
+    """Length of the video; the walk is repeated (a loop round again; the other walks back along the way, after a
+    180 deg turn on the spot) until it is filled."""
+    speed_mps: float = 0.5
+    """Walking speed, m/s."""
+    turn_deg_s: float = 60.0
+    """Turning speed (on the spot and on the walk's bends), deg/s: a person turns 90 deg in 1-2 s."""
+    sway_deg: float = 2.0
+    """Slow wander of heading and tilt (a walking arm), rms, smoothed over ~1 s."""
+    shake_deg: float = 0.3
+    """Hand shake, rms, smoothed over ~0.1 s (rotation about each axis)."""
+    shake_m: float = 0.005
+    """Hand shake of the position, rms, m."""
+    exposure_s: float = 1.0 / 60.0
+    """Shutter time: the image is blurred along its motion over this time."""
+    exposure_step_every_s: float = 5.0
+    """Mean time between auto-exposure steps."""
+    exposure_step: float = 0.15
+    """Auto-exposure step: the image gain changes by a factor exp(N(0, this)), ramped over 0.3 s."""
+    focal_breathing: float = 0.01
+    """Focal length wander, rms, relative, smoothed over ~3 s."""
+    noise_grey: float = 1.5
+    """Sensor noise, grey levels (0-255) rms."""
+    seed: int = 0
+
+
+def _smooth_noise(rng: np.random.Generator, n: int, dims: int, smooth_frames: float) -> np.ndarray:
+    """(n, dims) Gaussian noise low-passed over about ``smooth_frames`` frames, rms 1 per column."""
+    from scipy.ndimage import gaussian_filter1d
+
+    x = gaussian_filter1d(rng.standard_normal((n + 8 * int(smooth_frames) + 8, dims)), max(smooth_frames, 1e-3), axis=0)
+    x = x[4 * int(smooth_frames) + 4:][:n]
+    return x / np.maximum(x.std(axis=0), 1e-12)
+
+
+def phone_path(pattern: str, hx: float, hy: float, phone: PhoneSpec) -> tuple[np.ndarray, np.ndarray]:
+    """Body position (N, 2, m) and viewing heading (N, rad) at each of the N = duration_s * fps frames of ``pattern``
+    walked in real time: at ``speed_mps``, never turning faster than ``turn_deg_s``; a loop is walked round again, the
+    other walks back along the way after a 180 deg turn on the spot, until the video is full."""
+    u = np.linspace(0.0, 1.0, 4001)
+    p, h = body_path(pattern, hx, hy, u)
+    h = np.unwrap(h)
+    turn = np.radians(phone.turn_deg_s)
+    dt = np.maximum(np.linalg.norm(np.diff(p, axis=0), axis=1) / phone.speed_mps, np.abs(np.diff(h)) / turn)
+    t = np.concatenate([[0.0], np.cumsum(dt)])
+    period, spin = t[-1], (0.0 if pattern == "loop" else np.pi / turn)
+    times = np.arange(int(round(phone.duration_s * phone.fps))) / phone.fps
+    out_p, out_h = np.zeros((len(times), 2)), np.zeros(len(times))
+    for k, tk in enumerate(times):
+        n, r = divmod(tk, period + spin)
+        if pattern == "loop":
+            out_p[k] = np.interp(r, t, p[:, 0]), np.interp(r, t, p[:, 1])
+            out_h[k] = np.interp(r, t, h) + n * (h[-1] - h[0])
+            continue
+        back = int(n) % 2 == 1
+        if r < period:  # walking, forwards or back along the way (looking where it goes)
+            q = period - r if back else r
+            out_p[k] = np.interp(q, t, p[:, 0]), np.interp(q, t, p[:, 1])
+            out_h[k] = np.interp(q, t, h) + (np.pi if back else 0.0)
+        else:  # the turn on the spot at the end of a pass
+            end = 0 if back else -1
+            out_p[k] = p[end]
+            out_h[k] = h[end] + (np.pi if back else 0.0) + (r - period) * turn
+    return out_p, out_h
+
+
+def phone_poses(walk: WalkSpec, room: RoomSpec, phone: PhoneSpec) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 4, 4) X_WC of the phone along ``walk``'s pattern filmed as ``phone`` films (:func:`phone_path`; held
+    HAND_FORWARD_M ahead of the body at walk.height_m, tilted walk.tilt_deg, with smooth sway and hand shake), and
+    (N,) the focal length's scale per frame (1 + its breathing)."""
+    rng = np.random.default_rng(phone.seed)
+    body, heading = phone_path(walk.pattern, room.half_x, room.half_y, phone)
+    n = len(heading)
+    sway = np.radians(phone.sway_deg) * _smooth_noise(rng, n, 2, phone.fps)
+    shake = np.radians(phone.shake_deg) * _smooth_noise(rng, n, 3, 0.1 * phone.fps)
+    shake_p = phone.shake_m * _smooth_noise(rng, n, 3, 0.1 * phone.fps)
+    focal = 1.0 + phone.focal_breathing * _smooth_noise(rng, n, 1, 3.0 * phone.fps)[:, 0]
+    heading = heading + sway[:, 0] + shake[:, 0]
+    poses = []
+    for k, ((x, y), h) in enumerate(zip(body, heading)):
+        p = np.array([x + HAND_FORWARD_M * np.cos(h), y + HAND_FORWARD_M * np.sin(h), walk.height_m]) + shake_p[k]
+        poses.append(phone_pose(p, h, np.radians(walk.tilt_deg) + sway[k, 1] + shake[k, 1], shake[k, 2]))
+    return np.array(poses), focal
+
+
+def exposure_gains(phone: PhoneSpec, n: int) -> np.ndarray:
+    """(N,) image gain per frame, 1 at the start: at random times (a Poisson process, every exposure_step_every_s on
+    average) it steps to a new level exp(N(0, exposure_step)), ramped over 0.3 s, as a phone's auto exposure does
+    (levels drawn about 1, not about the last one: the exposure hunts round its target, it does not drift away)."""
+    rng = np.random.default_rng(phone.seed + 1)
+    log_gain = np.zeros(n)
+    ramp = max(1, int(round(0.3 * phone.fps)))
+    k = 0
+    while True:
+        k += max(1, int(round(rng.exponential(phone.exposure_step_every_s) * phone.fps)))
+        if k >= n:
+            return np.exp(log_gain)
+        level = rng.normal(0.0, phone.exposure_step)
+        log_gain[k:] = log_gain[k - 1] + (level - log_gain[k - 1]) * np.clip((np.arange(n - k) + 1) / ramp, 0.0, 1.0)
+
+
+def phone_frame(rgb: np.ndarray, blur_px: np.ndarray, gain: float, noise_grey: float, rng: np.random.Generator) -> np.ndarray:
+    """A rendered frame (RGB uint8) as the phone records it: blurred along ``blur_px`` (2,: the image motion during
+    the shutter, px), times ``gain``, plus Gaussian noise of ``noise_grey`` grey levels."""
+    image = rgb.astype(np.float32)
+    length = float(np.linalg.norm(blur_px))
+    if length >= 1.0:
+        size = int(np.ceil(length)) | 1
+        kernel = np.zeros((size, size), np.float32)
+        c, d = size // 2, blur_px / length * (length - 1) / 2
+        cv2.line(kernel, (int(round(c - d[0])), int(round(c - d[1]))), (int(round(c + d[0])), int(round(c + d[1]))), 1.0, 1, cv2.LINE_AA)
+        image = cv2.filter2D(image, -1, kernel / kernel.sum())
+    image = image * gain + rng.normal(0.0, noise_grey, image.shape)
+    return np.clip(image, 0, 255).astype(np.uint8)
+
+
+def image_motion_px(X_WC_a: np.ndarray, X_WC_b: np.ndarray, focal_px: float, depth_m: float = 2.5) -> np.ndarray:
+    """(2,) image motion (px) of the point ``depth_m`` ahead of camera b's centre between pose a and pose b."""
+    p_W = X_WC_b[:3, :3] @ np.array([0.0, 0.0, depth_m]) + X_WC_b[:3, 3]
+    p_a = X_WC_a[:3, :3].T @ (p_W - X_WC_a[:3, 3])
+    return -focal_px * p_a[:2] / p_a[2]
+
+
+def phone_case(seed: int, duration_s: float = 60.0) -> tuple[RoomSpec, WalkSpec, PhoneSpec]:
+    """Family room ``seed`` (:func:`family_case`: its room, textures repeating or not, walk pattern) filmed by a phone
+    for ``duration_s`` (:class:`PhoneSpec`, seeded by ``seed``)."""
+    room, walk = family_case(seed)
+    return room, walk, PhoneSpec(duration_s=duration_s, seed=30_000 + seed)
+
+
+def render_phone(folder: Path, room: RoomSpec, walk: WalkSpec, phone: PhoneSpec, width: int = 640, height: int = 480, fov_y_deg: float = 50.0,
+                 reuse: bool = False) -> SyntheticVideo:
+    """Build ``room`` in ``folder/room`` and write ``folder/room.mp4`` as the phone films ``walk`` (phone.fps; blur,
+    exposure, noise and focal per :class:`PhoneSpec`); the truth has the poses and the focal scale per frame.
+    A full 60 s video is 1800 renders. With ``reuse``, an existing video is kept."""
+    from teacher_drake.world.render import SceneRenderer
+
+    X_WC, focal_scale = phone_poses(walk, room, phone)
+    scene_dir = Path(folder) / "room"
+    scene, objects = build_spec_room(scene_dir, room)
+    video = Path(folder) / "room.mp4"
+    truth = SyntheticVideo(video=video, scene_dir=scene_dir, scene=scene, X_WC=X_WC, marker_size_m=room.marker_size_m if room.marker != "none" else 0.0,
+                           objects=objects, fov_y_deg=fov_y_deg, width=width, height=height, focal_scale=focal_scale,
+                           meta={"pattern": walk.pattern, "marker": room.marker, "fps": phone.fps, "frames": len(X_WC), "duration_s": phone.duration_s, "phone": True})
+    if reuse and video.is_file():
+        return truth
+    renderer = SceneRenderer(scene, scene_dir)
+    gains = exposure_gains(phone, len(X_WC))
+    rng = np.random.default_rng(phone.seed + 2)
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"mp4v"), phone.fps, (width, height))
+    for k, X in enumerate(X_WC):
+        focal = truth.focal_px * focal_scale[k]
+        rgb = renderer.render(X, width, height, 2 * np.arctan(0.5 * height / focal))
+        per_frame = image_motion_px(X_WC[max(k - 1, 0)], X, focal)
+        writer.write(cv2.cvtColor(phone_frame(rgb, per_frame * phone.exposure_s * phone.fps, gains[k], phone.noise_grey, rng), cv2.COLOR_RGB2BGR))
+    writer.release()
+    return truth
+
+
+def render_depth(video: SyntheticVideo, X_WC: np.ndarray, width: int | None = None, height: int | None = None, focal_scale: float = 1.0) -> np.ndarray:
     """True depth (along +z_C, m; inf where nothing is hit) of the rendered room from pose X_WC, by Drake's VTK depth camera.
 
-    The truth for the dense depth stage: the same scene, camera model and field of view as the video.
+    The truth for the dense depth stage: the same scene, camera model and field of view as the video (a phone
+    video's frame n: ``focal_scale = video.focal_scale[n]``).
     """
     from pydrake.geometry import ClippingRange, DepthRange, DepthRenderCamera, RenderCameraCore
     from pydrake.math import RigidTransform
@@ -633,7 +803,8 @@ def render_depth(video: SyntheticVideo, X_WC: np.ndarray, width: int | None = No
 
     width, height = width or video.width, height or video.height
     drake = DrakeScene(video.scene, video.scene_dir)
-    core = RenderCameraCore(RENDERER, CameraInfo(width, height, np.radians(video.fov_y_deg)), ClippingRange(0.05, 50.0), RigidTransform())
+    fov_y = 2 * np.arctan(np.tan(0.5 * np.radians(video.fov_y_deg)) / focal_scale)
+    core = RenderCameraCore(RENDERER, CameraInfo(width, height, fov_y), ClippingRange(0.05, 50.0), RigidTransform())
     camera = DepthRenderCamera(core, DepthRange(0.06, 49.0))
     image = drake.query().RenderDepthImage(camera, drake.scene_graph.world_frame_id(), RigidTransform(np.asarray(X_WC)))
     return np.array(image.data[:, :, 0], dtype=np.float32)
