@@ -118,7 +118,9 @@ def motion_keyframes(grays: Iterable[np.ndarray], sharp: np.ndarray, min_flow: f
             if flow < min_flow * max(gray.shape[:2]) and tracked >= min_tracked_share * initial:
                 continue
         kept.append(k)
-        points = cv2.goodFeaturesToTrack(gray, max_corners, 0.01, 8)
+        # Corners down to 5 % of the strongest one's response: at 1 %, sensor noise on a plain wall makes corners that
+        # no track follows for a frame, and their loss would read as the view moving away.
+        points = cv2.goodFeaturesToTrack(gray, max_corners, 0.05, 8)
         points = np.zeros((0, 1, 2), np.float32) if points is None else points.astype(np.float32)
         start, initial = points.copy(), max(len(points), 1)
     return kept

@@ -114,11 +114,18 @@ def test_a_pure_rotation_keeps_frames_at_the_stated_angular_spacing():
     assert np.all(np.abs(spacing_deg - expected) <= 0.5), spacing_deg
 
 
-def test_a_standstill_keeps_no_frame_beyond_the_first():
-    """The same view 150 times with sensor noise (grey-level sigma 4): nothing moves, nothing is kept but the first;
-    a blurred first frame is skipped for the next sharp one."""
+@pytest.mark.parametrize("marks", [None, 30])
+def test_a_standstill_keeps_no_frame_beyond_the_first(marks):
+    """The same view 150 times with sensor noise (grey-level sigma 4), a textured one and a plain wall with 30 marks
+    (fewer corners than the tracker asks for): nothing moves, nothing is kept but the first; a blurred first frame
+    is skipped for the next sharp one."""
     rng = np.random.default_rng(3)
-    view = _textured((240, 320)).astype(float)
+    if marks is None:
+        view = _textured((240, 320)).astype(float)
+    else:
+        view = np.full((240, 320), 128.0)
+        for x, y in rng.integers([10, 10], [310, 230], (marks, 2)):
+            cv2.rectangle(view, (int(x) - 3, int(y) - 3), (int(x) + 3, int(y) + 3), 40.0, -1)
     frames = [np.clip(view + rng.normal(0, 4, view.shape), 0, 255).astype(np.uint8) for _ in range(150)]
     sharp = np.ones(len(frames), bool)
     sharp[0] = False
