@@ -15,9 +15,16 @@ Two sections, each against a named baseline in the same run:
   states/s of the frame-sharing step (forward, backward, Adam; 64 states in runs of 16, K = 8 candidates, one
   torch thread).
 
+- ``recall`` (``--runs NAME=RUN_DIR,...``, first the baseline; ``dcbf train`` run folders on the same datasets and
+  split seed): each student on its run's held-out episodes (``config.json``'s split), through ``evaluate.evaluate``:
+  visibility accuracy beside the majority class, its recall per band of the human's distance
+  (``metrics.visibility_by_distance``), logged intervention precision / recall and boundary IoU, and the run's
+  training rate (``report.json``).
+
 Prints one JSON object and a one-line summary.
 
     python benchmarks/perception.py [--episodes 6] [--calls 1000] [--steps 10] [--section rule|encoders|both]
+    python benchmarks/perception.py --section recall --runs stride8=runs/s8,stride4=runs/s4
 """
 
 from __future__ import annotations
@@ -184,9 +191,33 @@ def encoder_section(calls: int, steps: int) -> dict:
     return out
 
 
+def recall_section(runs: dict[str, Path]) -> dict:
+    """Held-out perception metrics of trained students (see the module docstring), the first run the baseline."""
+    from student_edge.checkpoint import load_student
+    from student_edge.evaluate import evaluate
+    from student_edge.train import open_datasets
+
+    out = {}
+    for name, run in runs.items():
+        config = json.loads((run / "config.json").read_text())
+        datasets = open_datasets(config["datasets"])
+        val = [np.array([r for e in eps for r in range(*ds.episode_slice(e).indices(ds.n_transitions))], dtype=np.int64)
+               for ds, eps in zip(datasets, config["split"]["val_episodes"])]
+        net, meta = load_student(run / "student.pt")
+        scores = evaluate(datasets, val, net=net)
+        report = json.loads((run / "report.json").read_text()) if (run / "report.json").is_file() else {}
+        out[name] = {"run": str(run), "model": config["model"], "held_out_states": scores["states"],
+                     "visibility_accuracy": scores["visibility_accuracy"], "visibility_majority": scores["visibility_majority"],
+                     "recall_by_band_m": {k[len("visibility_recall_"):-1]: v for k, v in scores.items() if k.startswith("visibility_recall_")},
+                     "logged_precision": scores["logged_precision"], "logged_recall": scores["logged_recall"], "boundary_iou": scores.get("boundary_iou"),
+                     "train_states_per_s": report.get("states_per_s"), "epochs_done": report.get("epochs_done"), "best_epoch": report.get("best_epoch")}
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--section", choices=("rule", "encoders", "both"), default="both")
+    parser.add_argument("--section", choices=("rule", "encoders", "both", "recall"), default="both")
+    parser.add_argument("--runs", default="", help="recall section: NAME=RUN_DIR,... (dcbf train run folders; the first is the baseline)")
     parser.add_argument("--episodes", type=int, default=6, help="lobby trials of the rule section (default 6)")
     parser.add_argument("--seed", type=int, default=0, help="trial seed of the rule section")
     parser.add_argument("--time-limit", type=float, default=30.0, help="episode time limit of the rule section, s")
@@ -203,6 +234,15 @@ def main(argv: list[str] | None = None) -> int:
         result["encoders"] = encoder_section(args.calls, args.steps)
         summary.append("encoders: " + "; ".join(f"{n} step p50 {r['step']['p50_ms']:.2f} ms, {r['file_bytes'] / 1e3:.0f} kB, {r['train_states_per_s']:.0f} states/s"
                                                 for n, r in result["encoders"].items()))
+    if args.section == "recall":
+        runs = {name: Path(path) for name, path in (item.split("=", 1) for item in args.runs.split(",") if item)}
+        if not runs:
+            parser.error("--section recall needs --runs NAME=RUN_DIR,...")
+        result["recall"] = recall_section(runs)
+        summary.append("recall: " + "; ".join(
+            f"{n} acc {r['visibility_accuracy']:.2f} (majority {r['visibility_majority']:.2f}), recall "
+            + " ".join(f"{b} {'-' if v is None else f'{v:.2f}'}" for b, v in r["recall_by_band_m"].items())
+            for n, r in result["recall"].items()))
     result["load_average_1min_end"] = os.getloadavg()[0]
     print(json.dumps(result, indent=2))
     print(" | ".join(summary))

@@ -133,7 +133,8 @@ def evaluate(
     errors (all samples: the logged and the stored augmented ones), the same on the logged commands alone
     (``logged_*``: the teacher's label, or for a QP-infeasible state its executed fallback; ``infeasible='drop'``
     leaves those states out), how the deployed command holds still near an obstacle on the logged commands
-    (``logged_rest_*``, ``logged_slow_*``: ``metrics.hold_still``), visibility accuracy (student only), boundary IoU.
+    (``logged_rest_*``, ``logged_slow_*``: ``metrics.hold_still``), visibility accuracy and its recall per band of the
+    human's distance (``visibility_recall_LO-HIm``, student only), boundary IoU.
     """
     if filter_name not in FILTERS:
         raise ValueError(f"unknown filter {filter_name!r} (choose from {', '.join(FILTERS)})")
@@ -141,7 +142,7 @@ def evaluate(
         raise ValueError("evaluate(filter_name='student') needs net")
     if net is not None:
         net.eval()
-    u_all, label_all, pred_all, logit_all, vis_all = [], [], [], [], []
+    u_all, label_all, pred_all, logit_all, vis_all, dist_all = [], [], [], [], [], []
     logged_u, logged_label, logged_pred, logged_speed, logged_nearest = [], [], [], [], []
     t_adm, s_unt = [], []
     for d, (ds, ds_rows) in enumerate(zip(datasets, rows)):
@@ -157,6 +158,7 @@ def evaluate(
             u_all.append(block.u)
             label_all.append(block.u_safe)
             vis_all.append(block.visible)
+            dist_all.append(metrics.human_distance(ds.read("x", chunk), ds.read("human_track", chunk)))
             constraints = teacher.constraints(ds.privileged(chunk)) if filter_name == "teacher" else None
             if filter_name == "student":
                 pred, logits = _student_outputs(net, block, device)
@@ -203,6 +205,8 @@ def evaluate(
         logits = np.concatenate(logit_all)
         visible = np.concatenate(vis_all)
         out.update(metrics.visibility_accuracy(logits, visible))
+        for band, row in metrics.visibility_by_distance(logits, visible, np.concatenate(dist_all)).items():
+            out[f"visibility_recall_{band}m"] = row["recall"]
         bce = float(torch.nn.functional.binary_cross_entropy_with_logits(torch.from_numpy(logits).double(), torch.from_numpy(visible).double()))
         out["loss"] = float(np.mean(np.sum((pred - label) ** 2, axis=1))) + config.vis_weight * bce
     if t_adm:

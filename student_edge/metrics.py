@@ -9,7 +9,8 @@ weighs them equally per range.
   teacher moved too / of the samples the teacher moved, the share the student moved;
 - action error: mean ||u_student - u_teacher|| on teacher-intervened and on untouched
   samples separately (a filter that copies u_nom has error 0 on the untouched ones);
-- visibility accuracy of the auxiliary head;
+- visibility accuracy of the auxiliary head, and its recall per band of the human's distance
+  (``visibility_by_distance``: a person 6 m away is 2.3 px wide at 80 x 40 px and 110 deg);
 - boundary agreement: over a grid on the action box, per state, the IoU between the
   teacher's admissible set (every CBF row holds) and the set the student leaves untouched.
 
@@ -78,6 +79,43 @@ def visibility_accuracy(logits: np.ndarray, visible: np.ndarray) -> dict:
         "visibility_majority": float(majority),
         "visibility_states": int(logits.size),
     }
+
+
+VISIBILITY_BANDS_M = (0.0, 1.5, 2.5, 3.5, 4.5, 6.0, 8.0)
+"""Edges of the distance bands of ``visibility_by_distance``, m (the last band is everything beyond 8 m)."""
+
+
+def human_distance(x: np.ndarray, human_track: np.ndarray) -> np.ndarray:
+    """(N,) distance from the robot (x (N, 4): px, py, psi, v; m) to the human at frame t, m.
+
+    ``human_track`` (N, n_humans, 4, 2) is the store's world-frame track, its last entry at t; the nearest human counts.
+    """
+    rel = np.asarray(human_track, dtype=np.float64)[:, :, -1, :] - np.asarray(x, dtype=np.float64)[:, None, :2]
+    return np.linalg.norm(rel, axis=-1).min(axis=1)
+
+
+def visibility_by_distance(logits: np.ndarray, visible: np.ndarray, distance_m: np.ndarray, bands: tuple[float, ...] = VISIBILITY_BANDS_M) -> dict:
+    """Recall of the visibility head (logit > 0) per band of the human's distance, and the false-positive rate per band.
+
+    Band ``"lo-hi"`` holds the states with lo <= distance < hi, m; ``">last"`` those beyond the last edge. Per band:
+    ``visible`` (labelled visible), ``recall`` (of those, the share with logit > 0; None without any), ``unseen`` and
+    ``false_positive_rate`` (labelled not visible, predicted visible). Non-finite distances (no human) are left out.
+    """
+    logits = np.asarray(logits, dtype=np.float64).reshape(-1)
+    visible = np.asarray(visible, dtype=bool).reshape(-1)
+    distance = np.asarray(distance_m, dtype=np.float64).reshape(-1)
+    if not (logits.shape == visible.shape == distance.shape):
+        raise ValueError(f"logits {logits.shape}, labels {visible.shape} and distances {distance.shape} differ in length")
+    said = logits > 0.0
+    edges = list(bands) + [np.inf]
+    out = {}
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        name = f">{lo:g}" if hi == np.inf else f"{lo:g}-{hi:g}"
+        inside = np.isfinite(distance) & (distance >= lo) & (distance < hi)
+        pos, neg = inside & visible, inside & ~visible
+        out[name] = {"visible": int(pos.sum()), "recall": _ratio(int((said & pos).sum()), int(pos.sum())),
+                     "unseen": int(neg.sum()), "false_positive_rate": _ratio(int((said & neg).sum()), int(neg.sum()))}
+    return out
 
 
 def action_grid(u_min: np.ndarray, u_max: np.ndarray, n: int = 21) -> np.ndarray:

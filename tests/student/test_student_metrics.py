@@ -65,3 +65,27 @@ def test_grid_covers_the_box_corners():
     assert {tuple(p) for p in g} >= {(-2.0, -1.5), (1.0, 1.5), (-2.0, 1.5), (1.0, -1.5)}
     with pytest.raises(ValueError):
         metrics.action_grid(np.zeros(2), np.ones(2), 1)
+
+
+def test_visibility_recall_by_distance_by_hand():
+    """Seven states: at 1.0 m two visible (one found), at 1.5 m (the next band's lower edge) one visible and found, at
+    5.0 m two visible (none found) and one unseen but said visible, one with no human (inf, left out)."""
+    logits = np.array([2.0, -1.0, 0.5, -0.2, -3.0, 1.0, 4.0])
+    visible = np.array([True, True, True, True, True, False, True])
+    distance = np.array([1.0, 1.0, 1.5, 5.0, 5.0, 5.0, np.inf])
+    by = metrics.visibility_by_distance(logits, visible, distance)
+    assert list(by) == ["0-1.5", "1.5-2.5", "2.5-3.5", "3.5-4.5", "4.5-6", "6-8", ">8"]
+    assert by["0-1.5"] == {"visible": 2, "recall": 0.5, "unseen": 0, "false_positive_rate": None}
+    assert by["1.5-2.5"] == {"visible": 1, "recall": 1.0, "unseen": 0, "false_positive_rate": None}
+    assert by["4.5-6"] == {"visible": 2, "recall": 0.0, "unseen": 1, "false_positive_rate": 1.0}
+    assert by[">8"]["visible"] == 0 and by[">8"]["recall"] is None
+    with pytest.raises(ValueError, match="differ in length"):
+        metrics.visibility_by_distance(logits, visible, distance[:3])
+
+
+def test_human_distance_is_to_the_nearest_human_at_frame_t():
+    x = np.array([[1.0, 2.0, 0.3, 0.5]])
+    track = np.zeros((1, 2, 4, 2))
+    track[0, 0] = [[9.0, 9.0], [9.0, 9.0], [9.0, 9.0], [4.0, 6.0]]  # 5 m away at t (3-4-5), far before
+    track[0, 1, :, :] = [[1.0, 2.0], [1.0, 2.0], [1.0, 2.0], [1.0, 12.0]]  # 10 m at t, on the robot before
+    assert metrics.human_distance(x, track) == pytest.approx([5.0])
