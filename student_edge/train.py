@@ -130,6 +130,9 @@ class TrainConfig:
     rest_run_steps: int = REST_RUN_STEPS
     """Cap on an at-rest run's total weight, in states: a state of a run of L > this consecutive at-rest steps weighs
     this / L of its weight (30 = 3 s at T = 0.1 s, what collection's old at-rest ending kept); 0 = no cap."""
+    edge_loss: bool = True
+    """The mlp head's loss sees the deployed command where the label lies on the realisable box's edge
+    (``deployed_at_edge``); False = the raw output everywhere, as before issue 36 (ablation)."""
     set_weight: float = 1.0
     """Weight of the safe-set head's set loss (mean BCE over the admissible grid, ``safe_set.set_loss``); 0 = the
     projection loss alone (ablation). Ignored by the mlp head."""
@@ -319,7 +322,7 @@ def training_loss(outputs, t: dict, grid_z: torch.Tensor, config: TrainConfig) -
     weighing half each.
     """
     u_out, logits, pred, aux = outputs
-    if pred is None:  # the mlp head's raw output: fit what deploys where the label sits on the box's edge
+    if pred is None and config.edge_loss:  # the mlp head's raw output: fit what deploys where the label sits on the box's edge
         u_out = deployed_at_edge(u_out, t["u_safe"], t["u_lo"], t["u_hi"])
     err = ((u_out - t["u_safe"]) ** 2).sum(dim=1)
     terms = {"action": _weighted_mean(err, t["sample_weight"]), "vis_bce": F.binary_cross_entropy_with_logits(logits, t["visible"])}

@@ -49,6 +49,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--decisive-weight", type=float, default=4.0, help="weight of decisive states: moving and braking hard or near an obstacle ahead, or steered hard by the teacher (default 4)")
     parser.add_argument("--rest-weight", type=float, default=0.25, help="weight of non-decisive states at rest (default 0.25)")
     parser.add_argument("--rest-run-steps", type=int, default=30, help="cap on one at-rest run's total weight, in states: a state of a longer run of L at-rest steps weighs this / L (default 30; 0 = no cap)")
+    parser.add_argument("--no-edge-loss", action="store_true", help="fit the mlp head's raw output everywhere, also where the label lies on the action box's edge (ablation of the default, which fits the command that deploys there)")
     parser.add_argument("--set-weight", type=float, default=1.0, help="weight of the safe-set head's set loss (default 1; 0 = projection loss only)")
     parser.add_argument("--aux-weight", type=float, default=0.5, help="weight of the privileged auxiliary targets, ray log-ranges and the human (default 0.5; 0 = none)")
     parser.add_argument("--image-weight", type=float, default=0.0, help="weight of the image-space target, the human's image columns per frame (default 0 = none; needs schema-2 datasets)")
@@ -97,6 +98,7 @@ def run(args: argparse.Namespace) -> int:
             decisive_weight=args.decisive_weight,
             rest_weight=args.rest_weight,
             rest_run_steps=args.rest_run_steps,
+            edge_loss=not args.no_edge_loss,
             set_weight=args.set_weight,
             aux_weight=args.aux_weight,
             image_weight=args.image_weight,

@@ -26,13 +26,13 @@ def box(v):
 # ---------------------------------------------------------------- the loss at the box's edge
 
 
-def action_loss(u_raw, u_label, v):
+def action_loss(u_raw, u_label, v, config=TrainConfig(vis_weight=0.0)):
     """The action term of ``training_loss`` (mlp head: pred None) on P samples of equal weight."""
     lo, hi = box(v)
     u_raw = torch.tensor(u_raw, dtype=torch.float32, requires_grad=True)
     t = {"u_safe": torch.tensor(u_label, dtype=torch.float32), "u_lo": lo, "u_hi": hi, "sample_weight": torch.ones(len(v)),
          "visible": torch.zeros(1)}
-    _, terms = training_loss((u_raw, torch.zeros(1), None, {}), t, torch.zeros((1, 2)), TrainConfig(vis_weight=0.0))
+    _, terms = training_loss((u_raw, torch.zeros(1), None, {}), t, torch.zeros((1, 2)), config)
     terms["action"].backward()
     return float(terms["action"].detach()), u_raw.grad.numpy()
 
@@ -49,6 +49,12 @@ def test_raw_output_beyond_the_edge_costs_what_its_clipped_command_costs():
     assert action_loss([[0.0, 1.2]], [[0.0, 1.5]], [0.0])[0] == pytest.approx(0.09, abs=1e-6)
     # a moving state's braking label on the edge -v/T = -2 (v = 0.2 m/s): raw -2.5 deploys as -2, cost 0
     assert action_loss([[-2.5, 0.0]], [[-2.0, 0.0]], [0.2])[0] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_the_ablation_fits_the_raw_output_at_the_edge_too():
+    """``edge_loss=False`` (``dcbf train --no-edge-loss``): the loss before issue 36, a raw a of -0.3 against the at-rest
+    label 0 costs 0.09 though it deploys as the label."""
+    assert action_loss([[-0.3, 0.0]], [[0.0, 0.0]], [0.0], TrainConfig(vis_weight=0.0, edge_loss=False))[0] == pytest.approx(0.09, abs=1e-6)
 
 
 def test_inside_the_box_the_raw_output_is_fitted():

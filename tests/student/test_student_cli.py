@@ -68,12 +68,14 @@ def test_train_cli_init_refuses_another_architecture(blob, tmp_path, capsys):
     assert "model differs" in capsys.readouterr().err and not (tmp_path / "o" / "student.pt").exists()
 
 
-def test_train_cli_grid_stride_reaches_the_encoder(blob, tmp_path):
-    """--grid-stride 4 trains the stride-4 candidate of issue 37 (a 20 x 10 last grid at 80 x 40 px), written in the file."""
+def test_train_cli_grid_stride_and_edge_loss_reach_the_run(blob, tmp_path):
+    """--grid-stride 4 trains the stride-4 candidate of issue 37 (a 20 x 10 last grid at 80 x 40 px), written in the file;
+    --no-edge-loss (issue 36's ablation) reaches the run's training config."""
     ds, _, _, _ = blob
-    assert main(["train", str(ds), "--out", str(tmp_path / "o"), "--epochs", "1", "--grid-stride", "4", "--fresh-candidates", "0", "--quiet"]) == 0
+    assert main(["train", str(ds), "--out", str(tmp_path / "o"), "--epochs", "1", "--grid-stride", "4", "--no-edge-loss", "--fresh-candidates", "0", "--quiet"]) == 0
     net, meta = load_student(tmp_path / "o" / "student.pt")
     assert net.config.grid_stride == 4 and meta["model_config"]["grid_stride"] == 4
+    assert json.loads((tmp_path / "o" / "config.json").read_text())["train"]["edge_loss"] is False
 
 
 def test_checkpoint_round_trip_and_foreign_files(tmp_path):
