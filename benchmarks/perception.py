@@ -209,6 +209,7 @@ def recall_section(runs: dict[str, Path]) -> dict:
         out[name] = {"run": str(run), "model": config["model"], "held_out_states": scores["states"],
                      "visibility_accuracy": scores["visibility_accuracy"], "visibility_majority": scores["visibility_majority"],
                      "recall_by_band_m": {k[len("visibility_recall_"):-1]: v for k, v in scores.items() if k.startswith("visibility_recall_")},
+                     "false_positive_rate_by_band_m": {k[len("visibility_fpr_"):-1]: v for k, v in scores.items() if k.startswith("visibility_fpr_")},
                      "logged_precision": scores["logged_precision"], "logged_recall": scores["logged_recall"], "boundary_iou": scores.get("boundary_iou"),
                      "train_states_per_s": report.get("states_per_s"), "epochs_done": report.get("epochs_done"), "best_epoch": report.get("best_epoch")}
     return out
@@ -242,6 +243,7 @@ def main(argv: list[str] | None = None) -> int:
         summary.append("recall: " + "; ".join(
             f"{n} acc {r['visibility_accuracy']:.2f} (majority {r['visibility_majority']:.2f}), recall "
             + " ".join(f"{b} {'-' if v is None else f'{v:.2f}'}" for b, v in r["recall_by_band_m"].items())
+            + ", false positives " + " ".join(f"{b} {'-' if v is None else f'{v:.2f}'}" for b, v in r["false_positive_rate_by_band_m"].items())
             for n, r in result["recall"].items()))
     result["load_average_1min_end"] = os.getloadavg()[0]
     print(json.dumps(result, indent=2))

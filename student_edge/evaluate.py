@@ -134,7 +134,8 @@ def evaluate(
     (``logged_*``: the teacher's label, or for a QP-infeasible state its executed fallback; ``infeasible='drop'``
     leaves those states out), how the deployed command holds still near an obstacle on the logged commands
     (``logged_rest_*``, ``logged_slow_*``: ``metrics.hold_still``), visibility accuracy and its recall per band of the
-    human's distance (``visibility_recall_LO-HIm``, student only), boundary IoU.
+    human's distance with the false-positive rate there (``visibility_recall_LO-HIm``, ``visibility_fpr_LO-HIm``,
+    student only), boundary IoU.
     """
     if filter_name not in FILTERS:
         raise ValueError(f"unknown filter {filter_name!r} (choose from {', '.join(FILTERS)})")
@@ -207,6 +208,7 @@ def evaluate(
         out.update(metrics.visibility_accuracy(logits, visible))
         for band, row in metrics.visibility_by_distance(logits, visible, np.concatenate(dist_all)).items():
             out[f"visibility_recall_{band}m"] = row["recall"]
+            out[f"visibility_fpr_{band}m"] = row["false_positive_rate"]
         bce = float(torch.nn.functional.binary_cross_entropy_with_logits(torch.from_numpy(logits).double(), torch.from_numpy(visible).double()))
         out["loss"] = float(np.mean(np.sum((pred - label) ** 2, axis=1))) + config.vis_weight * bce
     if t_adm:

@@ -33,6 +33,7 @@ def test_student_learns_the_image_rule_and_beats_pass_through(blob):
     assert learned["visibility_accuracy"] > 0.9 and learned["visibility_accuracy"] > learned["visibility_majority"] + 0.2
     # the blob's "human" stands 50 m away: every visible state is in the last distance band, and found there
     assert learned["visibility_recall_>8m"] > 0.9 and learned["visibility_recall_0-1.5m"] is None
+    assert learned["visibility_fpr_>8m"] < 0.1 and learned["visibility_fpr_0-1.5m"] is None
     assert passthrough["recall"] == 0.0
     # the report in the checkpoint is these held-out numbers
     assert meta["trained"] and meta["report"]["held_out"]["mse"] == pytest.approx(learned["mse"], rel=1e-5)
