@@ -57,6 +57,7 @@ import cv2
 import numpy as np
 
 from student_edge import bag as rosbag
+from student_edge.overlay import draw_commands
 from student_edge.runtime import FailSafeWarning, FilterSpec, InputWarning, SafetyFilter
 
 DEFAULT_IMAGE_TOPIC = "/camera/image_raw"
@@ -135,25 +136,9 @@ def _latest(buffer: deque, stamp: float):
     return best
 
 
-def draw_commands(rgb: np.ndarray, u_nom: np.ndarray, u_safe: np.ndarray, spec: FilterSpec, caption: str = "") -> np.ndarray:
-    """``rgb`` with u_nom (grey) and u_safe (orange) as arrows from its bottom centre, as the demo video draws them.
-
-    An arrow points up for acceleration and down for braking, by a / (a_max - a_min) of the view's height,
-    and tilts left for a positive (counter-clockwise) yaw rate, by omega / omega_max of a quarter of its width
-    (the same drawing as ``teacher_drake.world.video.draw_commands``, written again here: the robot side does
-    not import the simulator; the bounds come from the file). u_nom is drawn clamped to twice the box.
-    """
-    img = np.ascontiguousarray(rgb).copy()
-    h, w = img.shape[:2]
-    base = (w // 2, h - 8)
-    span_a, omega_max = spec.a_max - spec.a_min, spec.omega_max
-    for u, color, label in ((u_nom, (160, 160, 160), "u_nom"), (u_safe, (255, 140, 0), "u_safe")):
-        a, omega = float(u[0]), float(u[1])
-        da = float(np.clip(a, 2 * spec.a_min, 2 * spec.a_max)) if math.isfinite(a) else 0.0
-        dw = float(np.clip(omega, -2 * omega_max, 2 * omega_max)) if math.isfinite(omega) else 0.0
-        tip = (int(base[0] - 0.25 * w * dw / omega_max), int(base[1] - 0.6 * h * da / span_a))
-        cv2.arrowedLine(img, base, tip, color, 3, cv2.LINE_AA, tipLength=0.2)
-        cv2.putText(img, f"{label} a={a:+.2f} w={omega:+.2f}", (6, h - (34 if label == "u_nom" else 14)), cv2.FONT_HERSHEY_SIMPLEX, 0.45, color, 1, cv2.LINE_AA)
+def draw_frame(rgb: np.ndarray, u_nom: np.ndarray, u_safe: np.ndarray, spec: FilterSpec, caption: str = "") -> np.ndarray:
+    """``rgb`` with both commands (``overlay.draw_commands``, the file's box) and a top-left caption on a dark box."""
+    img = draw_commands(rgb, u_nom, u_safe, spec.a_min, spec.a_max, spec.omega_max)
     if caption:
         (tw, th), _ = cv2.getTextSize(caption, cv2.FONT_HERSHEY_SIMPLEX, 0.45, 1)
         cv2.rectangle(img, (2, 2), (10 + tw, 10 + th), (20, 20, 20), cv2.FILLED)
@@ -306,7 +291,7 @@ def _run(safety_filter: SafetyFilter, reader, copy, safe_topic, topics: Topics, 
                 if film is not None and rgb is not None:
                     reason = row["fail_safe"]
                     caption = f"t={row['stamp_s']:.2f}s v={row['v_mps']:.2f}" + (f"  FAIL-SAFE: {fail_safe_kind(reason)}" if reason else "")
-                    film.add(draw_commands(rgb, np.array([row["u_nom_a"], row["u_nom_omega"]]), np.array([row["u_safe_a"], row["u_safe_omega"]]), safety_filter.spec, caption))
+                    film.add(draw_frame(rgb, np.array([row["u_nom_a"], row["u_nom_omega"]]), np.array([row["u_safe_a"], row["u_safe_omega"]]), safety_filter.spec, caption))
     return rows
 
 

@@ -77,6 +77,8 @@ def run_demo(
     ``trial_<i>_student.mp4`` into ``out``.
     """
     from export.writer import export_student
+    from student_edge.overlay import draw_commands
+    from teacher_drake.limits import RobotLimits
     from teacher_drake.world.scene import load_scene
     from teacher_drake.world.video import write_episode_video
 
@@ -110,7 +112,12 @@ def run_demo(
         episode, step = _replay_strongest_intervention(scene, nominal, filter_file, student_run.episodes[position].trial)
         scene_data, scene_folder = load_scene(scene)
         path = folder / f"trial_{index}_student.mp4"
-        videos.append(write_episode_video(replace(episode, filter="student"), scene_data, scene_folder, path, commands=True))
+        box = RobotLimits()
+
+        def overlay(view, k, e=episode):
+            return draw_commands(view, e.u_nom[k], e.u_safe[k], box.a_min, box.a_max, box.omega_max)
+
+        videos.append(write_episode_video(replace(episode, filter="student"), scene_data, scene_folder, path, overlay=overlay))
         boundary = _boundary_png(spec, scene, episode, step, folder / "boundary.png")
     return DemoReport(folder, table, results, filter_file, index, interventions, videos, boundary)
 

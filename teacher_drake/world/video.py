@@ -8,7 +8,7 @@ positions. ``compose`` is pure; ``write_episode_video`` writes an MP4 via imagei
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import cv2
@@ -16,7 +16,6 @@ import imageio.v2 as imageio
 import numpy as np
 
 from teacher_drake.world.episode import EpisodeResult
-from teacher_drake.limits import RobotLimits
 from teacher_drake.world.render import SceneRenderer, fov_y_from_x, robot_camera_pose
 from teacher_drake.world.scene import CameraConfig, Scene
 from teacher_drake.world.topdown import TopDownMap
@@ -64,24 +63,6 @@ def _headings(path: np.ndarray) -> np.ndarray:
     return out
 
 
-def draw_commands(view: np.ndarray, u_nom: np.ndarray, u_safe: np.ndarray, limits: RobotLimits = RobotLimits()) -> np.ndarray:
-    """``view`` with the nominal (grey) and safe (orange) commands drawn as arrows from its bottom centre.
-
-    An arrow points up for acceleration and down for braking, by a / (a_max - a_min) of the view's
-    height, and tilts left for a positive (counter-clockwise) yaw rate, by omega / omega_max of a
-    quarter of its width.
-    """
-    img = view.copy()
-    h, w = img.shape[:2]
-    base = (w // 2, h - 8)
-    for u, color, label in ((u_nom, (160, 160, 160), "u_nom"), (u_safe, (255, 140, 0), "u_safe")):
-        a, omega = float(u[0]), float(u[1])
-        tip = (int(base[0] - 0.25 * w * omega / limits.omega_max), int(base[1] - 0.6 * h * a / (limits.a_max - limits.a_min)))
-        cv2.arrowedLine(img, base, tip, color, 3, cv2.LINE_AA, tipLength=0.2)
-        cv2.putText(img, f"{label} a={a:+.2f} w={omega:+.2f}", (6, h - (34 if label == "u_nom" else 14)), cv2.FONT_HERSHEY_SIMPLEX, 0.45, color, 1, cv2.LINE_AA)
-    return img
-
-
 def episode_frames(
     result: EpisodeResult,
     scene: Scene,
@@ -90,12 +71,13 @@ def episode_frames(
     view_size: tuple[int, int] | None = None,
     camera: CameraConfig | None = None,
     px_per_m: float = 20.0,
-    commands: bool = False,
+    overlay: Callable[[np.ndarray, int], np.ndarray] | None = None,
 ) -> Iterator[np.ndarray]:
     """Yield one composed RGB frame per state of ``result`` (camera view | top-down map).
 
     ``view_size`` (width, height) px of the re-rendered camera view; default: the map's height at the camera's aspect ratio.
-    ``commands``: draw the command decided at each state, nominal and filtered (``draw_commands``).
+    ``overlay(view, k)``: drawn on the camera view of each state k that decided a command (k < len(result.u_nom)),
+    e.g. the demo's nominal and filtered commands (``student_edge.overlay.draw_commands``).
     """
     cam = camera or scene.camera
     renderer = SceneRenderer(scene, folder, human=result.trial.human.body)
@@ -111,8 +93,8 @@ def episode_frames(
         x = result.path[k]
         renderer.set_human_pose(*result.human_path[k], headings[k])
         view = renderer.render(robot_camera_pose(*x[:3], cam.mount_forward_m, cam.mount_height_m, np.deg2rad(cam.pitch_deg)), *view_size, fov_y)
-        if commands and k < len(result.u_nom):
-            view = draw_commands(view, result.u_nom[k], result.u_safe[k])
+        if overlay is not None and k < len(result.u_nom):
+            view = overlay(view, k)
         m = top.draw(result.path[: k + 1], result.human_path[: k + 1], goal, interventions=result.interventions[:k])
         ended = k == len(result.path) - 1
         caption = f"{result.policy}+{result.filter} t={dt * k:4.1f}s v={x[3]:.2f}" + (f"  {result.outcome}" if ended else "")

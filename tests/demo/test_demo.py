@@ -49,11 +49,11 @@ def test_quick_demo_writes_table_filter_boundary_and_video(full, tmp_path, capsy
 
 
 def test_commands_are_drawn_on_the_view():
-    from teacher_drake.world.video import draw_commands
+    from student_edge.overlay import draw_commands
 
     def orange_centroid_x(omega: float) -> float:
         view = np.zeros((400, 200, 3), np.uint8)
-        drawn = draw_commands(view, np.array([0.0, 0.0]), np.array([1.0, omega]))
+        drawn = draw_commands(view, np.array([0.0, 0.0]), np.array([1.0, omega]), -2.0, 1.0, 1.5)
         band = drawn[300:350]  # the safe arrow's shaft (it rises 80 px from y = 392); the labels sit below y = 355
         orange = (band[..., 0] > 200) & (band[..., 1] > 100) & (band[..., 1] < 180) & (band[..., 2] < 60)
         assert orange.any()
