@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from teacher_drake.world.scene import Scene
-from teacher_drake.world.scene_geometry import footprint_polygon
+from teacher_drake.world.scene_geometry import Footprints
 
 BODY_HEIGHTS = (0.0, 0.25, 0.47, 0.81, 1.0)
 """Heights of the body points as fractions of the body's height: feet, knees, hips, shoulders, top of the head."""
@@ -47,36 +47,22 @@ class HumanView:
 
 @dataclass(frozen=True)
 class Occluders:
-    """A scene's obstacles as prisms from the floor to their height (W; m): discs and convex polygons."""
+    """A scene's obstacles as prisms from the floor to their height (W; m): its exact footprints with their tops."""
 
-    disc_centers: np.ndarray
-    """(Nd, 2) m."""
-    disc_radii: np.ndarray
-    """(Nd,) m."""
+    footprints: Footprints
+    """The discs and convex polygons (``scene_geometry.Footprints``: discs are the cylinders, polygons the rest, in
+    scene order)."""
     disc_heights: np.ndarray
-    """(Nd,) top above the floor, m."""
-    seg_a: np.ndarray
-    """(Ns, 2) start of every polygon edge (polygons one after another, counter-clockwise), m."""
-    seg_b: np.ndarray
-    """(Ns, 2) end of every polygon edge, m."""
-    poly_start: np.ndarray
-    """(Np,) index of each polygon's first edge."""
+    """(Nd,) top above the floor of each disc, m."""
     poly_heights: np.ndarray
-    """(Np,) top above the floor, m."""
+    """(Np,) top above the floor of each polygon, m."""
 
     @classmethod
     def from_scene(cls, scene: Scene) -> Occluders:
-        discs = [ob for ob in scene.obstacles if ob.shape == "cylinder"]
-        others = [ob for ob in scene.obstacles if ob.shape != "cylinder"]
-        polys = [footprint_polygon(ob) for ob in others]
         return cls(
-            disc_centers=np.array([ob.center for ob in discs], float).reshape(-1, 2),
-            disc_radii=np.array([ob.radius for ob in discs], float),
-            disc_heights=np.array([ob.height for ob in discs], float),
-            seg_a=np.concatenate(polys) if polys else np.zeros((0, 2)),
-            seg_b=np.concatenate([np.roll(p, -1, axis=0) for p in polys]) if polys else np.zeros((0, 2)),
-            poly_start=np.cumsum([0] + [len(p) for p in polys[:-1]]).astype(int) if polys else np.zeros(0, int),
-            poly_heights=np.array([ob.height for ob in others], float),
+            footprints=Footprints.from_scene(scene),
+            disc_heights=np.array([ob.height for ob in scene.obstacles if ob.shape == "cylinder"], float),
+            poly_heights=np.array([ob.height for ob in scene.obstacles if ob.shape != "cylinder"], float),
         )
 
     def hidden(self, p_WC: np.ndarray, p_WP: np.ndarray) -> np.ndarray:
@@ -85,22 +71,23 @@ class Occluders:
         c, p = np.asarray(p_WC, float), np.atleast_2d(np.asarray(p_WP, float))
         d = p[:, :2] - c[:2]
         out = np.zeros(p.shape[0], dtype=bool)
-        if self.seg_a.shape[0]:
-            e = self.seg_b - self.seg_a
+        f = self.footprints
+        if f.seg_a.shape[0]:
+            e = f.seg_b - f.seg_a
             # the segment c + s d is inside edge k's half-plane where alpha_k + beta_k s >= 0
-            alpha = e[:, 0] * (c[1] - self.seg_a[:, 1]) - e[:, 1] * (c[0] - self.seg_a[:, 0])
+            alpha = e[:, 0] * (c[1] - f.seg_a[:, 1]) - e[:, 1] * (c[0] - f.seg_a[:, 0])
             beta = e[None, :, 0] * d[:, None, 1] - e[None, :, 1] * d[:, None, 0]
             with np.errstate(divide="ignore", invalid="ignore"):
                 root = -alpha[None, :] / beta
-            lower = np.maximum.reduceat(np.where(beta > 0.0, root, -np.inf), self.poly_start, axis=1)
-            upper = np.minimum.reduceat(np.where(beta < 0.0, root, np.inf), self.poly_start, axis=1)
-            parallel_out = np.maximum.reduceat((beta == 0.0) & (alpha[None, :] < 0.0), self.poly_start, axis=1)
+            lower = np.maximum.reduceat(np.where(beta > 0.0, root, -np.inf), f.poly_start, axis=1)
+            upper = np.minimum.reduceat(np.where(beta < 0.0, root, np.inf), f.poly_start, axis=1)
+            parallel_out = np.maximum.reduceat((beta == 0.0) & (alpha[None, :] < 0.0), f.poly_start, axis=1)
             out |= _blocked(np.maximum(lower, 0.0), np.minimum(upper, 1.0), ~parallel_out, c[2], p[:, 2:3], self.poly_heights)
-        if self.disc_radii.size:
-            rel = c[None, :2] - self.disc_centers
+        if f.disc_radii.size:
+            rel = c[None, :2] - f.disc_centers
             a = np.sum(d * d, axis=1)[:, None]
             b = d @ rel.T
-            cc = np.sum(rel * rel, axis=1)[None, :] - self.disc_radii[None, :] ** 2
+            cc = np.sum(rel * rel, axis=1)[None, :] - f.disc_radii[None, :] ** 2
             disc = b * b - a * cc
             root = np.sqrt(np.maximum(disc, 0.0))
             with np.errstate(divide="ignore", invalid="ignore"):
