@@ -151,6 +151,7 @@ def evaluate(
         if ds_rows.size == 0:
             continue
         teacher = getattr(ds, "teacher", None) or teacher_of(ds)
+        ahead = metrics.ahead_mask(np.asarray(ds.meta["ray_bearings"], dtype=np.float64))
         n_grid = min(config.boundary_states, ds_rows.size)
         grid_rows = set(ds_rows[np.linspace(0, ds_rows.size - 1, n_grid).round().astype(np.int64)].tolist()) if n_grid else set()
         for k in range(0, ds_rows.size, config.chunk_states):
@@ -174,7 +175,6 @@ def evaluate(
             logged_u.append(lu[keep])
             logged_label.append(ll[keep])
             logged_speed.append(block.speed[keep])
-            ahead = metrics.ahead_mask(np.asarray(ds.meta["ray_bearings"], dtype=np.float64))
             logged_nearest.append(metrics.nearest_ahead(ds.read("ray_ranges", chunk), ahead)[keep])
             if filter_name == "student":
                 logged_pred.append(_student_logged(net, block, lu, device)[keep])
