@@ -18,8 +18,9 @@ Two sections, each against a named baseline in the same run:
 - ``recall`` (``--runs NAME=RUN_DIR,...``, first the baseline; ``dcbf train`` run folders on the same datasets and
   split seed): each student on its run's held-out episodes (``config.json``'s split), through ``evaluate.evaluate``:
   visibility accuracy beside the majority class, its recall per band of the human's distance
-  (``metrics.visibility_by_distance``), logged intervention precision / recall and boundary IoU, and the run's
-  training rate (``report.json``).
+  (``metrics.visibility_by_distance``), logged intervention precision / recall, boundary IoU, the at-rest creep and
+  yaw shares near an obstacle (``metrics.hold_still``: issue 36's edge loss against ``--no-edge-loss`` is scored the
+  same way), and the run's training rate (``report.json``).
 
 Prints one JSON object and a one-line summary.
 
@@ -211,6 +212,8 @@ def recall_section(runs: dict[str, Path]) -> dict:
                      "recall_by_band_m": {k[len("visibility_recall_"):-1]: v for k, v in scores.items() if k.startswith("visibility_recall_")},
                      "false_positive_rate_by_band_m": {k[len("visibility_fpr_"):-1]: v for k, v in scores.items() if k.startswith("visibility_fpr_")},
                      "logged_precision": scores["logged_precision"], "logged_recall": scores["logged_recall"], "boundary_iou": scores.get("boundary_iou"),
+                     "rest_near_states": scores["logged_rest_near_states"], "rest_creep_share": scores["logged_rest_creep_share"],
+                     "rest_yaw_share": scores["logged_rest_yaw_share"],
                      "train_states_per_s": report.get("states_per_s"), "epochs_done": report.get("epochs_done"), "best_epoch": report.get("best_epoch")}
     return out
 
@@ -241,7 +244,8 @@ def main(argv: list[str] | None = None) -> int:
             parser.error("--section recall needs --runs NAME=RUN_DIR,...")
         result["recall"] = recall_section(runs)
         summary.append("recall: " + "; ".join(
-            f"{n} acc {r['visibility_accuracy']:.2f} (majority {r['visibility_majority']:.2f}), recall "
+            f"{n} rest creep {r['rest_creep_share']:.3f} yaw {r['rest_yaw_share']:.2f} of {r['rest_near_states']}, "
+            f"acc {r['visibility_accuracy']:.2f} (majority {r['visibility_majority']:.2f}), recall "
             + " ".join(f"{b} {'-' if v is None else f'{v:.2f}'}" for b, v in r["recall_by_band_m"].items())
             + ", false positives " + " ".join(f"{b} {'-' if v is None else f'{v:.2f}'}" for b, v in r["false_positive_rate_by_band_m"].items())
             for n, r in result["recall"].items()))
