@@ -5,6 +5,9 @@ Specs (``dcbf eval --filter``):
 - ``none``: no filter, u_nom is executed;
 - ``teacher``: the privileged DP-CBF teacher (``teacher.TeacherFilter``), matched to the world's camera and limits.
 - ``teacher-nomargin``: the same teacher without the human's uncertainty margin (beta = 0; the margin ablation).
+- ``teacher:FIELD=VALUE+FIELD=VALUE``: the teacher with ``TeacherConfig`` overrides (``+`` between them, since specs
+  are comma-separated), e.g. ``teacher:static_clearance=0.1`` (the clearance beyond contact, m, issue 36); the
+  filter is named by its spec in every table.
 - ``safer-splat``, ``nerf-cbf``: the visual-CBF baselines (``teacher_drake.baselines``), matched to the world's
   scene, camera, limits and control period.
 - ``onnx:PATH``: any file written by ``dcbf export``, run through the robot runtime
@@ -25,14 +28,24 @@ from teacher_drake.cbf.teacher import teacher_config_for
 
 NAMES = ("none", "teacher", "teacher-nomargin", "safer-splat", "nerf-cbf", "student")
 """Specs that are plain names (prefixed specs such as ``onnx:PATH`` are listed in ``PREFIXES``)."""
-PREFIXES: tuple[str, ...] = ("onnx",)
+PREFIXES: tuple[str, ...] = ("onnx", "teacher")
 """Spec prefixes that take an argument after the colon."""
 
 
-def _teacher(world, _arg: str):
+def teacher_overrides(arg: str) -> dict[str, float]:
+    """'static_clearance=0.1+beta=0' -> {'static_clearance': 0.1, 'beta': 0.0} (ValueError naming a bad entry)."""
+    from teacher_drake.dataset.relabel import parse_overrides
+
+    return parse_overrides(arg.replace("+", ","))
+
+
+def _teacher(world, arg: str):
     from teacher_drake.cbf.teacher import TeacherFilter
 
-    return TeacherFilter(teacher_config_for(world))
+    teacher = TeacherFilter(teacher_config_for(world, **teacher_overrides(arg)))
+    if arg:
+        teacher.name = f"teacher:{arg}"
+    return teacher
 
 
 def _teacher_nomargin(world, _arg: str):
@@ -88,8 +101,15 @@ def _split(spec: str) -> tuple[str, str]:
 def check_filter(spec: str) -> None:
     """ValueError when ``spec`` names no filter (see the module docstring)."""
     head, arg = _split(spec)
-    if head in PREFIXES and not arg:
+    if head in PREFIXES and not arg and head not in NAMES:
         raise ValueError(f"safety filter {spec!r}: '{head}:' needs an argument")
+    if head == "teacher" and spec != "teacher":
+        try:
+            overrides = teacher_overrides(arg)
+        except ValueError as err:
+            raise ValueError(f"safety filter {spec!r}: {err}") from None
+        if not overrides:
+            raise ValueError(f"safety filter {spec!r}: 'teacher:' needs FIELD=VALUE overrides")
     if head not in NAMES and head not in PREFIXES:
         known = ", ".join([*NAMES, *(f"{p}:..." for p in PREFIXES)])
         raise ValueError(f"unknown safety filter {spec!r} (known: {known})")

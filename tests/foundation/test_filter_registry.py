@@ -31,3 +31,18 @@ def test_teacher_without_margin_differs_only_in_beta():
     assert with_margin.teacher.config.beta == 1.0 and without.teacher.config.beta == 0.0
     assert without.name == "teacher-nomargin"
     assert with_margin.teacher.config.__class__(**{**with_margin.teacher.config.__dict__, "beta": 0.0}) == without.teacher.config
+
+
+def test_teacher_overrides_spec_sets_the_fields_and_names_the_filter():
+    from teacher_drake.world.simulation import World, WorldConfig
+
+    lobby_world = World("lobby", WorldConfig(render=False))
+    plain = make_filter("teacher", lobby_world)
+    thick = make_filter("teacher:static_clearance=0.1+human_clearance=0.2", lobby_world)
+    assert plain.name == "teacher" and thick.name == "teacher:static_clearance=0.1+human_clearance=0.2"
+    assert (thick.teacher.config.static_clearance, thick.teacher.config.human_clearance) == (0.1, 0.2)
+    assert plain.teacher.config.__class__(**{**plain.teacher.config.__dict__, "static_clearance": 0.1, "human_clearance": 0.2}) == thick.teacher.config
+    with pytest.raises(ValueError, match="'teacher:' needs FIELD=VALUE"):
+        check_filter("teacher:")
+    with pytest.raises(ValueError, match="safety filter 'teacher:clearance=1'.*TeacherConfig field"):
+        check_filter("teacher:clearance=1")
