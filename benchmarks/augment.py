@@ -64,13 +64,12 @@ def tiled_store(source: Path, out: Path, states: int) -> Path:
 
 def online_baseline(folder: Path, n: int) -> dict[str, float]:
     """``Teacher.filter`` per (state, candidate) on ``n`` augmented samples."""
-    from teacher_drake.config import from_dict
     from teacher_drake.dataset.store import open_dataset
     from teacher_drake.observation import PrivilegedObservation
-    from teacher_drake.cbf.teacher import Teacher, TeacherConfig
+    from teacher_drake.cbf.teacher import Teacher, recorded_teacher_config
 
     ds = open_dataset(folder)
-    teacher = Teacher(from_dict(TeacherConfig, ds.meta["config"]["teacher"]))
+    teacher = Teacher(recorded_teacher_config(ds.meta["config"]["teacher"]))
     picks = np.arange(n)
     state, u = ds.read_augmented("state", picks), ds.read_augmented("u", picks).astype(np.float64)
     batch = ds.privileged(state)

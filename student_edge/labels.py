@@ -148,13 +148,12 @@ def fallback_labels(teacher, constraints, u_nom: np.ndarray, feasible: np.ndarra
 
 def teacher_of(ds):
     """The ``Teacher`` with the config recorded in the dataset (``dataset.json`` config.teacher)."""
-    from teacher_drake.config import from_dict
-    from teacher_drake.cbf.teacher import Teacher, TeacherConfig
+    from teacher_drake.cbf.teacher import Teacher, recorded_teacher_config
 
     recorded = ds.meta.get("config", {}).get("teacher")
     if recorded is None:
         raise ValueError(f"{getattr(ds, 'root', 'dataset')}: dataset.json records no teacher config (config.teacher); re-collect it")
-    return Teacher(from_dict(TeacherConfig, recorded, source="dataset.json config.teacher"))
+    return Teacher(recorded_teacher_config(recorded))
 
 
 def teacher_rows_for(ds) -> TeacherRows:

@@ -87,6 +87,8 @@ def trial_summary(result) -> dict[str, Any]:
         "outcome": result.outcome,
         "time_s": float(result.time_s),
         "min_distance_m": float(result.min_distance_m),
+        "min_static_m": float(result.min_static_m),
+        "min_human_m": float(result.min_human_m),
         "steps": int(len(interventions)),
         "interventions": int(interventions.sum()),
     }

@@ -66,10 +66,13 @@ class TeacherConfig:
     """Std of the human velocity estimate across its direction of motion, m/s (<= sigma_par)."""
     human_radius: float = 0.3
     """Human footprint radius where a batch carries none, m."""
-    static_clearance: float = 0.015
+    static_clearance: float = 0.10
     """Clearance beyond contact the teacher keeps from static geometry, m: at rest the static barrier's zero lies where
-    the robot's disc is this far from a ray hit (0.015 m = the published (s - 1) x (robot radius + ray disc radius)
-    with s = 1.05, the robot radius 0.25 m and the disc 0.05 m)."""
+    the robot's disc is this far from a ray hit. 0.10 m since issue 36 (before: 0.015 m, the published (s - 1) x (robot
+    radius + ray disc radius) with s = 1.05, the robot radius 0.25 m and the disc 0.05 m): on 60 lobby validation trials
+    per nominal the 1.5 cm teacher hit a wall in 8.3 % of ``forward`` and 1.7 % of ``il`` trials, every clearance from
+    5 cm on in none, with SR and CFR unchanged within their intervals (docs/teacher.md), and a student's stopping
+    error gets room that 1.5 cm does not give it."""
     human_clearance: float = 0.025
     """Clearance beyond contact the teacher keeps from the human, m (before the margin beta sigma_h): 0.025 m = the
     published (s - 1) x (robot radius + human radius) for the world's 0.25 m human."""
@@ -122,6 +125,19 @@ class TeacherConfig:
         if self.n_rays == 1:
             return np.zeros(1)
         return np.linspace(-0.5 * self.fov_rad, 0.5 * self.fov_rad, self.n_rays)
+
+
+LEGACY_CLEARANCES = {"static_clearance": 0.015, "human_clearance": 0.025}
+"""The clearances a recorded teacher config written before the fields existed (issue 36) was collected with, m."""
+
+
+def recorded_teacher_config(recorded, source: str = "dataset.json config.teacher") -> "TeacherConfig":
+    """The ``TeacherConfig`` a dataset's ``config.teacher`` record describes; a record without the clearance fields
+    (written before they existed) gets the clearances it was collected with (``LEGACY_CLEARANCES``), not today's
+    defaults. ``teacher_drake.config.ConfigError`` for unknown keys or wrong types."""
+    from teacher_drake.config import from_dict
+
+    return from_dict(TeacherConfig, {**LEGACY_CLEARANCES, **recorded}, source=source)
 
 
 def teacher_config_for(world, **overrides):

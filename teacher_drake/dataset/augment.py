@@ -178,14 +178,13 @@ def augment(folder: str | Path, config: AugmentConfig = AugmentConfig(), *, quie
         config: the settings; other settings than the stored ones replace the stored augmentation.
         quiet: no progress bar (one step per block of ``BLOCK_STATES`` states).
     """
-    from teacher_drake.config import from_dict
-    from teacher_drake.cbf.teacher import Teacher, TeacherConfig
+    from teacher_drake.cbf.teacher import Teacher, recorded_teacher_config
 
     started = time.perf_counter()
     ds = open_dataset(folder)
     if ds.n_transitions == 0:
         raise DatasetError(f"{folder} holds no transitions yet; collect first")
-    teacher_config = from_dict(TeacherConfig, ds.meta["config"]["teacher"], source=f"{folder}/dataset.json teacher")
+    teacher_config = recorded_teacher_config(ds.meta["config"]["teacher"], source=f"{folder}/dataset.json teacher")
     teacher = Teacher(teacher_config)
     with DatasetWriter.open(folder, {k: v for k, v in ds.meta.items() if k not in ("schema_version", "config_hash")}) as writer:
         return _augment(ds, writer, teacher, config, started, quiet)

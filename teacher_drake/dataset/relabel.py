@@ -49,12 +49,12 @@ class Relabelled:
     def __init__(self, ds, overrides: dict[str, Any]) -> None:
         from dataclasses import replace
 
-        from teacher_drake.config import from_dict, to_dict
-        from teacher_drake.cbf.teacher import Teacher, TeacherConfig
+        from teacher_drake.config import to_dict
+        from teacher_drake.cbf.teacher import Teacher, recorded_teacher_config
 
         if not overrides:
             raise ValueError("Relabelled needs at least one teacher override")
-        recorded = from_dict(TeacherConfig, ds.meta["config"]["teacher"], source=f"{ds.folder}/dataset.json teacher")
+        recorded = recorded_teacher_config(ds.meta["config"]["teacher"], source=f"{ds.folder}/dataset.json teacher")
         self.base = ds
         self.teacher = Teacher(replace(recorded, **overrides))
         self.overrides = dict(overrides)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from teacher_drake.cbf.teacher import PrivilegedBatch, Teacher, TeacherConfig
+from teacher_drake.cbf.teacher import LEGACY_CLEARANCES, PrivilegedBatch, Teacher, TeacherConfig, recorded_teacher_config
 from teacher_drake.observation import PrivilegedObservation
 
 AHEAD = 16
@@ -38,10 +38,20 @@ def test_barrier_radius_by_hand():
     config = TeacherConfig(static_clearance=0.15)
     assert config.barrier_radius(0.30, 0.15) == pytest.approx(0.45 / 1.05, abs=1e-15)
     assert config.barrier.s * config.barrier_radius(0.30, 0.15) == pytest.approx(0.45, abs=1e-15)
-    # today's numbers reproduced bit for bit: R_s = 1.05 (0.25 + 0.05) and 1.05 (0.25 + 0.25) (the goldens' teacher)
-    default = TeacherConfig()
-    assert default.barrier_radius(0.25 + 0.05, default.static_clearance) == 0.25 + 0.05
-    assert default.barrier_radius(0.25 + 0.25, default.human_clearance) == 0.25 + 0.25
+    # the legacy clearances reproduce the published radii bit for bit: R_s = 1.05 (0.25 + 0.05) and 1.05 (0.25 + 0.25)
+    assert TeacherConfig().barrier_radius(0.25 + 0.05, LEGACY_CLEARANCES["static_clearance"]) == 0.25 + 0.05
+    assert TeacherConfig().barrier_radius(0.25 + 0.25, LEGACY_CLEARANCES["human_clearance"]) == 0.25 + 0.25
+    # the defaults: 10 cm from static geometry (issue 36), 2.5 cm from the human
+    assert (TeacherConfig().static_clearance, TeacherConfig().human_clearance) == (0.10, 0.025)
+
+
+def test_a_record_without_clearances_is_the_teacher_it_was_collected_with():
+    from teacher_drake.config import to_dict
+
+    record = {k: v for k, v in to_dict(TeacherConfig(beta=0.5)).items() if k not in LEGACY_CLEARANCES}
+    old = recorded_teacher_config(record)
+    assert (old.static_clearance, old.human_clearance, old.beta) == (0.015, 0.025, 0.5)
+    assert recorded_teacher_config(to_dict(TeacherConfig(static_clearance=0.3))).static_clearance == 0.3
 
 
 @pytest.mark.parametrize("clearance", [0.015, 0.15, 0.4])

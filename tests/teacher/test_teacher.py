@@ -64,7 +64,7 @@ def test_rows_are_the_barrier_terms():
     o = obs(x=(0.5, -0.2, 0.3, 0.6), hit=(3, 1.7), track=[[3.0, 0.0], [2.8, 0.0], [2.6, 0.1], [2.4, 0.1]], visible=(True, True, False))
     rows = TEACHER.constraints(PrivilegedBatch.from_observations([o]))
     disc = ray_discs(o.x, o.ray_bearings, o.ray_ranges, CFG.ray_disc_radius).p_WO[3]
-    t = dpcbf_terms(o.x, disc, np.zeros(2), CFG.limits.radius + CFG.ray_disc_radius, CFG.barrier)
+    t = dpcbf_terms(o.x, disc, np.zeros(2), CFG.barrier_radius(CFG.limits.radius + CFG.ray_disc_radius, CFG.static_clearance), CFG.barrier)
     assert rows.h[0, 3] == t.h and np.array_equal(rows.G[0, 3], t.lg_h)
     assert rows.b[0, 3] == pytest.approx(-t.lf_h - CFG.alpha * t.h, abs=0.0)
     # Human last seen at t-D: v^ from t-2D -> t-D, extrapolated one stride.
