@@ -16,14 +16,14 @@ the teacher's CBF rows (``Teacher.constraints``) on a grid over the action box.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
 
 from student_edge import metrics
-from student_edge.data import StateBlock, load_states
-from student_edge.labels import fallback_labels, teacher_of
+from student_edge.data import StateBlock, frame_keys, load_states
+from student_edge.labels import StateRows, fallback_labels, teacher_rows_for
 
 FILTERS = ("student", "passthrough", "teacher")
 IOU_WEIGHT = 0.1
@@ -60,61 +60,177 @@ class EvalConfig:
     """Weight of the visibility BCE in the reported loss."""
 
 
-def _student_outputs(net, block: StateBlock, device: str) -> tuple[np.ndarray, np.ndarray]:
-    with torch.no_grad():
-        feats = net.encode(torch.from_numpy(block.frames).to(device))
-        pos = torch.from_numpy(block.sample_state).to(device)
-        speed = torch.from_numpy(block.speed).to(device)[:, None]
-        u = net.act(feats[pos], speed[pos], torch.from_numpy(block.u).to(device))
-        logits = net.visibility_logit(feats)
-    return u.cpu().numpy(), logits.cpu().numpy()
+@dataclass(frozen=True)
+class _Rows:
+    """The teacher's rows of B states under ``Constraints``' names (what ``Teacher.relabel``, ``fallback_labels`` and
+    ``teacher_admissible`` read), from the cached ``labels.StateRows``."""
+
+    G: np.ndarray
+    """(B, M, 2)."""
+    b: np.ndarray
+    """(B, M), -inf where masked."""
+    valid: np.ndarray
+    """(B, M) bool."""
+    u_min: np.ndarray
+    """(B, 2) realisable box lower corner."""
+    u_max: np.ndarray
+    """(B, 2) upper corner."""
+
+    @classmethod
+    def of(cls, rows: StateRows) -> _Rows:
+        return cls(rows.G, rows.b, np.isfinite(rows.b), rows.u_lo, rows.u_hi)
+
+    def take(self, sel: np.ndarray) -> _Rows:
+        """The rows of states ``sel``."""
+        return _Rows(self.G[sel], self.b[sel], self.valid[sel], self.u_min[sel], self.u_max[sel])
 
 
-def _student_logged(net, block: StateBlock, u_logged: np.ndarray, device: str) -> np.ndarray:
-    """(B, 2) the student's output for each state's logged command."""
-    with torch.no_grad():
-        feats = net.encode(torch.from_numpy(block.frames).to(device))
-        speed = torch.from_numpy(block.speed).to(device)[:, None]
-        return net.act(feats, speed, torch.from_numpy(u_logged).to(device)).cpu().numpy()
+@dataclass
+class _Chunk:
+    """Up to ``EvalConfig.chunk_states`` held-out states of one dataset and what scoring them needs besides the filter."""
+
+    dataset: int
+    rows: np.ndarray
+    """(B,) sorted transition rows."""
+    block: StateBlock
+    """The states and their stored samples (frames dropped unless the ``HeldOut`` keeps them)."""
+    frames: np.ndarray | None
+    """uint8 (F, H, W, 3) the chunk's distinct frames (None: read again when scored)."""
+    frame_index: np.ndarray
+    """(B, 3) position in ``frames`` of each state's frames t-2D, t-D, t."""
+    teacher_rows: _Rows
+    distance: np.ndarray
+    """(B,) the nearest human's distance, m."""
+    logged_u: np.ndarray
+    logged_label: np.ndarray
+    keep: np.ndarray
+    """(B,) bool: the state's logged command is scored (``infeasible='drop'`` leaves out infeasible states)."""
+    nearest: np.ndarray
+    """(B,) range of the nearest hit ahead, m."""
+    grid_sel: np.ndarray
+    """Positions of the chunk's boundary-grid states."""
+    teacher_admissible: np.ndarray
+    """(len(grid_sel), Q) bool the teacher's admissible grid at those states."""
 
 
-def _logged_labels(ds, teacher, rows: np.ndarray, infeasible: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(B, 2) logged commands, (B, 2) their labels (the fallback for an infeasible state), (B,) bool kept."""
-    u = np.asarray(ds.read("u_nom", rows), dtype=np.float32)
-    feasible = np.asarray(ds.read("feasible", rows), dtype=bool)
-    label = np.asarray(ds.read("u_safe", rows), dtype=np.float32).copy()
-    if infeasible == "drop":
-        return u, label, feasible
-    if not feasible.all():
-        bad = np.flatnonzero(~feasible)
-        label[bad] = fallback_labels(teacher, teacher.constraints(ds.privileged(rows[bad])), u[bad].astype(np.float64), np.zeros(bad.size, bool))
-    return u, label, np.ones(rows.size, dtype=bool)
+class HeldOut:
+    """Held-out states and every quantity of them that does not depend on the filter scored, computed once.
 
+    The teacher's rows come from ``tables`` (the run's ``labels.TeacherRows``, one per dataset; computed here when
+    None), so a training run asks ``Teacher.constraints`` once per held-out state, however many epochs score them and
+    whichever filter is scored. ``keep_frames`` keeps the distinct frames in memory (the fixed per-epoch subsample);
+    otherwise ``score`` reads them again (the full set, scored once).
+    """
 
-def _student_grid_untouched(net, block: StateBlock, grid: np.ndarray, eps: float, device: str) -> np.ndarray:
-    with torch.no_grad():
-        feats = net.encode(torch.from_numpy(block.frames).to(device))
-        g = torch.from_numpy(grid.astype(np.float32)).to(device)[None]
-        speed = torch.from_numpy(block.speed).to(device)[:, None, None]
-        u = net.act(feats[:, None], speed, g)
-    return metrics.moved(u.cpu().numpy(), grid[None], eps) == False  # noqa: E712 (elementwise)
+    def __init__(self, datasets: Sequence, rows: Sequence[np.ndarray], config: EvalConfig = EvalConfig(), infeasible: str = "fallback",
+                 *, tables: Sequence | None = None, keep_frames: bool = False):
+        self.datasets, self.config, self.infeasible = list(datasets), config, infeasible
+        self.rows = [np.sort(np.asarray(r, dtype=np.int64)) for r in rows]
+        self.teachers: list = []
+        self.chunks: list[_Chunk] = []
+        for d, (ds, ds_rows) in enumerate(zip(self.datasets, self.rows)):
+            table = tables[d] if tables is not None else teacher_rows_for(ds)
+            self.teachers.append(table.teacher)
+            if ds_rows.size == 0:
+                continue
+            ahead = metrics.ahead_mask(np.asarray(ds.meta["ray_bearings"], dtype=np.float64))
+            n_grid = min(config.boundary_states, ds_rows.size)
+            grid_rows = ds_rows[np.linspace(0, ds_rows.size - 1, n_grid).round().astype(np.int64)] if n_grid else ds_rows[:0]
+            grid = self.grid(d)
+            for k in range(0, ds_rows.size, config.chunk_states):
+                chunk = ds_rows[k : k + config.chunk_states]
+                block = load_states(ds, chunk, augment=True, dataset_index=d)
+                keys = frame_keys(block)
+                distinct, first, index = np.unique(keys.reshape(-1), return_index=True, return_inverse=True)
+                frames = block.frames.reshape(-1, *block.frames.shape[2:])[first] if keep_frames else None
+                teacher_rows = _Rows.of(table.get(chunk))
+                lu, ll, keep = _logged_labels(ds, table.teacher, teacher_rows, chunk, infeasible)
+                sel = np.flatnonzero(np.isin(chunk, grid_rows))
+                self.chunks.append(_Chunk(
+                    d, chunk, replace(block, frames=block.frames[:0]), frames, index.reshape(keys.shape), teacher_rows,
+                    metrics.human_distance(ds.read("x", chunk), ds.read("human_track", chunk)), lu, ll, keep,
+                    metrics.nearest_ahead(ds.read("ray_ranges", chunk), ahead), sel, teacher_admissible(teacher_rows.take(sel), grid),
+                ))
 
+    @property
+    def n_states(self) -> int:
+        return int(sum(r.size for r in self.rows))
 
-def _teacher_grid_untouched(teacher, constraints, grid: np.ndarray, eps: float) -> np.ndarray:
-    n = constraints.G.shape[0]
-    res = teacher.relabel(constraints, np.broadcast_to(grid, (n,) + grid.shape).copy())
-    return res.feasible & ~metrics.moved(np.where(res.feasible[..., None], res.u_safe, np.inf), grid[None], eps)
+    def grid(self, d: int) -> np.ndarray:
+        """(Q, 2) the boundary grid over dataset ``d``'s teacher's static box."""
+        cfg = self.teachers[d].config
+        return metrics.action_grid(np.asarray(cfg.u_min), np.asarray(cfg.u_max), self.config.grid)
 
+    def _features(self, net, c: _Chunk, device: str) -> torch.Tensor:
+        """(B, 3 * feature_dim) each distinct frame of the chunk encoded once (as ``StudentNet.encode_shared``)."""
+        if c.frames is None:
+            frames = self.datasets[c.dataset].history_frames(c.rows)
+            distinct = frames.reshape(-1, *frames.shape[2:])[np.unique(frame_keys(replace(c.block, frames=frames)).reshape(-1), return_index=True)[1]]
+        else:
+            distinct = c.frames
+        feats = net.encoder(net.preprocess(torch.from_numpy(np.ascontiguousarray(distinct)).to(device)))
+        return feats[torch.from_numpy(c.frame_index.reshape(-1)).to(device)].reshape(len(c.rows), -1)
 
-def teacher_admissible(constraints, grid: np.ndarray) -> np.ndarray:
-    """(B, Q) bool: every CBF row holds at the grid command and it lies in the state's realisable box."""
-    ok = metrics.admissible(constraints.G, constraints.b, constraints.valid, grid)
-    lo = getattr(constraints, "u_min", None)
-    if lo is not None:
-        hi = constraints.u_max
-        tol = 1e-9
-        ok &= np.all((grid[None] >= lo[:, None, :] - tol) & (grid[None] <= hi[:, None, :] + tol), axis=2)
-    return ok
+    def score(self, filter_name: str = "student", net=None, device: str = "cpu") -> dict:
+        """The metrics of one filter on these states (the dict ``evaluate`` returns)."""
+        if filter_name not in FILTERS:
+            raise ValueError(f"unknown filter {filter_name!r} (choose from {', '.join(FILTERS)})")
+        if filter_name == "student" and net is None:
+            raise ValueError("evaluate(filter_name='student') needs net")
+        if not self.chunks:
+            raise ValueError("no held-out states to evaluate")
+        if net is not None:
+            net.eval()
+        pred_all, logit_all, logged_pred, s_unt = [], [], [], []
+        for c in self.chunks:
+            b = c.block
+            if filter_name == "student":
+                with torch.no_grad():
+                    feats = self._features(net, c, device)
+                    speed = torch.from_numpy(b.speed).to(device)[:, None]
+                    pos = torch.from_numpy(b.sample_state).to(device)
+                    pred_all.append(net.act(feats[pos], speed[pos], torch.from_numpy(b.u).to(device)).cpu().numpy())
+                    logit_all.append(net.visibility_logit(feats).cpu().numpy())
+                    logged_pred.append(net.act(feats, speed, torch.from_numpy(c.logged_u).to(device)).cpu().numpy()[c.keep])
+                    if c.grid_sel.size:
+                        grid = self.grid(c.dataset)
+                        sel = torch.from_numpy(c.grid_sel).to(device)
+                        u = net.act(feats[sel][:, None], speed[sel][:, :, None], torch.from_numpy(grid.astype(np.float32)).to(device)[None])
+                        s_unt.append(~metrics.moved(u.cpu().numpy(), grid[None], self.config.eps))
+            elif filter_name == "passthrough":
+                pred_all.append(b.u.copy())
+                logged_pred.append(c.logged_u[c.keep])
+                s_unt.append(np.ones((c.grid_sel.size, self.grid(c.dataset).shape[0]), dtype=bool))
+            else:
+                teacher = self.teachers[c.dataset]
+                res = teacher.relabel(c.teacher_rows, b.u.astype(np.float64), state_index=b.sample_state)
+                pred_all.append(np.where(res.feasible[:, None], res.u_safe, np.asarray(teacher.config.u_min)[None]).astype(np.float32))
+                logged_pred.append(c.logged_label[c.keep])  # the teacher: its own label (and fallback)
+                s_unt.append(_teacher_grid_untouched(teacher, c.teacher_rows.take(c.grid_sel), self.grid(c.dataset), self.config.eps))
+        cat = lambda name: np.concatenate([getattr(c, name) for c in self.chunks])  # noqa: E731
+        u, label = np.concatenate([c.block.u for c in self.chunks]), np.concatenate([c.block.u_safe for c in self.chunks])
+        keep = cat("keep")
+        pred = np.concatenate(pred_all)
+        out = {"filter": filter_name, "states": self.n_states}
+        out.update(metrics.intervention_metrics(u, label, pred, self.config.eps))
+        logged_label = cat("logged_label")[keep]
+        logged = metrics.intervention_metrics(cat("logged_u")[keep], logged_label, np.concatenate(logged_pred), self.config.eps)
+        out.update({f"logged_{k}": v for k, v in logged.items()})
+        speed = np.concatenate([c.block.speed for c in self.chunks])[keep]
+        hold = metrics.hold_still(speed, cat("nearest")[keep], logged_label, np.concatenate(logged_pred))
+        out.update({f"logged_{k}": v for k, v in hold.items()})
+        if logit_all:
+            logits = np.concatenate(logit_all)
+            visible = np.concatenate([c.block.visible for c in self.chunks])
+            out.update(metrics.visibility_accuracy(logits, visible))
+            for band, row in metrics.visibility_by_distance(logits, visible, cat("distance")).items():
+                out[f"visibility_recall_{band}m"] = row["recall"]
+                out[f"visibility_fpr_{band}m"] = row["false_positive_rate"]
+            bce = float(torch.nn.functional.binary_cross_entropy_with_logits(torch.from_numpy(logits).double(), torch.from_numpy(visible).double()))
+            out["loss"] = float(np.mean(np.sum((pred - label) ** 2, axis=1))) + self.config.vis_weight * bce
+        if any(c.grid_sel.size for c in self.chunks):
+            out.update(metrics.boundary_agreement(cat("teacher_admissible"), np.concatenate(s_unt)))
+        return out
 
 
 def evaluate(
@@ -135,89 +251,42 @@ def evaluate(
     leaves those states out), how the deployed command holds still near an obstacle on the logged commands
     (``logged_rest_*``, ``logged_slow_*``: ``metrics.hold_still``), visibility accuracy and its recall per band of the
     human's distance with the false-positive rate there (``visibility_recall_LO-HIm``, ``visibility_fpr_LO-HIm``,
-    student only), boundary IoU.
+    student only), boundary IoU. To score several filters or epochs on the same states, build a ``HeldOut`` once and
+    call its ``score``.
     """
     if filter_name not in FILTERS:
         raise ValueError(f"unknown filter {filter_name!r} (choose from {', '.join(FILTERS)})")
     if filter_name == "student" and net is None:
         raise ValueError("evaluate(filter_name='student') needs net")
-    if net is not None:
-        net.eval()
-    u_all, label_all, pred_all, logit_all, vis_all, dist_all = [], [], [], [], [], []
-    logged_u, logged_label, logged_pred, logged_speed, logged_nearest = [], [], [], [], []
-    t_adm, s_unt = [], []
-    for d, (ds, ds_rows) in enumerate(zip(datasets, rows)):
-        ds_rows = np.sort(np.asarray(ds_rows, dtype=np.int64))
-        if ds_rows.size == 0:
-            continue
-        teacher = getattr(ds, "teacher", None) or teacher_of(ds)
-        ahead = metrics.ahead_mask(np.asarray(ds.meta["ray_bearings"], dtype=np.float64))
-        n_grid = min(config.boundary_states, ds_rows.size)
-        grid_rows = set(ds_rows[np.linspace(0, ds_rows.size - 1, n_grid).round().astype(np.int64)].tolist()) if n_grid else set()
-        for k in range(0, ds_rows.size, config.chunk_states):
-            chunk = ds_rows[k : k + config.chunk_states]
-            block = load_states(ds, chunk, augment=True, dataset_index=d)
-            u_all.append(block.u)
-            label_all.append(block.u_safe)
-            vis_all.append(block.visible)
-            dist_all.append(metrics.human_distance(ds.read("x", chunk), ds.read("human_track", chunk)))
-            constraints = teacher.constraints(ds.privileged(chunk)) if filter_name == "teacher" else None
-            if filter_name == "student":
-                pred, logits = _student_outputs(net, block, device)
-                logit_all.append(logits)
-            elif filter_name == "passthrough":
-                pred = block.u.copy()
-            else:
-                res = teacher.relabel(constraints, block.u.astype(np.float64), state_index=block.sample_state)
-                pred = np.where(res.feasible[:, None], res.u_safe, np.asarray(teacher.config.u_min)[None]).astype(np.float32)
-            pred_all.append(pred)
-            lu, ll, keep = _logged_labels(ds, teacher, chunk, infeasible)
-            logged_u.append(lu[keep])
-            logged_label.append(ll[keep])
-            logged_speed.append(block.speed[keep])
-            logged_nearest.append(metrics.nearest_ahead(ds.read("ray_ranges", chunk), ahead)[keep])
-            if filter_name == "student":
-                logged_pred.append(_student_logged(net, block, lu, device)[keep])
-            else:
-                logged_pred.append((lu if filter_name == "passthrough" else ll)[keep])  # the teacher: its own label (and fallback)
-            sel = np.flatnonzero(np.isin(chunk, list(grid_rows)))
-            if sel.size:
-                grid = metrics.action_grid(np.asarray(teacher.config.u_min), np.asarray(teacher.config.u_max), config.grid)
-                sub = _subset_constraints(constraints, sel) if constraints is not None else teacher.constraints(ds.privileged(chunk[sel]))
-                t_adm.append(teacher_admissible(sub, grid))
-                if filter_name == "student":
-                    s_unt.append(_student_grid_untouched(net, block.take(sel), grid, config.eps, device))
-                elif filter_name == "passthrough":
-                    s_unt.append(np.ones((sel.size, grid.shape[0]), dtype=bool))
-                else:
-                    s_unt.append(_teacher_grid_untouched(teacher, sub, grid, config.eps))
-    if not u_all:
-        raise ValueError("no held-out states to evaluate")
-    u = np.concatenate(u_all)
-    label = np.concatenate(label_all)
-    pred = np.concatenate(pred_all)
-    out = {"filter": filter_name, "states": int(sum(len(v) for v in vis_all))}
-    out.update(metrics.intervention_metrics(u, label, pred, config.eps))
-    logged = metrics.intervention_metrics(np.concatenate(logged_u), np.concatenate(logged_label), np.concatenate(logged_pred), config.eps)
-    out.update({f"logged_{k}": v for k, v in logged.items()})
-    hold = metrics.hold_still(np.concatenate(logged_speed), np.concatenate(logged_nearest), np.concatenate(logged_label), np.concatenate(logged_pred))
-    out.update({f"logged_{k}": v for k, v in hold.items()})
-    if logit_all:
-        logits = np.concatenate(logit_all)
-        visible = np.concatenate(vis_all)
-        out.update(metrics.visibility_accuracy(logits, visible))
-        for band, row in metrics.visibility_by_distance(logits, visible, np.concatenate(dist_all)).items():
-            out[f"visibility_recall_{band}m"] = row["recall"]
-            out[f"visibility_fpr_{band}m"] = row["false_positive_rate"]
-        bce = float(torch.nn.functional.binary_cross_entropy_with_logits(torch.from_numpy(logits).double(), torch.from_numpy(visible).double()))
-        out["loss"] = float(np.mean(np.sum((pred - label) ** 2, axis=1))) + config.vis_weight * bce
-    if t_adm:
-        out.update(metrics.boundary_agreement(np.concatenate(t_adm), np.concatenate(s_unt)))
-    return out
+    return HeldOut(datasets, rows, config, infeasible).score(filter_name, net, device)
 
 
-def _subset_constraints(constraints, sel: np.ndarray):
-    """The rows of states ``sel`` of a ``Constraints`` (a dataclass of (B, ...) arrays)."""
-    from dataclasses import fields, replace
+def _logged_labels(ds, teacher, teacher_rows: _Rows, rows: np.ndarray, infeasible: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(B, 2) logged commands, (B, 2) their labels (the fallback for an infeasible state), (B,) bool kept."""
+    u = np.asarray(ds.read("u_nom", rows), dtype=np.float32)
+    feasible = np.asarray(ds.read("feasible", rows), dtype=bool)
+    label = np.asarray(ds.read("u_safe", rows), dtype=np.float32).copy()
+    if infeasible == "drop":
+        return u, label, feasible
+    if not feasible.all():
+        bad = np.flatnonzero(~feasible)
+        label[bad] = fallback_labels(teacher, teacher_rows.take(bad), u[bad].astype(np.float64), np.zeros(bad.size, bool))
+    return u, label, np.ones(rows.size, dtype=bool)
 
-    return replace(constraints, **{f.name: getattr(constraints, f.name)[sel] for f in fields(constraints)})
+
+def _teacher_grid_untouched(teacher, constraints, grid: np.ndarray, eps: float) -> np.ndarray:
+    n = constraints.G.shape[0]
+    res = teacher.relabel(constraints, np.broadcast_to(grid, (n,) + grid.shape).copy())
+    return res.feasible & ~metrics.moved(np.where(res.feasible[..., None], res.u_safe, np.inf), grid[None], eps)
+
+
+def teacher_admissible(constraints, grid: np.ndarray) -> np.ndarray:
+    """(B, Q) bool: every CBF row holds at the grid command and it lies in the state's realisable box."""
+    ok = metrics.admissible(constraints.G, constraints.b, constraints.valid, grid)
+    lo = getattr(constraints, "u_min", None)
+    if lo is not None:
+        hi = constraints.u_max
+        tol = 1e-9
+        ok &= np.all((grid[None] >= lo[:, None, :] - tol) & (grid[None] <= hi[:, None, :] + tol), axis=2)
+    return ok
+
