@@ -88,6 +88,25 @@ def split_episodes(episodes: Sequence[dict], val_fraction: float, seed: int) -> 
     return train, sorted(val)
 
 
+def held_out_subsample(rows: Sequence[np.ndarray], states: int, run_states: int, seed: int) -> list[np.ndarray]:
+    """A fixed seeded subset of about ``states`` of the held-out ``rows`` (sorted, per dataset), in runs of ``run_states``
+    consecutive held-out rows (so the states of a run share frames, as training batches do); each dataset gives its
+    share of ``states``. The draw depends on the rows, ``states``, ``run_states`` and ``seed`` only (the same set every
+    epoch and on resume). ``states`` = 0, or at least all of them: every row."""
+    total = sum(int(np.asarray(r).size) for r in rows)
+    if states <= 0 or states >= total:
+        return [np.sort(np.asarray(r, dtype=np.int64)) for r in rows]
+    out = []
+    for d, r in enumerate(rows):
+        r = np.sort(np.asarray(r, dtype=np.int64))
+        want = int(round(states * r.size / total))
+        starts = np.arange(0, r.size, run_states)
+        picked = np.random.default_rng([int(seed), d, 7919]).permutation(starts)[: -(-want // run_states)]
+        keep = np.concatenate([np.arange(s, min(s + run_states, r.size)) for s in picked]) if picked.size else np.zeros(0, dtype=np.int64)
+        out.append(r[np.sort(keep)])
+    return out
+
+
 def subsample_episodes(train: Sequence[int], fraction: float, seed: int) -> list[int]:
     """A seeded subset of ``fraction`` of the training episodes (at least one); nested for growing fractions."""
     if not 0.0 < fraction <= 1.0:
@@ -232,15 +251,22 @@ def frame_keys(block: StateBlock) -> np.ndarray:
 
 
 def stream(datasets: Sequence, blocks: Sequence[tuple[int, int, int]], *, buffer_blocks: int, rng: np.random.Generator | None, augment: bool,
-           run_states: int = 1) -> Iterator[StateBlock]:
+           run_states: int = 1, start_buffer: int = 0) -> Iterator[StateBlock]:
     """Buffers of ``buffer_blocks`` blocks, in ``rng`` order, shuffled inside by runs of ``run_states`` consecutive
     states (1: single states; no shuffling when rng is None). A buffer holds its states in (dataset, row) order, so a
     run is consecutive control steps (only a run at an episode's end continues into the next episode), whose frames
-    overlap: the states t..t+15 with stride D use 16 + 2D distinct frames, not 48 (``StudentNet.encode_shared``)."""
+    overlap: the states t..t+15 with stride D use 16 + 2D distinct frames, not 48 (``StudentNet.encode_shared``).
+
+    ``start_buffer`` = j skips the first j buffers without reading them, drawing from ``rng`` what they would have
+    drawn: the buffers from j on are those of the whole stream (a training epoch resumed mid-way)."""
     order = rng.permutation(len(blocks)) if rng is not None else np.arange(len(blocks))
-    for k in range(0, len(order), buffer_blocks):
+    for j, k in enumerate(range(0, len(order), buffer_blocks)):
         parts = []
         chosen = [blocks[i] for i in order[k : k + buffer_blocks]]
+        if j < start_buffer:
+            if rng is not None:
+                run_order(sum(stop - start for _, start, stop in chosen), run_states, rng)
+            continue
         for d in sorted({c[0] for c in chosen}):
             rows = np.concatenate([np.arange(start, stop) for dd, start, stop in chosen if dd == d])
             parts.append(load_states(datasets[d], rows, augment=augment, dataset_index=d))

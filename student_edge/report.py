@@ -105,12 +105,14 @@ def markdown(rows: Sequence[dict]) -> str:
 
 def ship(run: str | Path, scene: str, dataset: str | Path, *, boundary_states: int = 128, folder: str | Path | None = None) -> tuple[Path, Path]:
     """Copy ``run/student.pt`` to ``folder/{scene}.pt`` (weights, config, meta, report) and write
-    ``folder/{scene}.json``: the training report plus the held-out table (student, pass-through, teacher).
+    ``folder/{scene}.json``: the training report plus the held-out table (student, pass-through, teacher), and the run's
+    learning curves to ``folder/{scene}.curves.csv`` (``curves.ship_curves``; named in the JSON as ``curves``).
     ``folder`` defaults to ``student_edge/pretrained`` (what ``student:SCENE`` loads)."""
     import json
     import shutil
 
     from student_edge.checkpoint import PRETRAINED_DIR, load_student
+    from student_edge.curves import ship_curves
 
     source = Path(run) / "student.pt"
     _, meta = load_student(source)
@@ -128,6 +130,9 @@ def ship(run: str | Path, scene: str, dataset: str | Path, *, boundary_states: i
         **report,
         "held_out": {r["filter"]: r for r in rows},
     }
+    curves = ship_curves(run, folder, scene)
+    if curves is not None:
+        summary["curves"] = curves.name
     js = folder / f"{scene}.json"
     js.write_text(json.dumps(summary, indent=1) + "\n")
     return pt, js

@@ -38,7 +38,6 @@ CUDA), and rank 0 evaluates and writes.
 
 from __future__ import annotations
 
-import csv
 import json
 import logging
 import math
@@ -55,7 +54,8 @@ import torch.nn.functional as F
 from student_edge import data as sdata
 from student_edge import metrics
 from student_edge.checkpoint import dataset_meta_of, read_checkpoint, resolve_spec, save_checkpoint
-from student_edge.evaluate import EvalConfig, evaluate, selection_score
+from student_edge.curves import HELD_OUT_KEYS, CurveLog
+from student_edge.evaluate import EvalConfig, HeldOut, selection_score
 from student_edge import labels
 from student_edge.model import SafeSet, StudentConfig, StudentNet
 from student_edge.safe_set import set_loss
@@ -69,7 +69,18 @@ class TrainConfig:
     """``dcbf train`` settings."""
 
     epochs: int = 10
-    """Passes over the training episodes."""
+    """Most passes over the training episodes (the budget; ``patience`` may stop the run before)."""
+    patience: int = 2
+    """Stop when ``evaluate.selection_score`` on the held-out subsample has not improved for this many epochs in a row;
+    0 = train all ``epochs``."""
+    val_subsample: int = 4096
+    """Held-out states scored after every epoch: a fixed seeded subsample (``data.held_out_subsample``, by ``split_seed``,
+    in runs of ``run_states``), the same every epoch; the best epoch's weights are scored on the full held-out set at
+    the end. 0 = the full set every epoch."""
+    checkpoint_s: float = 120.0
+    """Mid-epoch checkpoints: ``last.pt`` is rewritten at the first buffer boundary after this many seconds since the
+    last one (with the optimiser, the epoch's position and partial sums, so ``--resume`` continues the epoch exactly);
+    single process only."""
     batch_states: int = 64
     """States per batch (each with all of its samples)."""
     lr: float = 1e-3
@@ -150,6 +161,8 @@ class TrainConfig:
         for name in ("epochs", "batch_states", "block_rows", "buffer_blocks", "run_states"):
             if getattr(self, name) < 1:
                 raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if self.patience < 0 or self.val_subsample < 0 or self.checkpoint_s < 0:
+            raise ValueError(f"TrainConfig needs patience, val_subsample and checkpoint_s >= 0: {self}")
         if not (isinstance(self.rest_run_steps, int) and self.rest_run_steps >= 0):
             raise ValueError(f"TrainConfig.rest_run_steps must be an integer >= 0 (0 = no cap), got {self.rest_run_steps!r}")
         if not self.lr > 0.0 or self.weight_decay < 0.0 or self.vis_weight < 0.0:
@@ -415,15 +428,17 @@ def train(
     resume: bool = False,
     quiet: bool = False,
     stop_after_epoch: int | None = None,
+    stop_at: tuple[int, int] | None = None,
     max_minutes: float | None = None,
 ) -> Path:
     """Train a student; returns ``out/student.pt``. See the module docstring for what ``out`` holds.
 
     ``stop_after_epoch`` ends the run after that epoch as a crash would (``last.pt`` written, no
     ``student.pt``), for a time-boxed run continued later with ``resume=True``; it returns ``last.pt``.
-    ``max_minutes`` finishes the run early (``student.pt`` from the best epoch so far) when another epoch
-    at the mean pace so far would end past this wall time of this invocation; the report records
-    ``epochs_done``.
+    ``stop_at`` = (epoch, buffer), both counted from 0, ends it the same way mid-epoch, right after the mid-epoch
+    checkpoint written before that buffer of that epoch. ``max_minutes`` finishes the run early (``student.pt`` from
+    the best epoch so far) when another epoch at the mean pace so far would end past this wall time of this
+    invocation; the report records ``epochs_done`` and ``stopped``.
     """
     from teacher_drake.progress import progress
 
@@ -446,6 +461,8 @@ def train(
     student_config = student_config_for(datasets, config.model, aux=config.aux_weight > 0.0, image=config.image_weight > 0.0)
     train_rows = split.rows(datasets, "train")
     val_rows = split.rows(datasets, "val")
+    val_sub = sdata.held_out_subsample(val_rows, config.val_subsample, config.run_states, config.split_seed)
+    subsampled = sum(r.size for r in val_sub) < sum(r.size for r in val_rows)
     blocks = [b for d, ds in enumerate(datasets) for b in sdata.episode_blocks(ds, split.train_episodes[d], config.block_rows, d)]
     if len(blocks) < dist.world:
         raise ValueError(f"{len(blocks)} training blocks for {dist.world} processes: lower --block-rows or use fewer processes")
@@ -455,6 +472,7 @@ def train(
     init_sha256 = _load_init(net, student_config, config.init) if config.init and not resume else None
     optimiser = torch.optim.AdamW(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     start_epoch, history, best_loss, wall_before = 0, [], math.inf, 0.0
+    without_gain, best_epoch, stopped, position = 0, None, None, None
     last_path = out / "last.pt"
     if last_path.exists() and not resume:
         raise ValueError(f"{out} already holds a run (last.pt): pass --resume to continue it or choose another --out")
@@ -463,8 +481,8 @@ def train(
             raise ValueError(f"--resume: {last_path} does not exist (nothing to resume)")
         record = read_checkpoint(last_path)
         state = record["train_state"]
-        saved = json.loads(state["config_json"])
-        mismatch = {k: (saved[k], v) for k, v in config.to_dict().items() if k not in ("epochs", "threads") and saved.get(k) != v}
+        saved = {**TrainConfig().to_dict(), **json.loads(state["config_json"])}  # a field the file predates: its default
+        mismatch = {k: (saved[k], v) for k, v in config.to_dict().items() if k not in RESUMABLE_CHANGES and saved.get(k) != v}
         if mismatch or state["dataset_hashes"] != hashes:
             raise ValueError(f"--resume: {out} was trained with other settings or data: {mismatch or 'dataset hashes differ'}")
         net.load_state_dict(record["state_dict"])
@@ -472,6 +490,10 @@ def train(
         start_epoch, best_loss, wall_before = int(state["epoch"]), float(state["best_loss"]), float(state["wall_s"])
         init_sha256 = state.get("init_sha256")
         history = json.loads(state["history_json"])
+        without_gain, best_epoch, stopped = int(state.get("without_gain", 0)), state.get("best_epoch"), state.get("stopped")
+        position = json.loads(state["mid_epoch_json"]) if state.get("mid_epoch_json") else None
+        if stopped == "max_minutes" or (stopped == "patience" and not 0 < config.patience <= without_gain):
+            stopped = None  # a new budget, or a patience the run has not yet run out of: training goes on
 
     step_fn = TrainStep(net)
     if dist.world > 1:
@@ -480,38 +502,76 @@ def train(
     dataset_meta = dataset_meta_of(datasets[0].meta, config_hash=hashes[0] if len(hashes) == 1 else _combined_hash(hashes))
     dataset_meta.update(dataset_config_hashes=hashes, datasets=dataset_paths, val_episodes=split.val_episodes, split_by_trial=True)
     sizes = _sizes(datasets, split, train_rows, val_rows, config)
+    sizes["val_subsample_states"] = int(sum(r.size for r in val_sub))
     if dist.main:
         out.mkdir(parents=True, exist_ok=True)
-    writer = _Logs(out) if dist.main else None
+    writer = CurveLog(out) if dist.main else None
     if dist.main:
         (out / "config.json").write_text(json.dumps({"train": config.to_dict(), "model": student_config.to_dict(), "datasets": dataset_paths, "dataset_hashes": hashes, "split": {"train_episodes": split.train_episodes, "val_episodes": split.val_episodes}}, indent=1))
-        _log.info("training on %d states (%d samples), validating on %d states of %d held-out episodes", sizes["train_states"], sizes["train_samples"], sizes["val_states"], sizes["val_episodes"])
+        _log.info("training on %d states (%d samples), validating on %d states of %d held-out episodes (%d every epoch)", sizes["train_states"], sizes["train_samples"],
+                  sizes["val_states"], sizes["val_episodes"], sizes["val_subsample_states"])
 
     tables = [labels.teacher_rows_for(ds) for ds in datasets]
     for d, table in enumerate(tables):  # every state this rank trains or validates on
         table.fill(np.concatenate([train_rows[d], val_rows[d]]), quiet=quiet or not dist.main)
+    held_out = HeldOut(datasets, val_sub, config.eval, config.infeasible, tables=tables, keep_frames=subsampled) if dist.main else None
     u_box_min, u_box_max = np.asarray(student_config.u_min), np.asarray(student_config.u_max)
     grid = metrics.action_grid(u_box_min, u_box_max, config.set_grid)
     grid_z = torch.from_numpy(((grid - 0.5 * (u_box_min + u_box_max)) / (0.5 * (u_box_max - u_box_min))).astype(np.float32)).to(device)
     fresh = config.fresh_candidates if config.augment else 0
     stored_augment = config.augment and fresh == 0
 
+    def train_state(epochs_done: int, wall_s: float, mid_epoch: dict | None) -> dict:
+        return {
+            "epoch": epochs_done,
+            "optimiser": optimiser.state_dict(),
+            "best_loss": best_loss,
+            "best_epoch": best_epoch,
+            "without_gain": without_gain,
+            "stopped": stopped,
+            "wall_s": wall_s,
+            "config_json": json.dumps(config.to_dict()),
+            "dataset_hashes": hashes,
+            "history_json": json.dumps(history),
+            "init_sha256": init_sha256,
+            "mid_epoch_json": json.dumps(mid_epoch) if mid_epoch is not None else "",
+        }
+
     t_start = time.perf_counter()
     for epoch in range(start_epoch, config.epochs):
+        if stopped is not None:
+            break
         net.train()
         rng = np.random.default_rng([config.seed, epoch])
         candidate_rng = np.random.default_rng([config.seed, epoch, dist.rank, 2])
         mine = _my_blocks(blocks, rng, dist)
         limit = _common_steps(mine, config, dist)
         total = limit if limit is not None else _estimated_steps(mine, config)
-        batches = (b for buf in sdata.stream(datasets, mine, buffer_blocks=config.buffer_blocks, rng=rng, augment=stored_augment, run_states=config.run_states) for b in buf.batches(config.batch_states))
-        sums = np.zeros(3)
-        n_states = n_samples = 0
-        t0 = time.perf_counter()
+        part = position if position is not None and position["epoch"] == epoch else {"buffer": 0, "batches": 0, "sums": [0.0] * 3, "states": 0, "samples": 0, "epoch_s": 0.0}
+        position = None
+        if part["buffer"]:
+            candidate_rng.bit_generator.state = part["candidate_rng"]
+        sums, n_states, n_samples, k = np.array(part["sums"]), int(part["states"]), int(part["samples"]), int(part["batches"])
+        buffers = sdata.stream(datasets, mine, buffer_blocks=config.buffer_blocks, rng=rng, augment=stored_augment, run_states=config.run_states,
+                               start_buffer=int(part["buffer"]))
+        batches = ((j, b) for j, buf in enumerate(buffers, start=int(part["buffer"])) for b in buf.batches(config.batch_states))
+        t0 = time.perf_counter() - float(part["epoch_s"])
+        saved_at, current = time.perf_counter(), int(part["buffer"])
         prev = f" (last loss {history[-1]['train_loss']:.4f}, {history[-1]['states_per_s']:.0f} states/s)" if history else ""
-        for k, batch in enumerate(progress(batches, total=total, desc=f"epoch {epoch + 1}/{config.epochs}{prev}", quiet=quiet or not dist.main)):
+        for j, batch in progress(batches, total=total, desc=f"epoch {epoch + 1}/{config.epochs}{prev}", quiet=quiet or not dist.main):
             if limit is not None and k >= limit:  # every rank runs the same number of steps (DDP)
                 break
+            if j != current and dist.world == 1:  # a buffer boundary: where a mid-epoch checkpoint can resume exactly
+                current = j
+                if time.perf_counter() - saved_at >= config.checkpoint_s or stop_at == (epoch, j):
+                    mid = {"epoch": epoch, "buffer": j, "batches": k, "sums": sums.tolist(), "states": n_states, "samples": n_samples,
+                           "epoch_s": time.perf_counter() - t0, "candidate_rng": candidate_rng.bit_generator.state}
+                    save_checkpoint(last_path, net, model_config=student_config, dataset_meta=dataset_meta,
+                                    train_state=train_state(epoch, wall_before + time.perf_counter() - t_start, mid))
+                    saved_at = time.perf_counter()
+                    if stop_at == (epoch, j):
+                        writer.close()
+                        return last_path
             for group in optimiser.param_groups:
                 group["lr"] = _lr_at(config, (epoch + min(1.0, k / max(1, total))) / config.epochs)
             targets = labels.batch_targets(
@@ -527,6 +587,7 @@ def train(
             sums += [float(loss.detach()) * len(batch), float(terms["action"].detach()) * len(batch), float(terms["vis_bce"].detach()) * len(batch)]
             n_states += len(batch)
             n_samples += int(targets["u"].shape[0])
+            k += 1
         dt = time.perf_counter() - t0
         if dist.world > 1:
             import torch.distributed as tdist
@@ -534,10 +595,21 @@ def train(
             agg = torch.tensor([*sums, n_states, n_samples], dtype=torch.float64)
             tdist.all_reduce(agg)
             sums, n_states, n_samples = agg[:3].numpy(), int(agg[3]), int(agg[4])
+        gain_stop = 0.0
         if dist.main:
-            val = evaluate(datasets, val_rows, net=net, config=config.eval, device=device, infeasible=config.infeasible)
+            val = held_out.score("student", net, device)
+            score = selection_score(val)
+            if score < best_loss:
+                best_loss, best_epoch, without_gain = score, epoch + 1, 0
+                save_checkpoint(out / "best.pt", net, model_config=student_config, dataset_meta=dataset_meta, report={"epoch": epoch + 1, "held_out": val})
+            else:
+                without_gain += 1
+            gain_stop = float(config.patience > 0 and without_gain >= config.patience)
             row = {
                 "epoch": epoch + 1,
+                "row": "epoch",
+                "held_out_set": "subsample" if subsampled else "full",
+                "held_out_states": val["states"],
                 "train_loss": sums[0] / max(1, n_states),
                 "train_action_mse": sums[1] / max(1, n_states),
                 "train_vis_bce": sums[2] / max(1, n_states),
@@ -545,54 +617,54 @@ def train(
                 "samples_per_s": n_samples / dt,
                 "wall_s": wall_before + time.perf_counter() - t_start,
                 "lr": optimiser.param_groups[0]["lr"],
-                "val_selection_score": selection_score(val),
-                **{f"val_{k}": v for k, v in val.items() if isinstance(v, (int, float)) and not isinstance(v, bool)},
+                **_held_out_columns(val),
+                "epochs_without_gain": without_gain,
+                "best_epoch": best_epoch,
             }
             history.append(row)
-            writer.write(row)
             _log.info(
                 "epoch %d/%d: train loss %.4f, held-out loss %.4f, precision %s, recall %s, boundary IoU %s | %.0f states/s, %.0f samples/s",
                 epoch + 1, config.epochs, row["train_loss"], val["loss"], _fmt(val.get("precision")), _fmt(val.get("recall")),
                 _fmt(val.get("boundary_iou")), row["states_per_s"], row["samples_per_s"],
             )
-            score = row["val_selection_score"]
-            if score < best_loss:
-                best_loss = score
-                save_checkpoint(out / "best.pt", net, model_config=student_config, dataset_meta=dataset_meta, report={"epoch": epoch + 1, "held_out": val})
-            train_state = {
-                "epoch": epoch + 1,
-                "optimiser": optimiser.state_dict(),
-                "best_loss": best_loss,
-                "wall_s": row["wall_s"],
-                "config_json": json.dumps(config.to_dict()),
-                "dataset_hashes": hashes,
-                "history_json": json.dumps(history),
-                "init_sha256": init_sha256,
-            }
-            save_checkpoint(last_path, net, model_config=student_config, dataset_meta=dataset_meta, train_state=train_state)
+        stop = torch.tensor([gain_stop, 0.0])
+        if max_minutes is not None:
+            elapsed = time.perf_counter() - t_start
+            stop[1] = float(elapsed + elapsed / (epoch + 1 - start_epoch) > 60.0 * max_minutes)  # the next epoch would overrun
+        if dist.world > 1:
+            import torch.distributed as tdist
+
+            tdist.all_reduce(stop, op=tdist.ReduceOp.MAX)  # every rank stops after the same epoch
+        if stop[0].item():
+            stopped = "patience"
+            _log.info("no gain on the held-out selection score for %d epochs: stopping after epoch %d (best %s)", config.patience, epoch + 1, best_epoch)
+        elif epoch + 1 >= config.epochs:
+            stopped = "epochs"
+        elif stop[1].item():
+            stopped = "max_minutes"
+            _log.info("time limit of %.1f min reached after epoch %d of %d", max_minutes, epoch + 1, config.epochs)
+        if dist.main:
+            row["stopped"] = stopped or ""
+            writer.write(row)
+            save_checkpoint(last_path, net, model_config=student_config, dataset_meta=dataset_meta, train_state=train_state(epoch + 1, row["wall_s"], None))
         if dist.world > 1:
             import torch.distributed as tdist
 
             tdist.barrier()
-        if stop_after_epoch is not None and epoch + 1 >= stop_after_epoch and epoch + 1 < config.epochs:
+        if stop_after_epoch is not None and epoch + 1 >= stop_after_epoch and stopped is None:
             if writer is not None:
                 writer.close()
             return last_path
-        if max_minutes is not None:
-            elapsed = time.perf_counter() - t_start
-            epoch_s = elapsed / (epoch + 1 - start_epoch)
-            stop = torch.tensor([float(elapsed + epoch_s > 60.0 * max_minutes)])  # the next epoch would overrun
-            if dist.world > 1:
-                import torch.distributed as tdist
-
-                tdist.all_reduce(stop, op=tdist.ReduceOp.MAX)  # every rank stops after the same epoch
-            if stop.item() and epoch + 1 < config.epochs:
-                _log.info("time limit of %.1f min reached after epoch %d of %d", max_minutes, epoch + 1, config.epochs)
-                break
     final = out / "student.pt"
     if dist.main:
         best = read_checkpoint(out / "best.pt")
         net.load_state_dict(best["state_dict"])
+        held = best["report"]["held_out"]
+        if subsampled:  # the chosen epoch on every held-out state
+            held = HeldOut(datasets, val_rows, config.eval, config.infeasible, tables=tables).score("student", net, device)
+            writer.write({"epoch": best["report"]["epoch"], "row": "final", "held_out_set": "full", "held_out_states": held["states"],
+                          "wall_s": wall_before + time.perf_counter() - t_start, **_held_out_columns(held), "best_epoch": best["report"]["epoch"],
+                          "stopped": stopped or ""})
         report = {
             "datasets": dataset_paths,
             "dataset_config_hashes": hashes,
@@ -600,13 +672,15 @@ def train(
             "epochs": config.epochs,
             "epochs_done": len(history),
             "best_epoch": best["report"]["epoch"],
+            "stopped": {"reason": stopped, "after_epoch": len(history), "patience": config.patience, "max_epochs": config.epochs},
             "wall_s": history[-1]["wall_s"] if history else wall_before,
             "states_per_s": float(np.mean([h["states_per_s"] for h in history])) if history else None,
             "samples_per_s": float(np.mean([h["samples_per_s"] for h in history])) if history else None,
             "world_size": dist.world,
             "train_config": config.to_dict(),
             "init_sha256": init_sha256,
-            "held_out": best["report"]["held_out"],
+            "held_out": held,
+            "held_out_subsample": best["report"]["held_out"] if subsampled else None,
         }
         save_checkpoint(final, net, model_config=student_config, dataset_meta=dataset_meta, report=report)
         (out / "report.json").write_text(json.dumps(report, indent=1))
@@ -616,6 +690,16 @@ def train(
 
         tdist.barrier()
     return final
+
+
+RESUMABLE_CHANGES = ("epochs", "threads", "patience", "checkpoint_s")
+"""TrainConfig fields a resumed run may change (the budget, the stopping rule, the machine); any other is refused."""
+
+
+def _held_out_columns(held_out: dict) -> dict:
+    """The ``curves.HELD_OUT_KEYS`` of held-out metrics as CSV columns (``val_*``), the selection score included."""
+    values = {**held_out, "selection_score": selection_score(held_out)}
+    return {f"val_{k}": values.get(k) for k in HELD_OUT_KEYS}
 
 
 def _combined_hash(hashes: list[str]) -> str:
@@ -679,38 +763,3 @@ def _common_steps(blocks, config: TrainConfig, dist: Dist) -> int | None:
     t = torch.tensor([max(1, rows // config.batch_states)], dtype=torch.int64)
     tdist.all_reduce(t, op=tdist.ReduceOp.MIN)
     return int(t)
-
-
-class _Logs:
-    """metrics.csv (one row per epoch) and TensorBoard scalars under out/tb."""
-
-    def __init__(self, out: Path):
-        self.path = out / "metrics.csv"
-        self.tb = None
-        try:
-            from torch.utils.tensorboard import SummaryWriter
-
-            self.tb = SummaryWriter(str(out / "tb"))
-        except ImportError:  # tensorboard is optional; the CSV always exists
-            _log.warning("tensorboard is not installed: writing metrics.csv only")
-
-    def write(self, row: dict) -> None:
-        rows = []
-        if self.path.exists():
-            with self.path.open() as f:
-                rows = list(csv.DictReader(f))
-        rows = [r for r in rows if int(r["epoch"]) < row["epoch"]] + [row]
-        keys = list(dict.fromkeys(k for r in rows for k in r))
-        with self.path.open("w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=keys)
-            w.writeheader()
-            w.writerows(rows)
-        if self.tb is not None:
-            for k, v in row.items():
-                if k != "epoch" and v is not None:
-                    self.tb.add_scalar(k, float(v), row["epoch"])
-            self.tb.flush()
-
-    def close(self) -> None:
-        if self.tb is not None:
-            self.tb.close()

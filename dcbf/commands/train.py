@@ -1,10 +1,13 @@
 """Train the RGB-only student safety filter on teacher-labelled datasets (``dcbf collect`` + ``dcbf augment``).
 
 Held-out validation episodes are taken from every dataset (whole episodes, per nominal and
-rollout type); the student with the lowest held-out loss is kept. OUT receives:
+rollout type); after every epoch the weights are scored on a fixed subsample of the held-out states, the epoch of
+the lowest selection score is kept, scored on every held-out state at the end, and training stops after --patience
+epochs without a better score or at --epochs. OUT receives:
 
   student.pt   the deployable student (weights, model config, dataset hash, training report)
-  best.pt, last.pt (with the optimiser state, for --resume), report.json, metrics.csv, tb/ (TensorBoard), config.json
+  best.pt, last.pt (with the optimiser state, rewritten mid-epoch too, for --resume), report.json,
+  metrics.csv (the learning curves: `dcbf plot curves OUT`), tb/ (TensorBoard), config.json
 
   dcbf train runs/data/lobby --out runs/student/lobby --epochs 10
   dcbf train runs/data/lobby --out runs/student/lobby-il --sources il           # per-nominal ablation
@@ -27,7 +30,10 @@ HELP = "train the RGB-only student filter on datasets (held-out episodes, checkp
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("datasets", nargs="+", metavar="DATASET", help="dataset folders (one camera and robot)")
     parser.add_argument("--out", required=True, help="run folder (student.pt, checkpoints, logs)")
-    parser.add_argument("--epochs", type=int, default=10, help="passes over the training episodes (default 10)")
+    parser.add_argument("--epochs", type=int, default=10, help="most passes over the training episodes: the budget (default 10)")
+    parser.add_argument("--patience", type=int, default=2, help="stop after this many epochs without a better held-out selection score (default 2; 0 = train every epoch)")
+    parser.add_argument("--val-subsample", type=int, default=4096, help="held-out states scored every epoch, a fixed seeded subsample; the best epoch is scored on all at the end (default 4096; 0 = all every epoch)")
+    parser.add_argument("--checkpoint-every", type=float, default=120.0, help="seconds between mid-epoch checkpoints (last.pt, resumable with --resume) (default 120)")
     parser.add_argument("--batch-states", type=int, default=64, help="states per batch, each with all its samples (default 64)")
     parser.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate, cosine-decayed to 10%% (default 1e-3)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the weights and batch order (default 0)")
@@ -78,6 +84,9 @@ def run(args: argparse.Namespace) -> int:
         relabel = parse_overrides(args.relabel)
         config = TrainConfig(
             epochs=args.epochs,
+            patience=args.patience,
+            val_subsample=args.val_subsample,
+            checkpoint_s=args.checkpoint_every,
             batch_states=args.batch_states,
             lr=args.lr,
             vis_weight=args.vis_weight,
