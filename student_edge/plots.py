@@ -140,3 +140,91 @@ def draw_boundary(g: dict, out: str | Path, title: str, *, nominal_label: str = 
     fig.savefig(out, dpi=120)
     plt.close(fig)
     return out
+
+
+CURVE_PANELS = (
+    ("held-out logged MSE, (command units)^2", (("val_logged_mse", "logged MSE", "-"),)),
+    ("selection score (lower is better)", (("val_selection_score", "score", "-"),)),
+    ("intervention precision / recall", (("val_precision", "precision", "-"), ("val_recall", "recall", "--"))),
+    ("boundary IoU", (("val_boundary_iou", "IoU", "-"),)),
+    ("visibility accuracy (dotted: majority class)", (("val_visibility_accuracy", "accuracy", "-"), ("val_visibility_majority", "majority", ":"))),
+    ("at rest near an obstacle: share of states", (("val_logged_rest_creep_share", "creeps (a > label + 0.01)", "-"), ("val_logged_rest_yaw_share", "yaws (|omega - label| > 0.05)", "--"))),
+)
+"""(title, ((column, label, line style), ...)) of the curve panels besides the per-band visibility recall."""
+
+
+def curves_figure(stages: list[tuple[str, Path]], out: str | Path, *, title: str = "") -> Path:
+    """Draw the learning curves of one or more training stages (``curves.stages_of``: (label, metrics.csv)) to ``out``.
+
+    x: the epoch, counted on over the stages (a DAgger round's epochs follow the stage before). Lines: the per-epoch
+    held-out metrics (on the subsample when the CSV says so); a vertical dotted line and a ring: each stage's best
+    epoch; a star: the final row (the best epoch on the full held-out set). Returns the path.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from student_edge.curves import read_rows
+
+    def value(r: dict, k: str) -> float:
+        v = r.get(k, "")
+        return float(v) if v not in ("", None) else np.nan
+
+    fig, axes = plt.subplots(2, 4, figsize=(17, 7.5), constrained_layout=True)
+    flat = axes.ravel()
+    offset, colours = 0, plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    subsample_seen = False
+    for s, (label, path) in enumerate(stages):
+        rows = read_rows(path)
+        epochs = [r for r in rows if r.get("row", "epoch") == "epoch"]
+        finals = [r for r in rows if r.get("row") == "final"]
+        if not epochs:
+            continue
+        subsample_seen |= any(r.get("held_out_set") == "subsample" for r in epochs)
+        x = np.array([int(r["epoch"]) for r in epochs]) + offset
+        best = int(epochs[-1]["best_epoch"]) + offset if epochs[-1].get("best_epoch") else None
+        colour = colours[s % len(colours)]
+        for ax, (panel, series) in zip(flat, CURVE_PANELS):
+            for k, name, style in series:
+                y = np.array([value(r, k) for r in epochs])
+                if np.isfinite(y).any():
+                    ax.plot(x, y, style, marker="o", ms=3.5, color=colour, label=f"{label}: {name}" if len(series) > 1 or len(stages) > 1 else name)
+                    if best is not None and np.isfinite(y[best - offset - 1]):
+                        ax.plot([best], [y[best - offset - 1]], "o", ms=10, mfc="none", mec=colour)
+                for f in finals:
+                    if np.isfinite(value(f, k)):
+                        ax.plot([int(f["epoch"]) + offset], [value(f, k)], "*", ms=13, color=colour, mec="k")
+            if best is not None:
+                ax.axvline(best, color=colour, ls=":", lw=1)
+        ax = flat[len(CURVE_PANELS)]
+        bands = [k for k in epochs[0] if k.startswith("val_visibility_recall_")]
+        for b, k in enumerate(bands):
+            y = np.array([value(r, k) for r in epochs])
+            if np.isfinite(y).any():
+                ax.plot(x, y, ["-", "--", ":", "-."][s % 4], color=plt.cm.viridis(b / max(1, len(bands) - 1)),
+                        label=k.removeprefix("val_visibility_recall_") + (f" ({label})" if len(stages) > 1 else ""))
+        if best is not None:
+            ax.axvline(best, color=colour, ls=":", lw=1)
+        ax = flat[len(CURVE_PANELS) + 1]
+        ax.plot(x, [value(r, "train_loss") for r in epochs], "-", marker="o", ms=3.5, color=colour, label=f"{label}: training loss" if len(stages) > 1 else "training loss")
+        if best is not None:
+            ax.axvline(best, color=colour, ls=":", lw=1)
+        offset = int(x[-1])
+    titles = [p for p, _ in CURVE_PANELS] + ["visibility recall per distance band, m", "training loss (weighted, per state)"]
+    for ax, t in zip(flat, titles):
+        ax.set_title(t, fontsize=10)
+        ax.set_xlabel("epoch" + (" (counted on over the stages)" if len(stages) > 1 else ""))
+        ax.grid(alpha=0.3)
+        ax.xaxis.get_major_locator().set_params(integer=True)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
+    for ax in (flat[2], flat[3], flat[4], flat[5], flat[6]):
+        ax.set_ylim(-0.03, 1.03)
+    which = "a fixed subsample of the held-out states" if subsample_seen else "every held-out state"
+    fig.suptitle((title + "\n" if title else "") + f"held-out metrics after each epoch on {which}; dotted line and ring: best epoch; star: best epoch on every held-out state", fontsize=10)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

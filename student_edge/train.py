@@ -617,7 +617,7 @@ def train(
                 "samples_per_s": n_samples / dt,
                 "wall_s": wall_before + time.perf_counter() - t_start,
                 "lr": optimiser.param_groups[0]["lr"],
-                **_held_out_columns(val),
+                **_held_out_columns(val, score),
                 "epochs_without_gain": without_gain,
                 "best_epoch": best_epoch,
             }
@@ -663,7 +663,7 @@ def train(
         if subsampled:  # the chosen epoch on every held-out state
             held = HeldOut(datasets, val_rows, config.eval, config.infeasible, tables=tables).score("student", net, device)
             writer.write({"epoch": best["report"]["epoch"], "row": "final", "held_out_set": "full", "held_out_states": held["states"],
-                          "wall_s": wall_before + time.perf_counter() - t_start, **_held_out_columns(held), "best_epoch": best["report"]["epoch"],
+                          "wall_s": wall_before + time.perf_counter() - t_start, **_held_out_columns(held, selection_score(held)), "best_epoch": best["report"]["epoch"],
                           "stopped": stopped or ""})
         report = {
             "datasets": dataset_paths,
@@ -696,9 +696,9 @@ RESUMABLE_CHANGES = ("epochs", "threads", "patience", "checkpoint_s")
 """TrainConfig fields a resumed run may change (the budget, the stopping rule, the machine); any other is refused."""
 
 
-def _held_out_columns(held_out: dict) -> dict:
-    """The ``curves.HELD_OUT_KEYS`` of held-out metrics as CSV columns (``val_*``), the selection score included."""
-    values = {**held_out, "selection_score": selection_score(held_out)}
+def _held_out_columns(held_out: dict, score: float) -> dict:
+    """The ``curves.HELD_OUT_KEYS`` of held-out metrics as CSV columns (``val_*``), with their selection score."""
+    values = {**held_out, "selection_score": score}
     return {f"val_{k}": values.get(k) for k in HELD_OUT_KEYS}
 
 

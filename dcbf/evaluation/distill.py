@@ -16,10 +16,10 @@ Stages, each a folder under DIR with ``stage.json`` (its version and config) and
   export     the kept student -> DIR/filter.onnx, checked by ``check_student_onnx``
   evaluate   none / teacher / student with every nominal on the evaluation trials -> evaluate/results.json
 
-then DIR/report.json, DIR/report.md and DIR/boundary.png. A stage is reused only when its
+then DIR/report.json, DIR/report.md, DIR/boundary.png and DIR/curves.png (the learning curve of every training stage). A stage is reused only when its
 ``done.json`` was written by the same stage version and config (which includes its inputs' records);
 a stage that was started and not finished is resumed (collection by episode, augmentation by block,
-training by epoch: those resume natively), so a run killed at any moment and run again ends with the
+training mid-epoch: those resume natively), so a run killed at any moment and run again ends with the
 files of an uninterrupted run. DIR/distill.json holds the request and the resolved config: another
 config in the same DIR is refused, naming what differs.
 
@@ -47,7 +47,7 @@ from teacher_drake.progress import progress
 
 _log = logging.getLogger(__name__)
 
-STAGE_VERSIONS = {"probe": 1, "collect": 2, "augment": 1, "train": 3, "round": 3, "export": 1, "evaluate": 1}
+STAGE_VERSIONS = {"probe": 1, "collect": 2, "augment": 1, "train": 4, "round": 4, "export": 1, "evaluate": 1}
 """Bump a stage's version when its code changes what it writes: the next run redoes it and every later stage."""
 STAGE_JSON = "stage.json"
 DONE_JSON = "done.json"
@@ -99,13 +99,16 @@ class DistillConfig:
     """The student's action head (``StudentConfig.head``): 'mlp' (published) or 'safe-set' (half-planes + exact projection)."""
     budget_minutes: float | None = None
     """The wall-time budget the sizes were planned for, min (None: sizes as given)."""
+    patience: int = 2
+    """Stopping rule of every training (round 0 and each round): stop after this many epochs without a better held-out
+    selection score (``TrainConfig.patience``); ``epochs`` and ``round_epochs`` are the budgets. 0 = every epoch."""
 
     def __post_init__(self) -> None:
         for name in ("episodes", "per_state", "epochs", "round_episodes", "round_epochs", "validation_trials", "trials", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"distill: {name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
-        if self.rounds < 0:
-            raise ValueError(f"distill: rounds must be >= 0, got {self.rounds}")
+        if self.rounds < 0 or self.patience < 0:
+            raise ValueError(f"distill: rounds and patience must be >= 0, got {self.rounds}, {self.patience}")
         if self.rounds and len(self.nominals) * self.round_episodes < 2:
             raise ValueError(f"distill: a round's dataset needs >= 2 episodes (training holds one out): {len(self.nominals)} nominal(s) x "
                              f"{self.round_episodes} round-episodes; raise --round-episodes")
@@ -408,11 +411,11 @@ class _Run:
     def train(self, datasets: list[Path], folder: Path, **kwargs) -> dict:
         from student_edge.train import TrainConfig, train
 
-        config = TrainConfig(seed=self.config.seed, threads=self.config.threads, model={"head": self.config.head}, **kwargs)
+        config = TrainConfig(seed=self.config.seed, threads=self.config.threads, model={"head": self.config.head}, patience=self.config.patience, **kwargs)
         if not (folder / "report.json").is_file():  # train writes it last, after student.pt
             train(datasets, folder, config, resume=(folder / "last.pt").is_file(), quiet=self.quiet)
         report = json.loads((folder / "report.json").read_text())
-        return {k: report[k] for k in ("train_episodes", "val_episodes", "train_states", "val_states", "train_samples", "val_samples", "epochs_done", "best_epoch", "held_out")}
+        return {k: report[k] for k in ("train_episodes", "val_episodes", "train_states", "val_states", "train_samples", "val_samples", "epochs_done", "best_epoch", "stopped", "held_out")}
 
     def export(self, checkpoint: Path, onnx_file: Path, dataset: Path) -> dict:
         """Export ``checkpoint`` to ``onnx_file`` (kept only once checked) unless a finished export is there."""
@@ -499,10 +502,10 @@ def main(
         elif name == "augment":
             run.stage(name, name, _pick(c, "per_state", "seed"), lambda f: run.augment(data))
         elif name == "train":
-            current = run.stage(name, name, _pick(c, "epochs", "lr", "seed", "threads", "head", "rounds", "validation_trials"), lambda f: _train0(run, f, data))
+            current = run.stage(name, name, _pick(c, "epochs", "lr", "seed", "threads", "head", "rounds", "validation_trials", "patience"), lambda f: _train0(run, f, data))
         elif name.startswith("round"):
             r = int(name.removeprefix("round"))
-            keys = ("round_episodes", "round_epochs", "round_lr", "per_state", "validation_trials", "seed", "threads")
+            keys = ("round_episodes", "round_epochs", "round_lr", "per_state", "validation_trials", "seed", "threads", "patience")
             result = run.stage(name, "round", {"round": r, **_pick(c, *keys)}, lambda f: _round(run, f, r, current, list(datasets)))
             datasets.append(out / name / "data")
             current = result["current"]
@@ -525,12 +528,22 @@ def _pick(d: dict, *keys: str) -> dict:
     return {k: d[k] for k in keys}
 
 
+def _with_defaults(stored: dict) -> dict:
+    """A stored request or config with every ``DistillConfig`` field it predates set to that field's default (a run
+    started before the field existed resumes as the default's run)."""
+    from dataclasses import MISSING, fields
+
+    config = stored.get("config", stored)
+    filled = {**{f.name: f.default for f in fields(DistillConfig) if f.default is not MISSING}, **config}
+    return {**stored, "config": filled} if "config" in stored else filled
+
+
 def _check_same(out: Path, part: str, value: dict) -> None:
     """Refuse ``out`` when its distill.json records another ``part`` (request or resolved config)."""
     path = out / CONFIG_JSON
     if not path.is_file():
         return
-    diff = _differences(json.loads(path.read_text())[part], value)
+    diff = _differences(_with_defaults(json.loads(path.read_text())[part]), value)
     if diff:
         raise ConfigMismatch(f"{out} holds a distillation of another config ({'; '.join(diff)}): rerun with the same arguments to resume it, or choose another --out")
 
@@ -617,6 +630,13 @@ def _report(run: _Run, wall_s: float, current: dict) -> Path:
             "augment": _pick(done["augment"]["result"], "states", "samples", "feasible"),
             "train": {k: v for k, v in kept_train.items() if k != "held_out"}}
     boundary = _boundary(out, current)
+    from student_edge.curves import stages_of
+    from student_edge.plots import curves_figure
+
+    curves_figure(stages_of(out), out / "curves.png", title=f"dcbf distill {c.scene}: learning curves per training stage")
+    stopping = {name: {"reason": d["result"]["train"]["stopped"]["reason"], "after_epoch": d["result"]["train"]["stopped"]["after_epoch"],
+                       "best_epoch": d["result"]["train"]["best_epoch"], "max_epochs": d["result"]["train"]["stopped"]["max_epochs"]}
+                for name, d in done.items() if name == "train" or name.startswith("round")}
     report = {
         "config": c.to_json(),
         "out": str(out),
@@ -633,6 +653,8 @@ def _report(run: _Run, wall_s: float, current: dict) -> Path:
         "evaluation_95": [{"nominal": r["nominal"], "filter": r["filter"], "SR_95": wilson_interval(round(r["SR"] * r["trials"]), r["trials"]),
                            "CFR_95": wilson_interval(round(r["CFR"] * r["trials"]), r["trials"])} for r in evaluation],
         "boundary": boundary,
+        "stopping": stopping,
+        "curves": "curves.png",
     }
     (out / "report.md").write_text(markdown(report))
     return _write_json(out / "report.json", report)
@@ -674,7 +696,10 @@ def markdown(report: dict) -> str:
         lines.append(f"| round {r['round']} (student rollouts) | {r['student_episodes']} | {r['student_transitions']} | {r['samples']} |")
     t = d["train"]
     lines += ["", f"Kept student's training: {t['train_episodes']} episodes / {t['train_states']} states / {t['train_samples']} samples, "
-              f"held out {t['val_episodes']} episodes / {t['val_states']} states; best epoch {t['best_epoch']} of {t['epochs_done']}.", ""]
+              f"held out {t['val_episodes']} episodes / {t['val_states']} states; best epoch {t['best_epoch']} of {t['epochs_done']}.", "",
+              f"Stopping rule: no better held-out selection score for {c['patience']} epochs, or the stage's epochs. "
+              + "; ".join(f"{name}: stopped after epoch {s['after_epoch']} of {s['max_epochs']} ({s['reason']}), best {s['best_epoch']}" for name, s in report["stopping"].items())
+              + ". Learning curves: `curves.png`.", ""]
     if report["rounds"]:
         r0 = report["round0"]
         lines += ["## DAgger rounds (validation trials, never evaluation trials)", "",

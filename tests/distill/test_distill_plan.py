@@ -1,5 +1,6 @@
 """dcbf distill without simulation: the budget plan, the round choice, config checks and the CLI's errors."""
 
+import json
 import math
 from dataclasses import replace
 
@@ -181,3 +182,39 @@ def test_each_shipped_student_names_the_distill_command_of_its_recipe(scene):
     assert (config.round_epochs, config.round_lr) == (train["epochs"], train["lr"]) if rounds else (config.epochs, config.lr) == (train["epochs"], train["lr"])
     assert sorted(given) == sorted(["episodes", "epochs"] + (["round_episodes", "round_epochs"] if rounds else []))
     assert config.head == record["model_config"].get("head", "mlp") == train["model"].get("head", "mlp")
+
+
+LOBBY_P4 = DistillConfig(scene="lobby", nominals=("expert", "il", "rl", "forward"), episodes=250, epochs=12, rounds=1, round_episodes=60, round_epochs=3,
+                         validation_trials=60, trials=20, threads=2)
+"""`dcbf distill lobby --out runs/distill/lobby-p4 --episodes 250 --epochs 12 --rounds 1 --round-episodes 60 --round-epochs 3
+--validation-trials 60 --trials 20 --workers 2 --threads 2`, started before the stopping rule existed."""
+LOBBY_P4_RECORDS = {
+    "collect": {"stage": "collect", "version": 2, "config": {"scene": "lobby", "nominals": ["expert", "il", "rl", "forward"], "episodes": 250, "seed": 0, "time_limit_s": 50.0}, "after": []},
+    "augment": {"stage": "augment", "version": 1, "config": {"per_state": 8, "seed": 0}, "after": ["0aee226f4e6324cf"]},
+}
+"""The collect and augment records that run's code (d902fea) writes (collect's is lobby-p4's collect/stage.json)."""
+
+
+def test_a_run_started_before_the_new_fields_resumes_reusing_its_collect_and_augment(tmp_path, monkeypatch):
+    """Its distill.json lacks ``patience``: it compares as the default, the finished collect and augment stages are reused
+    (the hook sees neither start), and the run goes on to train; another patience is refused as another config."""
+    from dcbf.evaluation import distill
+
+    old = {k: v for k, v in LOBBY_P4.to_json().items() if k != "patience"}
+    given = ["episodes", "epochs", "round_episodes", "round_epochs"]
+    (tmp_path / "distill.json").write_text(json.dumps({"request": {"config": old, "given": given}, "config": old, "plan": {"estimate_s": {}, "rates": None}}))
+    for name, record in LOBBY_P4_RECORDS.items():
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "stage.json").write_text(json.dumps(record))
+        (tmp_path / name / "done.json").write_text(json.dumps({"record": record, "result": {}, "wall_s": 1.0}))
+
+    class Reached(Exception):
+        pass
+
+    def hook(stage: str, phase: str) -> None:
+        raise Reached(stage)
+
+    with pytest.raises(Reached, match="^train$"):
+        distill.main(LOBBY_P4, tmp_path, given=given, workers=2, quiet=True, hook=hook)
+    with pytest.raises(distill.ConfigMismatch, match="patience: 2 in DIR, 3 now"):
+        distill.main(replace(LOBBY_P4, patience=3), tmp_path, given=given, workers=2, quiet=True, hook=hook)
