@@ -11,12 +11,19 @@ size (40x80), batches of 64 states with K = 8 candidates each, on T torch thread
 - baseline ``per-sample``: the frames encoded once per sample (K times per state), what a plain
   (frames, u, label) sample loader would do.
 
+Whole loop (``--loop DATA``): ``dcbf train`` itself (targets, held-out pass, checkpoints) for E epochs on the dataset
+DATA, with each head, in a subprocess per run: this tree against the named baseline commit (``--baseline``, default
+d902fea, before issue 38's held-out cache, subsample and stopping rule; its files from ``git archive``) in the same
+run. Rate: training states x epochs / the loop's wall time (held-out passes included); the held-out pass's time per
+epoch is the wall time left after the epochs' training time.
+
 Held-out table: for each ``student_edge/pretrained/{scene}.pt`` whose dataset folder exists
 (``--data DIR/{scene}``), the student, the pass-through filter (the baseline any filter must beat)
 and the teacher relabelling the same held-out states (its own labels: the reference).
 
     python benchmarks/train.py                       # 2 threads, 20 steps; table from runs/data
     python benchmarks/train.py --threads 1 --steps 10 --no-table
+    python benchmarks/train.py --no-table --loop runs/data/lobby --loop-epochs 2 --val-subsample 4096
 """
 
 from __future__ import annotations
@@ -81,6 +88,51 @@ def throughput(threads: int, steps: int, batch: int = 64, k: int = 8, seed: int 
     return out
 
 
+_LOOP = """
+import json, sys, time
+from student_edge.train import TrainConfig, train
+data, out, head, epochs, threads, extra = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), int(sys.argv[5]), json.loads(sys.argv[6])
+started = time.perf_counter()
+train([data], out, TrainConfig(epochs=epochs, threads=threads, model={"head": head}, **extra), quiet=True)
+print(json.dumps({"process_s": time.perf_counter() - started}))
+"""
+
+
+def whole_loop(data: str, tree: Path, head: str, epochs: int, threads: int, extra: dict) -> dict:
+    """Train ``head`` on ``data`` for ``epochs`` with the code in ``tree`` (a subprocess); the loop's rates from its report."""
+    import os
+    import subprocess
+    import sys
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "run"
+        done = subprocess.run([sys.executable, "-c", _LOOP, data, str(out), head, str(epochs), str(threads), json.dumps(extra)],
+                              env={**os.environ, "PYTHONPATH": str(tree)}, capture_output=True, text=True, check=True, cwd=tmp)
+        report = json.loads((out / "report.json").read_text())
+    trained = report["train_states"] * report["epochs_done"]
+    train_s = report["epochs_done"] * report["train_states"] / report["states_per_s"]
+    return {"loop_states_per_s": trained / report["wall_s"], "train_states_per_s": report["states_per_s"], "train_states": report["train_states"],
+            "val_states": report["val_states"], "epochs": report["epochs_done"], "wall_s": report["wall_s"],
+            "held_out_s_per_epoch": (report["wall_s"] - train_s) / report["epochs_done"], "process_s": json.loads(done.stdout.splitlines()[-1])["process_s"]}
+
+
+def loop_section(data: str, baseline: str, epochs: int, threads: int, val_subsample: int) -> dict:
+    """{head: {'baseline': ..., 'now': ...}} of ``whole_loop``, the baseline's files from ``git archive baseline``."""
+    import subprocess
+    import tempfile
+
+    root = Path(__file__).resolve().parent.parent
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        archive = subprocess.run(["git", "-C", str(root), "archive", baseline], capture_output=True, check=True).stdout
+        subprocess.run(["tar", "-x", "-C", tmp], input=archive, check=True)
+        for head in ("mlp", "safe-set"):
+            out[head] = {"baseline": whole_loop(data, Path(tmp), head, epochs, threads, {}),
+                         "now": whole_loop(data, root, head, epochs, threads, {"patience": 0, "val_subsample": val_subsample})}
+    return out
+
+
 def held_out_table(data_root: Path, boundary_states: int) -> dict:
     """{scene: [student, passthrough, teacher] metric rows} for each shipped student with its dataset present."""
     from student_edge.checkpoint import PRETRAINED_DIR
@@ -102,9 +154,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--data", default="runs/data", help="folder holding {scene}/ datasets for the held-out table")
     parser.add_argument("--boundary-states", type=int, default=128, help="held-out states on the boundary grid")
     parser.add_argument("--no-table", action="store_true", help="throughput only")
+    parser.add_argument("--loop", default=None, metavar="DATA", help="also time the whole dcbf train loop on this dataset, both heads, against --baseline")
+    parser.add_argument("--loop-epochs", type=int, default=2, help="epochs of each whole-loop run (default 2)")
+    parser.add_argument("--val-subsample", type=int, default=4096, help="this tree's per-epoch held-out subsample in the whole-loop runs (default 4096)")
+    parser.add_argument("--baseline", default="d902fea", help="commit whose dcbf train is the whole loop's baseline (default d902fea)")
     args = parser.parse_args(argv)
 
     result = {"threads": args.threads, "device": args.device, "throughput": throughput(args.threads, args.steps, device=args.device)}
+    if args.loop:
+        result["loop"] = loop_section(args.loop, args.baseline, args.loop_epochs, args.threads, args.val_subsample)
     if not args.no_table:
         result["held_out"] = held_out_table(Path(args.data), args.boundary_states)
     print(json.dumps(result, indent=2))
@@ -114,6 +172,10 @@ def main(argv: list[str] | None = None) -> int:
         f"({t['frame-sharing']['samples_per_s']:.0f} samples/s, K=8, runs of 16) vs per-state encoding (before) {t['shared']['states_per_s']:.0f} states/s "
         f"({t['frame-sharing']['states_per_s'] / t['shared']['states_per_s']:.2f}x) vs per-sample encoding {t['per-sample']['states_per_s']:.0f} states/s"
     )
+    for head, runs in result.get("loop", {}).items():
+        b, n = runs["baseline"], runs["now"]
+        summary += (f"; whole loop {head}: {n['loop_states_per_s']:.0f} states/s (held-out pass {n['held_out_s_per_epoch']:.1f} s/epoch) vs baseline "
+                    f"{args.baseline} {b['loop_states_per_s']:.0f} ({b['held_out_s_per_epoch']:.1f} s/epoch), x{n['loop_states_per_s'] / b['loop_states_per_s']:.2f}")
     for scene, rows in result.get("held_out", {}).items():
         by = {r["filter"]: r for r in rows}
         summary += f"; {scene}: IoU {by['student'].get('boundary_iou', 0):.2f} (pass-through {by['passthrough'].get('boundary_iou', 0):.2f})"

@@ -189,12 +189,13 @@ def curves_figure(stages: list[tuple[str, Path]], out: str | Path, *, title: str
             for k, name, style in series:
                 y = np.array([value(r, k) for r in epochs])
                 if np.isfinite(y).any():
-                    ax.plot(x, y, style, marker="o", ms=3.5, color=colour, label=f"{label}: {name}" if len(series) > 1 or len(stages) > 1 else name)
+                    ax.plot(x, y, style, marker="o", ms=3.5, color=colour, label=f"{label}: {name}" if len(stages) > 1 else name)
                     if best is not None and np.isfinite(y[best - offset - 1]):
                         ax.plot([best], [y[best - offset - 1]], "o", ms=10, mfc="none", mec=colour)
                 for f in finals:
                     if np.isfinite(value(f, k)):
-                        ax.plot([int(f["epoch"]) + offset], [value(f, k)], "*", ms=13, color=colour, mec="k")
+                        ax.plot([int(f["epoch"]) + offset], [value(f, k)], "*", ms=13, color=colour, mec="k", ls="none",
+                                label=f"{name}, best epoch on every held-out state")
             if best is not None:
                 ax.axvline(best, color=colour, ls=":", lw=1)
         ax = flat[len(CURVE_PANELS)]
@@ -214,6 +215,10 @@ def curves_figure(stages: list[tuple[str, Path]], out: str | Path, *, title: str
     titles = [p for p, _ in CURVE_PANELS] + ["visibility recall per distance band, m", "training loss (weighted, per state)"]
     for ax, t in zip(flat, titles):
         ax.set_title(t, fontsize=10)
+        if not ax.get_lines() or all(not np.isfinite(np.asarray(line.get_ydata(), dtype=float)).any() for line in ax.get_lines() if line.get_linestyle() != ":" or line.get_marker() not in ("None", None, "")):
+            ax.text(0.5, 0.5, "no held-out state of this kind", transform=ax.transAxes, ha="center", va="center", fontsize=9, color="0.4")
+        if offset:
+            ax.set_xlim(0.5, offset + 0.5)
         ax.set_xlabel("epoch" + (" (counted on over the stages)" if len(stages) > 1 else ""))
         ax.grid(alpha=0.3)
         ax.xaxis.get_major_locator().set_params(integer=True)
