@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from student_synthetic import FAST_EVAL, TINY_MODEL, write_blob_dataset
+from student_synthetic import FAST_EVAL, TINY_MODEL, write_blob_dataset, write_wall_dataset
 
 from student_edge import train as train_module
 from student_edge.checkpoint import read_checkpoint
@@ -111,15 +111,18 @@ def test_the_stopping_rule_stops_after_patience_epochs_without_gain_and_not_befo
 
 
 def test_a_run_killed_mid_epoch_and_resumed_ends_with_the_uninterrupted_weights(tmp_path):
-    """Stopped before the third buffer of the second epoch (as a kill after that mid-epoch checkpoint), then resumed."""
-    ds = _data(tmp_path)
-    config = _config(epochs=2, checkpoint_s=0.0, fresh_candidates=3, aux_weight=0.5)
-    whole = train([ds], tmp_path / "whole", config, quiet=True)
+    """Stopped before the third buffer of the second epoch (as a kill after that mid-epoch checkpoint), then resumed. The
+    wall dataset's labels come from the real teacher, so the fresh candidates drawn per batch move the weights."""
+    ds = write_wall_dataset(tmp_path / "wall", n_episodes=6, steps=12, seed=5)
+    # buffers of 8 states, two batches each (so a buffer's shuffle matters), fresh candidates drawn every batch
+    config = _config(epochs=2, buffer_blocks=2, checkpoint_s=0.0, fresh_candidates=3, aux_weight=0.5)
+    train([ds], tmp_path / "whole", config, quiet=True)
     stopped = train([ds], tmp_path / "killed", config, quiet=True, stop_at=(1, 2))
     state = read_checkpoint(stopped)["train_state"]
     assert stopped.name == "last.pt" and state["epoch"] == 1 and json.loads(state["mid_epoch_json"])["buffer"] == 2
-    resumed = train([ds], tmp_path / "killed", config, quiet=True, resume=True)
-    a, b = read_checkpoint(whole)["state_dict"], read_checkpoint(resumed)["state_dict"]
+    train([ds], tmp_path / "killed", config, quiet=True, resume=True)
+    a, b = (read_checkpoint(tmp_path / f / "last.pt")["state_dict"] for f in ("whole", "killed"))  # the final weights (student.pt: the best)
+    assert any(not torch.equal(a[k], read_checkpoint(stopped.with_name("best.pt"))["state_dict"][k]) for k in a)  # training moved on
     for k in a:
         torch.testing.assert_close(b[k], a[k], atol=1e-6, rtol=0)
     la, lb = (list(csv.DictReader((tmp_path / f / "metrics.csv").open())) for f in ("whole", "killed"))
