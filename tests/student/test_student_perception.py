@@ -43,7 +43,7 @@ def test_human_columns_are_the_columns_the_box_overlaps():
 def test_image_head_learns_the_blob_columns_from_each_frame(blob_data, tmp_path):
     """The image-space target trains a head that finds the blob's columns in each frame; without the target the same
     head (untrained) finds none."""
-    config = TrainConfig(epochs=20, batch_states=16, lr=3e-3, val_fraction=0.2, model=TINY_MODEL, eval=FAST_EVAL, threads=1,
+    config = TrainConfig(epochs=20, patience=0, batch_states=16, lr=3e-3, val_fraction=0.2, model=TINY_MODEL, eval=FAST_EVAL, threads=1,
                          **{**PUBLISHED, "aux_weight": 0.0}, image_weight=1.0)
     net, _ = load_student(train([blob_data], tmp_path / "run", config, quiet=True))
     assert net.config.aux_image

@@ -55,7 +55,7 @@ def _fallback(ds, row: int) -> np.ndarray:
 
 def test_safe_set_student_learns_the_teachers_set(tmp_path, wall):
     ds_path, _ = wall
-    config = TrainConfig(epochs=15, batch_states=16, lr=3e-3, val_fraction=0.2, model=SAFE_SET, eval=FAST_EVAL, threads=1)
+    config = TrainConfig(epochs=15, patience=0, batch_states=16, lr=3e-3, val_fraction=0.2, model=SAFE_SET, eval=FAST_EVAL, threads=1)
     student = train([ds_path], tmp_path / "run", config, quiet=True)
     net, meta = load_student(student)
     assert net.config.head == "safe-set" and net.config.aux_rays == 8 and net.config.aux_human
