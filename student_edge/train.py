@@ -24,14 +24,18 @@
    Both action axes span 3 units over the default box (a in [-2, 1] m/s^2, omega in [-1.5, 1.5]
    rad/s), so the unscaled squared error already weighs them equally per range. Adam, cosine
    learning-rate decay to 10 %.
-5. Each epoch: held-out metrics (``evaluate.evaluate``), CSV (``metrics.csv``) and
-   TensorBoard (``tb/``) logs, ``last.pt`` (with the optimiser state, for ``--resume``) and
-   ``best.pt`` (lowest ``evaluate.selection_score``: the held-out logged commands' MSE, the boundary
-   IoU and the at-rest creep and yaw shares near an obstacle, ``metrics.hold_still``). At the end ``student.pt``: the best weights with the training report (``report.json`` too).
+5. Each epoch: held-out metrics (``evaluate.HeldOut``, built once per run) on a fixed seeded subsample of the
+   held-out states (``val_subsample``, the same every epoch), the learning-curve CSV (``metrics.csv``,
+   ``student_edge.curves``) and TensorBoard (``tb/``) logs, ``last.pt`` (with the optimiser state, for ``--resume``;
+   rewritten mid-epoch too, every ``checkpoint_s``, at a buffer boundary) and ``best.pt`` (lowest
+   ``evaluate.selection_score``: the held-out logged commands' MSE, the boundary IoU and the at-rest creep and yaw
+   shares near an obstacle, ``metrics.hold_still``). Training stops after ``patience`` epochs without a lower score,
+   or at ``epochs``. At the end the best weights are scored on every held-out state and saved as ``student.pt`` with
+   the training report (``report.json`` too; ``stopped`` says why and when training ended).
 
 Determinism: the split, the initial weights and the order of every epoch derive from the
-seed (epoch order from (seed, epoch)), so a run resumed after epoch k repeats the run that
-was never stopped. Multi-process: under ``torchrun`` (``WORLD_SIZE`` > 1) each process takes
+seed (epoch order from (seed, epoch)), so a run resumed after epoch k, or mid-epoch from a buffer boundary, repeats
+the run that was never stopped. Multi-process: under ``torchrun`` (``WORLD_SIZE`` > 1) each process takes
 every WORLD_SIZE-th block of an epoch, gradients are averaged by DDP (gloo on CPU, NCCL on
 CUDA), and rank 0 evaluates and writes.
 """
