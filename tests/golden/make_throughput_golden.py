@@ -13,6 +13,11 @@ The files in ``tests/golden`` were written at:
   (``u_safe`` 15 rows, ``intervened`` 14), the new ``human_box``; in the evaluation, the interventions
   and closest distances of il and forward under the teacher (forward: 0 -> 2 interventions). Frames,
   executed commands, states, episode ends and every outcome stayed the same.
+- c269750 (issue 36, ``TeacherConfig.static_clearance`` 0.015 -> 0.10 m). Against f630f11's files: the teacher
+  rollouts moved (``x``, ``speed``, ``ray_ranges`` 85 of 358 rows, ``u_exec`` 88, ``u_nom`` 82, ``human_box`` 56,
+  the frames of 3 of 6 episodes), the teacher's labels (``u_safe`` 111 rows, ``intervened`` 47); in the
+  evaluation only forward under the teacher, its second trial (interventions 27 -> 41, closest distance 0.616 ->
+  0.752 m). Episode ends and every outcome stayed the same.
 
 It collects ``GOLDEN_COLLECT`` and evaluates ``GOLDEN_EVAL`` with the code it imports and stores what
 ``tests/dataset/test_throughput_golden.py`` compares: every per-step array but the frames (a
