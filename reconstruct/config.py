@@ -62,6 +62,21 @@ class SfmConfig:
     first) are deleted before mapping (reconstruct.pairs), deg; 0: no check."""
     chain_per_step_deg: float = 0.5
     """Allowance for the chain's own error, deg per consecutive pair it goes through beyond the first."""
+    calibrate_focal: bool = False
+    """After matching, estimate the focal length from the verified pairs' fundamental matrices
+    (``pycolmap.calibrate_view_graph``, GLOMAP's view-graph calibration) and re-estimate every pair's relative pose
+    with it, so the chain check's rotations and the mapper's start use it instead of COLMAP's guess (1.2 x the longest
+    side: 768 px at 640 px, where the family's true focal is 515 px)."""
+    mapper: str = "incremental"
+    """'incremental': ``pycolmap.incremental_mapping`` (registers frame after frame by PnP against the map);
+    'global': ``pycolmap.global_mapping`` (GLOMAP: rotation averaging, then global positioning)."""
+    loop_check_px: float = 0.0
+    """Long-range pairs (more than ``overlap`` frames apart in the kept sequence) are checked against a first model
+    mapped from the window pairs alone: a pair with under ``loop_check_min_share`` of its inlier matches within this
+    Sampson distance of the epipolar geometry that model gives its two frames (with that model's refined camera) is
+    deleted before the final mapping (reconstruct.pairs.agreeing_share), px; 0: no check."""
+    loop_check_min_share: float = 0.8
+    """Share of a long-range pair's inliers that must agree with the first model's poses for the pair to stay."""
     min_model_frames_ratio: float = 0.5
     """The largest model must register at least this fraction of the frames."""
     num_threads: int = -1

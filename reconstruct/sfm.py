@@ -1,8 +1,10 @@
 """Stage 2: sparse structure from motion with pycolmap on CPU.
 
-SIFT extraction (one shared camera), sequential matching, optionally the long-range pairs checked against the
-rotations chained through consecutive pairs (reconstruct.pairs; ``SfmConfig.chain_max_deg``), incremental mapping
-(pycolmap's defaults but for the SIFT settings, see SfmConfig); the largest model is kept. Poses in the model are ``cam_from_world`` in the
+SIFT extraction (one shared camera), sequential matching, optionally the focal length calibrated from the view graph
+(``SfmConfig.calibrate_focal``), the long-range pairs checked against the rotations chained through consecutive pairs
+(reconstruct.pairs; ``SfmConfig.chain_max_deg``) and against a first model of the window pairs alone
+(``SfmConfig.loop_check_px``), then incremental (or global) mapping (pycolmap's defaults but for the SIFT settings, see
+SfmConfig); the largest model is kept. Poses in the model are ``cam_from_world`` in the
 arbitrary model frame M of COLMAP (no scale, no gravity: the next stage fixes both).
 """
 
@@ -95,6 +97,7 @@ def _run(conf: SfmConfig, frames_json: Path, out_dir: Path) -> Path:
     verification = pycolmap.TwoViewGeometryOptions()
     verification.compute_relative_pose = conf.chain_max_deg > 0
     pycolmap.match_sequential(database, matching_options=matching, pairing_options=pairing, verification_options=verification, device=pycolmap.Device.cpu)
+    calibration = _calibrate_focal(conf, database) if conf.calibrate_focal else None
     pair_check = _check_pairs_against_chain(conf, database, names) if conf.chain_max_deg > 0 else None
     with pycolmap.Database.open(str(database)) as db:
         _, inliers = db.read_two_view_geometry_num_inliers()
@@ -103,22 +106,21 @@ def _run(conf: SfmConfig, frames_json: Path, out_dir: Path) -> Path:
         raise ReconstructionError(
             f"only {verified} frame pairs with {MIN_PAIR_INLIERS}+ geometrically verified matches for {len(names)} frames: "
             "too few matches between consecutive frames. "
-            "Move more slowly (more overlap between frames), avoid pure rotation on the spot, or raise sfm.overlap."
+            "Move more slowly (more overlap between frames), keep more frames (--frames), or raise sfm.overlap."
         )
 
     timings["match_s"] = time.perf_counter() - start
     start = time.perf_counter()
-    options = pycolmap.IncrementalPipelineOptions()
-    options.num_threads = conf.num_threads
-    options.random_seed = conf.seed
+    loop_check = _check_loops_against_chain_model(conf, database, image_dir, names, out_dir) if conf.loop_check_px > 0 else None
+    if loop_check is not None:
+        timings["loop_check_s"] = time.perf_counter() - start
+        start = time.perf_counter()
     model_root = out_dir / "models"
-    shutil.rmtree(model_root, ignore_errors=True)
-    model_root.mkdir()
-    models = pycolmap.incremental_mapping(database, image_dir, model_root, options=options)
+    models = _map(conf, database, image_dir, model_root)
     if not models:
         raise ReconstructionError(
-            "incremental mapping found no initial pair: the camera barely translates or the scene is too far. "
-            "Walk while filming (sideways or forward motion, not turning on the spot)."
+            f"{conf.mapper} mapping found no initial pair: the camera barely translates or the scene is too far. "
+            "Walk while filming (sideways or forward motion; turning on the spot is fine between stretches of walking, not instead of them)."
         )
     timings["map_s"] = time.perf_counter() - start
     best = max(models.values(), key=lambda r: r.num_reg_images())
@@ -144,10 +146,116 @@ def _run(conf: SfmConfig, frames_json: Path, out_dir: Path) -> Path:
         "initial_focal_px": reader.default_focal_length_factor * max(camera.width, camera.height),
         "timings": timings,
         "pair_check": pair_check,
+        "focal_calibration": calibration,
+        "loop_check": loop_check,
+        "mapper": conf.mapper,
     }
     summary_file.write_text(json.dumps(summary, indent=1))
     _log.info("sfm: %d/%d frames, %d points, %.2f px", registered, len(names), summary["points"], summary["mean_reprojection_error_px"])
     return summary_file
+
+
+def _map(conf: SfmConfig, database: Path, image_dir: Path, model_root: Path) -> dict:
+    """The models ``conf.mapper`` makes of ``database`` (written under ``model_root``, emptied first), by id."""
+    import pycolmap
+
+    if conf.mapper not in ("incremental", "global"):
+        raise ReconstructionError(f"sfm.mapper {conf.mapper!r}: use 'incremental' or 'global'")
+    shutil.rmtree(model_root, ignore_errors=True)
+    model_root.mkdir(parents=True)
+    if conf.mapper == "global":
+        options = pycolmap.GlobalPipelineOptions()
+        options.num_threads = conf.num_threads
+        options.random_seed = conf.seed
+        return pycolmap.global_mapping(database, image_dir, model_root, options=options)
+    options = pycolmap.IncrementalPipelineOptions()
+    options.num_threads = conf.num_threads
+    options.random_seed = conf.seed
+    return pycolmap.incremental_mapping(database, image_dir, model_root, options=options)
+
+
+def _calibrate_focal(conf: SfmConfig, database: Path) -> dict:
+    """The shared camera's focal length from the view graph (``pycolmap.calibrate_view_graph``: from the verified pairs'
+    fundamental matrices), written to ``database`` as a prior, every pair's relative pose re-estimated with it."""
+    import pycolmap
+
+    with pycolmap.Database.open(str(database)) as db:
+        before = float(next(iter(db.read_all_cameras())).params[0])
+    options = pycolmap.ViewGraphCalibrationOptions()
+    options.random_seed = conf.seed
+    ok = bool(pycolmap.calibrate_view_graph(database, options))
+    with pycolmap.Database.open(str(database)) as db:
+        after = float(next(iter(db.read_all_cameras())).params[0])
+    _log.info("sfm: focal from the view graph %.1f px (guess %.1f px)%s", after, before, "" if ok else ", calibration failed")
+    return {"succeeded": ok, "initial_focal_px": before, "calibrated_focal_px": after}
+
+
+def _check_loops_against_chain_model(conf: SfmConfig, database: Path, image_dir: Path, names: list[str], out_dir: Path) -> dict:
+    """Delete from ``database`` the verified long-range pairs (more than ``conf.overlap`` frames apart in ``names``,
+    the video's order) whose inlier matches disagree with a first model mapped from the window pairs alone; returns
+    what was checked and deleted.
+
+    The first model is the chain of nearby pairs made consistent (each frame's pose from its neighbours, by PnP), with
+    its refined camera: the poses the chained relative poses give, with one scale. A long-range pair keeps its place
+    when at least ``conf.loop_check_min_share`` of its inliers lie within ``conf.loop_check_px`` of the epipolar
+    geometry of those two poses (reconstruct.pairs.agreeing_share); where the two centres nearly coincide (a turn on
+    the spot: baseline under 1 % of the scene's size) the rotation's homography must carry the matches instead. A pair
+    with a frame the first model did not register is kept (nothing to check it against).
+    """
+    import numpy as np
+    import pycolmap
+
+    chain_db = out_dir / "chain.db"
+    shutil.copyfile(database, chain_db)
+    with pycolmap.Database.open(str(database)) as db:
+        position = {img.image_id: names.index(img.name) for img in db.read_all_images()}
+        image_name = {img.image_id: img.name for img in db.read_all_images()}
+        pair_ids, geometries = db.read_two_view_geometries()
+    long_range = [(pid, g) for pid, g in zip(pair_ids, geometries) if len(g.inlier_matches) >= MIN_PAIR_INLIERS
+                  and abs(position[pycolmap.pair_id_to_image_pair(pid)[0]] - position[pycolmap.pair_id_to_image_pair(pid)[1]]) > conf.overlap]
+    with pycolmap.Database.open(str(chain_db)) as db:
+        for pid, _ in long_range:
+            db.delete_two_view_geometry(*pycolmap.pair_id_to_image_pair(pid))
+    models = _map(conf, chain_db, image_dir, out_dir / "chain_models")
+    chain_db.unlink()
+    shutil.rmtree(out_dir / "chain_models", ignore_errors=True)
+    result = {"window": conf.overlap, "max_px": conf.loop_check_px, "min_share": conf.loop_check_min_share, "long_range_pairs": len(long_range),
+              "chain_model_registered": 0, "unchecked": 0, "rejected": []}
+    if not models:
+        result["unchecked"] = len(long_range)
+        return result
+    chain = max(models.values(), key=lambda r: r.num_reg_images())
+    result["chain_model_registered"] = chain.num_reg_images()
+    by_name = {im.name: im for im in chain.images.values()}
+    camera = next(iter(chain.cameras.values()))
+    focal = float(camera.mean_focal_length())
+    centres = np.array([im.projection_center() for im in by_name.values()])
+    xyz = np.array([p.xyz for p in chain.points3D.values()]).reshape(-1, 3)
+    scene_size = float(np.median(np.linalg.norm(xyz - np.median(centres, axis=0), axis=1))) if len(xyz) else 1.0
+    rejected = []
+    with pycolmap.Database.open(str(database)) as db:
+        for pid, g in long_range:
+            id1, id2 = pycolmap.pair_id_to_image_pair(pid)
+            im1, im2 = by_name.get(image_name[id1]), by_name.get(image_name[id2])
+            if im1 is None or im2 is None:
+                result["unchecked"] += 1
+                continue
+            matches = np.asarray(g.inlier_matches)
+            x1 = camera.cam_from_img(np.asarray(db.read_keypoints(id1))[matches[:, 0], :2].astype(float))
+            x2 = camera.cam_from_img(np.asarray(db.read_keypoints(id2))[matches[:, 1], :2].astype(float))
+            X_21 = im2.cam_from_world() * im1.cam_from_world().inverse()
+            R_21, t_21 = np.asarray(X_21.rotation.matrix()), np.asarray(X_21.translation)
+            if np.linalg.norm(t_21) < 0.01 * scene_size:
+                share = pairs.rotation_agreeing_share(x1, x2, R_21, focal, conf.loop_check_px)
+            else:
+                share = pairs.agreeing_share(x1, x2, R_21, t_21, focal, conf.loop_check_px)
+            if share < conf.loop_check_min_share:
+                db.delete_two_view_geometry(id1, id2)
+                rejected.append([image_name[id1], image_name[id2], round(share, 3)])
+    result["rejected"] = sorted(rejected)
+    _log.info("sfm: %d long-range pairs checked against a model of the window pairs (%d frames), %d deleted",
+              len(long_range) - result["unchecked"], result["chain_model_registered"], len(rejected))
+    return result
 
 
 def _check_pairs_against_chain(conf: SfmConfig, database: Path, names: list[str]) -> dict:
