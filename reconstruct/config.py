@@ -63,10 +63,10 @@ class SfmConfig:
     chain_per_step_deg: float = 0.5
     """Allowance for the chain's own error, deg per consecutive pair it goes through beyond the first."""
     calibrate_focal: bool = False
-    """After matching, estimate the focal length from the verified pairs' fundamental matrices
-    (``pycolmap.calibrate_view_graph``, GLOMAP's view-graph calibration) and re-estimate every pair's relative pose
-    with it, so the chain check's rotations and the mapper's start use it instead of COLMAP's guess (1.2 x the longest
-    side: 768 px at 640 px, where the family's true focal is 515 px)."""
+    """After matching, estimate the focal length from the fundamental matrices of the verified pairs at most
+    ``overlap`` frames apart (``pycolmap.calibrate_view_graph``, GLOMAP's view-graph calibration) and give it to the
+    mapper as the camera's prior, instead of COLMAP's guess (1.2 x the longest side: 768 px at 640 px, where the
+    family's true focal is 515 px)."""
     mapper: str = "incremental"
     """'incremental': ``pycolmap.incremental_mapping`` (registers frame after frame by PnP against the map);
     'global': ``pycolmap.global_mapping`` (GLOMAP: rotation averaging, then global positioning)."""

@@ -97,7 +97,7 @@ def _run(conf: SfmConfig, frames_json: Path, out_dir: Path) -> Path:
     verification = pycolmap.TwoViewGeometryOptions()
     verification.compute_relative_pose = conf.chain_max_deg > 0
     pycolmap.match_sequential(database, matching_options=matching, pairing_options=pairing, verification_options=verification, device=pycolmap.Device.cpu)
-    calibration = _calibrate_focal(conf, database) if conf.calibrate_focal else None
+    calibration = _calibrate_focal(conf, database, names, out_dir) if conf.calibrate_focal else None
     pair_check = _check_pairs_against_chain(conf, database, names) if conf.chain_max_deg > 0 else None
     with pycolmap.Database.open(str(database)) as db:
         _, inliers = db.read_two_view_geometry_num_inliers()
@@ -174,20 +174,41 @@ def _map(conf: SfmConfig, database: Path, image_dir: Path, model_root: Path) -> 
     return pycolmap.incremental_mapping(database, image_dir, model_root, options=options)
 
 
-def _calibrate_focal(conf: SfmConfig, database: Path) -> dict:
-    """The shared camera's focal length from the view graph (``pycolmap.calibrate_view_graph``: from the verified pairs'
-    fundamental matrices), written to ``database`` as a prior, every pair's relative pose re-estimated with it."""
+def _calibrate_focal(conf: SfmConfig, database: Path, names: list[str], out_dir: Path) -> dict:
+    """The shared camera's focal length from the view graph of the window pairs (``pycolmap.calibrate_view_graph``: from
+    the fundamental matrices of the verified pairs at most ``conf.overlap`` frames apart), written to ``database`` as
+    the camera's prior focal length, which the mapper then starts from (its initial pair's geometry is estimated with it).
+
+    Only the window pairs: on family room 6 (repeating textures) the quadratic-overlap pairs, a third of them wrong,
+    held the view graph's focal at 772 px (true 515 px) and the model folded."""
     import pycolmap
 
-    with pycolmap.Database.open(str(database)) as db:
+    copy = out_dir / "calibration.db"
+    shutil.copyfile(database, copy)
+    with pycolmap.Database.open(str(copy)) as db:
+        position = {img.image_id: names.index(img.name) for img in db.read_all_images()}
+        pair_ids, _ = db.read_two_view_geometries()
+        long_range = [pycolmap.pair_id_to_image_pair(pid) for pid in pair_ids]
+        long_range = [(a, b) for a, b in long_range if abs(position[a] - position[b]) > conf.overlap]
+        for a, b in long_range:
+            db.delete_two_view_geometry(a, b)
         before = float(next(iter(db.read_all_cameras())).params[0])
     options = pycolmap.ViewGraphCalibrationOptions()
     options.random_seed = conf.seed
-    ok = bool(pycolmap.calibrate_view_graph(database, options))
-    with pycolmap.Database.open(str(database)) as db:
+    ok = bool(pycolmap.calibrate_view_graph(copy, options))
+    with pycolmap.Database.open(str(copy)) as db:
         after = float(next(iter(db.read_all_cameras())).params[0])
-    _log.info("sfm: focal from the view graph %.1f px (guess %.1f px)%s", after, before, "" if ok else ", calibration failed")
-    return {"succeeded": ok, "initial_focal_px": before, "calibrated_focal_px": after}
+    copy.unlink()
+    if ok:
+        with pycolmap.Database.open(str(database)) as db:
+            camera = next(iter(db.read_all_cameras()))
+            params = camera.params.copy()
+            params[camera.focal_length_idxs()] = after
+            camera.params = params
+            camera.has_prior_focal_length = True
+            db.update_camera(camera)
+    _log.info("sfm: focal from the view graph of the window pairs %.1f px (guess %.1f px)%s", after, before, "" if ok else ", calibration failed")
+    return {"succeeded": ok, "initial_focal_px": before, "calibrated_focal_px": after, "window": conf.overlap}
 
 
 def _check_loops_against_chain_model(conf: SfmConfig, database: Path, image_dir: Path, names: list[str], out_dir: Path) -> dict:
