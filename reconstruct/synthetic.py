@@ -603,6 +603,11 @@ def render_case(folder: Path, room: RoomSpec, walk: WalkSpec, width: int = 640, 
                          "height_m": walk.height_m, "tilt_deg": walk.tilt_deg, "fps": walk.fps, "frames": walk.num_frames})
 
 
+def render_poses(folder: Path, room: RoomSpec, X_WC: np.ndarray, fps: float = 30.0, width: int = 640, height: int = 480, fov_y_deg: float = 50.0) -> SyntheticVideo:
+    """``room`` seen from the given camera poses X_WC (N, 4, 4; m), one frame each, written as ``folder/room.mp4``."""
+    return _render(Path(folder), room, np.asarray(X_WC, float), width, height, fov_y_deg, fps, False, meta={"pattern": "poses", "marker": room.marker})
+
+
 def render_video(folder: Path, num_frames: int = 48, width: int = 640, height: int = 480, fov_y_deg: float = 50.0, seed: int = 0, fps: float = 10.0) -> SyntheticVideo:
     """The original test room (seed ``seed``) and walking loop rendered into ``folder/room`` and ``folder/room.mp4``."""
     return _render(Path(folder), RoomSpec(seed=seed), walking_loop(num_frames, seed=seed), width, height, fov_y_deg, fps, False, meta={"pattern": "loop", "marker": "wall"})
