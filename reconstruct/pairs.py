@@ -79,7 +79,9 @@ def agreeing_share(x1: np.ndarray, x2: np.ndarray, R_21: np.ndarray, t_21: np.nd
 def rotation_agreeing_share(x1: np.ndarray, x2: np.ndarray, R_21: np.ndarray, focal_px: float, max_px: float) -> float:
     """Share of the matches (normalised coordinates, as :func:`sampson_px`) that the rotation ``R_21`` alone carries
     from image 1 to within ``max_px`` of image 2 (the infinite homography): the check for two views from one place,
-    where the epipolar geometry is undefined."""
+    where the epipolar geometry is undefined. (A right match of a pure rotation, x2 parallel to R x1, lies on every
+    epipolar line x2 . (t x R x1) = 0 whatever t, so the Sampson test passes it too; but it also passes a wrong match
+    anywhere on a line that a noise-sized t points at random, where this test asks for the point.)"""
     if len(x1) == 0:
         return 0.0
     rays = np.column_stack([x1, np.ones(len(x1))]) @ np.asarray(R_21, float).T
