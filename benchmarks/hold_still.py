@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
 import time
 from dataclasses import replace
@@ -52,6 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default="runs/benchmarks/hold_still")
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s", stream=sys.stderr)
     students = named_specs(args.students)
     names = {args.teacher: "teacher", **{spec: name for name, spec in students.items()}}
     nominals = args.nominals.split(",")

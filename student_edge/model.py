@@ -53,6 +53,7 @@ Design choices:
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, fields
 from typing import Any, NamedTuple
 
@@ -69,6 +70,8 @@ AUX_HUMAN = 4
 """Outputs of the human auxiliary head: position (x forward, y left) / 5 m and velocity / 1.5 m/s, in the robot frame."""
 GRID_STRIDES = (8, 4)
 """Strides of the encoder's last grid, px (``StudentConfig.grid_stride``)."""
+REST_SPEED_MPS = 0.05
+"""At rest below this speed, m/s (``teacher_drake.limits.STOPPED_SPEED_MPS``; ``StudentConfig.rest_hold``)."""
 
 
 class SafeSet(NamedTuple):
@@ -119,6 +122,11 @@ class StudentConfig:
     """Correction dead zone per axis (command units): in the deployed output a correction smaller than
     this is set to exactly zero (hard threshold), so a command the net barely moves passes unchanged;
     training fits the raw correction. 0 = off."""
+    rest_hold: float = 0.0
+    """Hold at rest, m/s^2: below ``REST_SPEED_MPS`` a deployed acceleration under this becomes the box's lowest (brake
+    to rest; 0 at rest), so the head's noise at the box's edge, where the label of a parked robot lies, cannot start
+    a creep towards the wall (issue 36); starting from rest then takes a >= rest_hold. Deployed output only (training
+    fits the raw output); both heads. 0 = off."""
     pixel_mean: float = 0.5
     """Pixel value (in [0, 1]) subtracted before the CNN."""
     pixel_std: float = 0.25
@@ -154,6 +162,8 @@ class StudentConfig:
             raise ValueError(f"StudentConfig needs half_planes >= 1 and aux_rays >= 0 (integers), got {self.half_planes!r}, {self.aux_rays!r}")
         if self.head == "safe-set" and self.deadzone > 0.0:
             raise ValueError("StudentConfig.deadzone applies to the mlp head only (the safe-set head passes an admissible command unchanged already)")
+        if not (math.isfinite(self.rest_hold) and 0.0 <= self.rest_hold <= self.a_max):
+            raise ValueError(f"StudentConfig.rest_hold must lie in [0, a_max = {self.a_max}] m/s^2, got {self.rest_hold!r}")
         if not (self.a_min < 0.0 < self.a_max and self.omega_max > 0.0 and self.v_max > 0.0 and self.control_period_s > 0.0 and self.pixel_std > 0.0 and self.deadzone >= 0.0):
             raise ValueError(f"StudentConfig needs a_min < 0 < a_max, omega_max > 0, v_max > 0, pixel_std > 0: {self}")
 
@@ -285,7 +295,7 @@ class StudentNet(nn.Module):
         """
         if self.config.head == "safe-set":
             lead = torch.broadcast_shapes(features.shape[:-1], speed.shape[:-1], u_nom.shape[:-1])
-            return self.project(self.safe_set(features, speed), speed.expand(*lead, 1), u_nom.expand(*lead, 2))
+            return self.hold_at_rest(self.project(self.safe_set(features, speed), speed.expand(*lead, 1), u_nom.expand(*lead, 2)), speed)
         lead = torch.broadcast_shapes(features.shape[:-1], speed.shape[:-1], u_nom.shape[:-1])
         unit = (u_nom - self.u_mid) / self.u_half
         x = torch.cat(
@@ -297,7 +307,17 @@ class StudentNet(nn.Module):
             return u_nom + d
         if self.config.deadzone > 0.0:
             d = torch.where(d.abs() > self.config.deadzone, d, torch.zeros_like(d))
-        return self.clip_to_box(u_nom + d, speed)
+        return self.hold_at_rest(self.clip_to_box(u_nom + d, speed), speed)
+
+    def hold_at_rest(self, u: torch.Tensor, speed: torch.Tensor) -> torch.Tensor:
+        """(..., 2) deployed commands with ``StudentConfig.rest_hold`` applied at speed (..., 1) m/s: below
+        ``REST_SPEED_MPS`` an acceleration under rest_hold becomes the box's lowest; unchanged when rest_hold is 0."""
+        if self.config.rest_hold <= 0.0:
+            return u
+        lo, _ = self.action_box(speed)
+        hold = (speed < REST_SPEED_MPS) & (u[..., :1] < self.config.rest_hold)
+        a = torch.where(hold, lo[..., :1], u[..., :1])
+        return torch.cat([a, u[..., 1:].expand_as(a)], dim=-1)
 
     def safe_set(self, features: torch.Tensor, speed: torch.Tensor) -> SafeSet:
         """The safe-set head: (..., 60) image features and (..., 1) speed m/s (never u_nom) -> K half-planes and the fallback yaw rate."""

@@ -47,6 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--hidden", type=int, default=None, help="action-MLP width (default 128)")
     parser.add_argument("--grid-stride", type=int, choices=(4, 8), default=None, help="stride of the encoder's last grid, px: 8 (10 x 5 cells at 80 x 40 px, shipped) or 4 (20 x 10: keeps a person 6 m away, issue 37) (default 8)")
     parser.add_argument("--deadzone", type=float, default=None, help="deployed output drops corrections below this per axis (default 0 = off)")
+    parser.add_argument("--rest-hold", type=float, default=None, help="deployed output at rest (< 0.05 m/s): an acceleration below this, m/s^2, brakes to rest instead (default 0 = off)")
     parser.add_argument("--head", choices=("mlp", "safe-set"), default=None, help="action head: mlp (published) or safe-set (half-planes + exact projection) (default mlp)")
     parser.add_argument("--half-planes", type=int, default=None, help="K, half-planes of the safe-set head (default 4)")
     parser.add_argument("--infeasible", choices=("fallback", "drop"), default="fallback", help="QP-infeasible states: train on the teacher's fallback (default) or drop them (published)")
@@ -77,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
 
     model = {
         k: v
-        for k, v in (("width", args.width), ("hidden", args.hidden), ("grid_stride", args.grid_stride), ("deadzone", args.deadzone), ("head", args.head), ("half_planes", args.half_planes))
+        for k, v in (("width", args.width), ("hidden", args.hidden), ("grid_stride", args.grid_stride), ("deadzone", args.deadzone), ("rest_hold", args.rest_hold), ("head", args.head), ("half_planes", args.half_planes))
         if v is not None
     }
     try:

@@ -183,3 +183,34 @@ def test_graph_box_mirrors_the_robot_limits_formula(limits, v, u):
     lo, hi = RobotLimits(a_min=a_min, a_max=a_max, omega_max=omega_max, v_max=v_max).action_box(np.array([v]), period)
     got = net.clip_to_box(torch.tensor([u], dtype=torch.float64), torch.tensor([[v]], dtype=torch.float64)).numpy()
     np.testing.assert_allclose(got, np.clip(np.array([u]), lo, hi), rtol=0, atol=1e-12)
+
+
+def test_rest_hold_brakes_a_small_acceleration_at_rest_in_torch_and_in_the_onnx_file(tmp_path):
+    """Correction set to zero by hand, so the deployed a is u_nom's clipped to the box: at rest (< 0.05 m/s) an a below
+    rest_hold = 0.1 m/s^2 becomes the box's lowest (0 at rest, -v/T at 0.03 m/s), a larger one and a moving robot's
+    are kept, omega always; the exported graph does the same."""
+    import onnxruntime as ort
+
+    from export.writer import filter_spec, write_onnx
+    from student_edge.checkpoint import default_meta
+
+    cfg = StudentConfig(image_height=16, image_width=32, width=8, hidden=32, vis_hidden=16, rest_hold=0.1)
+    net = StudentNet(cfg).eval()
+    with torch.no_grad():
+        net.mlp[-1].weight.zero_()
+        net.mlp[-1].bias.zero_()
+    frames, _, _ = _inputs(cfg, 5)
+    speed = torch.tensor([[0.0], [0.0], [0.03], [0.5], [0.0]])
+    u_nom = torch.tensor([[0.05, 0.3], [0.5, -0.2], [0.05, 0.1], [0.05, 0.0], [-1.0, 1.0]])
+    expect = torch.tensor([[0.0, 0.3], [0.5, -0.2], [-0.3, 0.1], [0.05, 0.0], [0.0, 1.0]])
+    assert torch.allclose(net(frames, speed, u_nom), expect, atol=1e-6)
+    off = StudentNet(StudentConfig(image_height=16, image_width=32, width=8, hidden=32, vis_hidden=16)).eval()
+    off.load_state_dict(net.state_dict())
+    assert torch.allclose(off(frames, speed, u_nom)[[0, 2], 0], torch.tensor([0.05, 0.05]), atol=1e-6)
+    path = write_onnx(net, filter_spec(default_meta(cfg), cfg), tmp_path / "hold.onnx")
+    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    names = [i.name for i in session.get_inputs()]
+    got = session.run(None, dict(zip(names, (frames.numpy(), speed.numpy(), u_nom.numpy()))))[0]
+    np.testing.assert_allclose(got, expect.numpy(), atol=1e-5)
+    with pytest.raises(ValueError, match="rest_hold"):
+        StudentConfig(rest_hold=-0.1)
