@@ -95,9 +95,9 @@ def test_stride_4_encoder_keeps_a_grid_twice_as_fine_with_the_same_layers():
 def test_a_shipped_student_written_before_the_grid_option_loads_as_stride_8():
     from student_edge.checkpoint import read_checkpoint, resolve_spec
 
-    record = read_checkpoint(resolve_spec("student:lobby"))
+    record = read_checkpoint(resolve_spec("student:outside"))
     assert "grid_stride" not in record["model_config"] and "aux_image" not in record["model_config"]
-    net, _ = load_student(resolve_spec("student:lobby"))
+    net, _ = load_student(resolve_spec("student:outside"))
     assert net.config.grid_stride == 8 and net.encoder.grid == (5, 10)
 
 
