@@ -53,8 +53,8 @@ NEAR_RANGE = 1.5
 """An obstacle ahead within this range, m."""
 AHEAD_RAD = metrics.AHEAD_RAD
 """Ahead: ray bearings within this angle of the heading, rad."""
-REST_SPEED = 0.05
-"""At rest below this speed, m/s."""
+REST_SPEED = metrics.REST_SPEED
+"""At rest below this speed, m/s (``teacher_drake.limits.STOPPED_SPEED_MPS``)."""
 HOLD_RANGE = metrics.HOLD_RANGE
 """A slow or resting state with an obstacle ahead within this range (m, from the robot's centre) is decisive."""
 HUMAN_SCALE = np.array([5.0, 5.0, 1.5, 1.5])

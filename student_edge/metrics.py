@@ -26,6 +26,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from teacher_drake.limits import STOPPED_SPEED_MPS
+
 EPS = 0.05
 """Intervention threshold on ||u_filtered - u||, in command units."""
 ADMISSIBLE_TOL = 1e-6
@@ -184,7 +186,7 @@ AHEAD_RAD = np.deg2rad(20.0)
 """Ahead: ray bearings within this angle of the heading, rad."""
 HOLD_RANGE = 0.5
 """An obstacle is near when a ray ahead hits within this range of the robot's centre, m (0.25 m beyond its disc)."""
-REST_SPEED = 0.05
+REST_SPEED = STOPPED_SPEED_MPS
 """At rest below this speed, m/s (``teacher_drake.limits.STOPPED_SPEED_MPS``)."""
 SLOW_SPEED = 0.3
 """Slow: at or above ``REST_SPEED`` and at most this speed, m/s."""

@@ -61,6 +61,7 @@ import torch
 from torch import nn
 
 from student_edge import safe_set
+from teacher_drake.limits import STOPPED_SPEED_MPS
 
 N_FRAMES = 3
 """Frames per state: t-2D, t-D, t."""
@@ -70,8 +71,6 @@ AUX_HUMAN = 4
 """Outputs of the human auxiliary head: position (x forward, y left) / 5 m and velocity / 1.5 m/s, in the robot frame."""
 GRID_STRIDES = (8, 4)
 """Strides of the encoder's last grid, px (``StudentConfig.grid_stride``)."""
-REST_SPEED_MPS = 0.05
-"""At rest below this speed, m/s (``teacher_drake.limits.STOPPED_SPEED_MPS``; ``StudentConfig.rest_hold``)."""
 
 
 class SafeSet(NamedTuple):
@@ -123,7 +122,7 @@ class StudentConfig:
     this is set to exactly zero (hard threshold), so a command the net barely moves passes unchanged;
     training fits the raw correction. 0 = off."""
     rest_hold: float = 0.0
-    """Hold at rest, m/s^2: below ``REST_SPEED_MPS`` a deployed acceleration under this becomes the box's lowest (brake
+    """Hold at rest, m/s^2: below ``teacher_drake.limits.STOPPED_SPEED_MPS`` (0.05 m/s) a deployed acceleration under this becomes the box's lowest (brake
     to rest; 0 at rest), so the head's noise at the box's edge, where the label of a parked robot lies, cannot start
     a creep towards the wall (issue 36); starting from rest then takes a >= rest_hold. Deployed output only (training
     fits the raw output); both heads. 0 = off."""
@@ -311,11 +310,11 @@ class StudentNet(nn.Module):
 
     def hold_at_rest(self, u: torch.Tensor, speed: torch.Tensor) -> torch.Tensor:
         """(..., 2) deployed commands with ``StudentConfig.rest_hold`` applied at speed (..., 1) m/s: below
-        ``REST_SPEED_MPS`` an acceleration under rest_hold becomes the box's lowest; unchanged when rest_hold is 0."""
+        ``STOPPED_SPEED_MPS`` an acceleration under rest_hold becomes the box's lowest; unchanged when rest_hold is 0."""
         if self.config.rest_hold <= 0.0:
             return u
         lo, _ = self.action_box(speed)
-        hold = (speed < REST_SPEED_MPS) & (u[..., :1] < self.config.rest_hold)
+        hold = (speed < STOPPED_SPEED_MPS) & (u[..., :1] < self.config.rest_hold)
         a = torch.where(hold, lo[..., :1], u[..., :1])
         return torch.cat([a, u[..., 1:].expand_as(a)], dim=-1)
 
