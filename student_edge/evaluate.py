@@ -141,7 +141,7 @@ class HeldOut:
                 chunk = ds_rows[k : k + config.chunk_states]
                 block = load_states(ds, chunk, augment=True, dataset_index=d)
                 keys = frame_keys(block)
-                distinct, first, index = np.unique(keys.reshape(-1), return_index=True, return_inverse=True)
+                _, first, index = np.unique(keys.reshape(-1), return_index=True, return_inverse=True)
                 frames = block.frames.reshape(-1, *block.frames.shape[2:])[first] if keep_frames else None
                 teacher_rows = _Rows.of(table.get(chunk))
                 lu, ll, keep = _logged_labels(ds, table.teacher, teacher_rows, chunk, infeasible)
@@ -162,13 +162,12 @@ class HeldOut:
         return metrics.action_grid(np.asarray(cfg.u_min), np.asarray(cfg.u_max), self.config.grid)
 
     def _features(self, net, c: _Chunk, device: str) -> torch.Tensor:
-        """(B, 3 * feature_dim) each distinct frame of the chunk encoded once (as ``StudentNet.encode_shared``)."""
+        """(B, 3 * feature_dim) each distinct frame of the chunk encoded once: the kept distinct frames, or the frames
+        read again through ``StudentNet.encode_shared``."""
         if c.frames is None:
             frames = self.datasets[c.dataset].history_frames(c.rows)
-            distinct = frames.reshape(-1, *frames.shape[2:])[np.unique(frame_keys(replace(c.block, frames=frames)).reshape(-1), return_index=True)[1]]
-        else:
-            distinct = c.frames
-        feats = net.encoder(net.preprocess(torch.from_numpy(np.ascontiguousarray(distinct)).to(device)))
+            return net.encode_shared(torch.from_numpy(frames).to(device), torch.from_numpy(frame_keys(c.block)).to(device))
+        feats = net.encoder(net.preprocess(torch.from_numpy(np.ascontiguousarray(c.frames)).to(device)))
         return feats[torch.from_numpy(c.frame_index.reshape(-1)).to(device)].reshape(len(c.rows), -1)
 
     def score(self, filter_name: str = "student", net=None, device: str = "cpu") -> dict:

@@ -49,9 +49,7 @@ def _teacher(world, arg: str):
 
 
 def _teacher_nomargin(world, _arg: str):
-    from teacher_drake.cbf.teacher import TeacherFilter
-
-    teacher = TeacherFilter(teacher_config_for(world, beta=0.0))
+    teacher = _teacher(world, "beta=0")
     teacher.name = "teacher-nomargin"
     return teacher
 
