@@ -163,15 +163,18 @@ def _map(conf: SfmConfig, database: Path, image_dir: Path, model_root: Path) -> 
         raise ReconstructionError(f"sfm.mapper {conf.mapper!r}: use 'incremental' or 'global'")
     shutil.rmtree(model_root, ignore_errors=True)
     model_root.mkdir(parents=True)
-    if conf.mapper == "global":
-        options = pycolmap.GlobalPipelineOptions()
-        options.num_threads = conf.num_threads
-        options.random_seed = conf.seed
-        return pycolmap.global_mapping(database, image_dir, model_root, options=options)
-    options = pycolmap.IncrementalPipelineOptions()
+    global_ = conf.mapper == "global"
+    options = pycolmap.GlobalPipelineOptions() if global_ else pycolmap.IncrementalPipelineOptions()
     options.num_threads = conf.num_threads
     options.random_seed = conf.seed
-    return pycolmap.incremental_mapping(database, image_dir, model_root, options=options)
+    mapping = pycolmap.global_mapping if global_ else pycolmap.incremental_mapping
+    return mapping(database, image_dir, model_root, options=options)
+
+
+def _positions(db, names: list[str]) -> dict[int, int]:
+    """Image id -> the image's place in ``names`` (the video's order of the kept frames)."""
+    place = {name: k for k, name in enumerate(names)}
+    return {img.image_id: place[img.name] for img in db.read_all_images()}
 
 
 def _calibrate_focal(conf: SfmConfig, database: Path, names: list[str], out_dir: Path) -> dict:
@@ -186,7 +189,7 @@ def _calibrate_focal(conf: SfmConfig, database: Path, names: list[str], out_dir:
     copy = out_dir / "calibration.db"
     shutil.copyfile(database, copy)
     with pycolmap.Database.open(str(copy)) as db:
-        position = {img.image_id: names.index(img.name) for img in db.read_all_images()}
+        position = _positions(db, names)
         pair_ids, _ = db.read_two_view_geometries()
         long_range = [pycolmap.pair_id_to_image_pair(pid) for pid in pair_ids]
         long_range = [(a, b) for a, b in long_range if abs(position[a] - position[b]) > conf.overlap]
@@ -229,11 +232,14 @@ def _check_loops_against_chain_model(conf: SfmConfig, database: Path, image_dir:
     chain_db = out_dir / "chain.db"
     shutil.copyfile(database, chain_db)
     with pycolmap.Database.open(str(database)) as db:
-        position = {img.image_id: names.index(img.name) for img in db.read_all_images()}
+        position = _positions(db, names)
         image_name = {img.image_id: img.name for img in db.read_all_images()}
         pair_ids, geometries = db.read_two_view_geometries()
-    long_range = [(pid, g) for pid, g in zip(pair_ids, geometries) if len(g.inlier_matches) >= MIN_PAIR_INLIERS
-                  and abs(position[pycolmap.pair_id_to_image_pair(pid)[0]] - position[pycolmap.pair_id_to_image_pair(pid)[1]]) > conf.overlap]
+    long_range = []
+    for pid, g in zip(pair_ids, geometries):
+        a, b = pycolmap.pair_id_to_image_pair(pid)
+        if len(g.inlier_matches) >= MIN_PAIR_INLIERS and abs(position[a] - position[b]) > conf.overlap:
+            long_range.append((pid, g))
     with pycolmap.Database.open(str(chain_db)) as db:
         for pid, _ in long_range:
             db.delete_two_view_geometry(*pycolmap.pair_id_to_image_pair(pid))
@@ -291,7 +297,7 @@ def _check_pairs_against_chain(conf: SfmConfig, database: Path, names: list[str]
     import pycolmap
 
     with pycolmap.Database.open(str(database)) as db:
-        position = {img.image_id: names.index(img.name) for img in db.read_all_images()}
+        position = _positions(db, names)
         pair_ids, geometries = db.read_two_view_geometries()
         rotations, image_ids = {}, {}
         for pair_id, geometry in zip(pair_ids, geometries):
