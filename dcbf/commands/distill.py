@@ -61,6 +61,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=d.seed, help="collection / augmentation / training / validation / evaluation seed (default 0)")
     parser.add_argument("--threads", type=int, default=d.threads, help=f"torch threads of training (default {d.threads})")
     parser.add_argument("--head", choices=("mlp", "safe-set"), default=d.head, help=f"the student's action head (default {d.head})")
+    parser.add_argument("--grid-stride", type=int, default=d.grid_stride, help=f"the encoder's last-grid stride, px (default {d.grid_stride}; 4 keeps a far person)")
+    parser.add_argument("--rest-hold", type=float, default=d.rest_hold, help="hold at rest of the deployed output: below 0.05 m/s an acceleration under this brakes to rest, m/s^2 (default 0 = off)")
     parser.add_argument("--patience", type=int, default=d.patience, help=f"stop each training after this many epochs without a better held-out score; --epochs and --round-epochs are the budgets (default {d.patience}; 0 = every epoch)")
     parser.add_argument("--workers", type=int, default=1, help="parallel episode workers through Ray (default 1 = this process, no Ray)")
     parser.add_argument("--address", default=None, help="Ray cluster address for collection (default a local Ray)")
@@ -79,7 +81,7 @@ def config_from_args(args: argparse.Namespace):
         **{name: getattr(args, name) if getattr(args, name) is not None else getattr(base, name) for name in _SIZES},
         per_state=args.per_state, lr=args.lr, rounds=args.rounds, round_lr=args.round_lr, validation_trials=args.validation_trials,
         trials=args.trials, time_limit_s=args.time_limit, seed=args.seed, threads=args.threads, head=args.head, budget_minutes=args.budget_minutes,
-        patience=args.patience,
+        patience=args.patience, grid_stride=args.grid_stride, rest_hold=args.rest_hold,
     )
     return config, given
 

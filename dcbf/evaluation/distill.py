@@ -102,6 +102,12 @@ class DistillConfig:
     patience: int = 2
     """Stopping rule of every training (round 0 and each round): stop after this many epochs without a better held-out
     selection score (``TrainConfig.patience``); ``epochs`` and ``round_epochs`` are the budgets. 0 = every epoch."""
+    grid_stride: int = 8
+    """The encoder's last-grid stride in pixels (``StudentConfig.grid_stride``): 8 (published) or 4 (a finer grid that keeps a
+    far person, issue 37)."""
+    rest_hold: float = 0.0
+    """Hold at rest of the deployed output, m/s^2 (``StudentConfig.rest_hold``, issue 36); from round 0 on, so the rounds'
+    student rollouts, the validation and the export drive what ships. 0 = off."""
 
     def __post_init__(self) -> None:
         for name in ("episodes", "per_state", "epochs", "round_episodes", "round_epochs", "validation_trials", "trials", "threads"):
@@ -112,6 +118,10 @@ class DistillConfig:
         if self.rounds and len(self.nominals) * self.round_episodes < 2:
             raise ValueError(f"distill: a round's dataset needs >= 2 episodes (training holds one out): {len(self.nominals)} nominal(s) x "
                              f"{self.round_episodes} round-episodes; raise --round-episodes")
+        from student_edge.model import GRID_STRIDES
+
+        if self.grid_stride not in GRID_STRIDES:
+            raise ValueError(f"distill: grid-stride must be one of {GRID_STRIDES}, got {self.grid_stride}")
         if self.head not in ("mlp", "safe-set"):
             raise ValueError(f"distill: head must be 'mlp' or 'safe-set', got {self.head!r}")
         if not self.nominals or len(set(self.nominals)) != len(self.nominals):
@@ -411,7 +421,8 @@ class _Run:
     def train(self, datasets: list[Path], folder: Path, **kwargs) -> dict:
         from student_edge.train import TrainConfig, train
 
-        config = TrainConfig(seed=self.config.seed, threads=self.config.threads, model={"head": self.config.head}, patience=self.config.patience, **kwargs)
+        model = {"head": self.config.head, **_model_fields(self.config.to_json())}
+        config = TrainConfig(seed=self.config.seed, threads=self.config.threads, model=model, patience=self.config.patience, **kwargs)
         if not (folder / "report.json").is_file():  # train writes it last, after student.pt
             train(datasets, folder, config, resume=(folder / "last.pt").is_file(), quiet=self.quiet)
         report = json.loads((folder / "report.json").read_text())
@@ -502,7 +513,8 @@ def main(
         elif name == "augment":
             run.stage(name, name, _pick(c, "per_state", "seed"), lambda f: run.augment(data))
         elif name == "train":
-            current = run.stage(name, name, _pick(c, "epochs", "lr", "seed", "threads", "head", "rounds", "validation_trials", "patience"), lambda f: _train0(run, f, data))
+            keys = ("epochs", "lr", "seed", "threads", "head", "rounds", "validation_trials", "patience")
+            current = run.stage(name, name, {**_pick(c, *keys), **_model_fields(c)}, lambda f: _train0(run, f, data))
         elif name.startswith("round"):
             r = int(name.removeprefix("round"))
             keys = ("round_episodes", "round_epochs", "round_lr", "per_state", "validation_trials", "seed", "threads", "patience")
@@ -526,6 +538,17 @@ def _totals(report: dict) -> dict:
 
 def _pick(d: dict, *keys: str) -> dict:
     return {k: d[k] for k in keys}
+
+
+MODEL_FIELDS = ("grid_stride", "rest_hold")
+"""``DistillConfig`` fields that are ``StudentConfig`` fields of every student the run trains."""
+
+
+def _model_fields(c: dict) -> dict:
+    """The ``MODEL_FIELDS`` of config ``c`` that differ from their defaults: the train stage's record and the model overrides.
+    Defaults are left out, so a run recorded before these fields existed keeps its finished stages."""
+    base = DistillConfig(scene="")
+    return {k: c[k] for k in MODEL_FIELDS if c[k] != getattr(base, k)}
 
 
 def _with_defaults(stored: dict) -> dict:

@@ -218,3 +218,38 @@ def test_a_run_started_before_the_new_fields_resumes_reusing_its_collect_and_aug
         distill.main(LOBBY_P4, tmp_path, given=given, workers=2, quiet=True, hook=hook)
     with pytest.raises(distill.ConfigMismatch, match="patience: 2 in DIR, 3 now"):
         distill.main(replace(LOBBY_P4, patience=3), tmp_path, given=given, workers=2, quiet=True, hook=hook)
+
+
+def test_the_model_fields_reach_every_training_and_enter_the_train_record_only_when_changed(tmp_path, monkeypatch):
+    """``--grid-stride`` and ``--rest-hold`` become the ``TrainConfig.model`` of the round-0 student (and so of every round,
+    which starts from it) and join the train stage's record; at their defaults the record is the one written before
+    they existed, so a finished run keeps its train stage."""
+    import student_edge.train
+    from dcbf.evaluation import distill
+
+    seen = []
+
+    class Reached(Exception):
+        pass
+
+    def train(datasets, folder, config, resume=False, quiet=False):
+        seen.append(config)
+        raise Reached
+
+    monkeypatch.setattr(student_edge.train, "train", train)
+    given = ["episodes", "epochs", "round_episodes", "round_epochs"]
+    records = {}
+    for name, config in (("default", LOBBY_P4), ("finer", replace(LOBBY_P4, grid_stride=4, rest_hold=0.1))):
+        out = tmp_path / name
+        for stage, record in LOBBY_P4_RECORDS.items():
+            (out / stage).mkdir(parents=True)
+            (out / stage / "stage.json").write_text(json.dumps(record))
+            (out / stage / "done.json").write_text(json.dumps({"record": record, "result": {}, "wall_s": 1.0}))
+        with pytest.raises(Reached):
+            distill.main(config, out, given=given, workers=1, quiet=True)
+        records[name] = json.loads((out / "train" / "stage.json").read_text())["config"]
+    assert seen[0].model == {"head": "mlp"} and seen[1].model == {"head": "mlp", "grid_stride": 4, "rest_hold": 0.1}
+    assert sorted(records["default"]) == ["epochs", "head", "lr", "patience", "rounds", "seed", "threads", "validation_trials"]
+    assert records["finer"] == {**records["default"], "grid_stride": 4, "rest_hold": 0.1}
+    with pytest.raises(ValueError, match="grid-stride"):
+        replace(LOBBY_P4, grid_stride=6)
