@@ -29,19 +29,25 @@ FILTERS = ("student", "passthrough", "teacher")
 IOU_WEIGHT = 0.1
 """Weight of (1 - boundary IoU) in the epoch selection score beside the logged commands' MSE (``selection_score``):
 the MSE of a trained student is ~0.05-0.1, so an IoU gap of 0.05 counts as an MSE gap of 0.005."""
-HOLD_WEIGHT = 0.05
-"""Weight of the at-rest creep and yaw shares near an obstacle (``metrics.hold_still``) in the selection score: a
-10-point drop in either counts as an MSE gap of 0.005, as an IoU gap of 0.05 does (the shipped lobby student
-creeps in a third of those states, and an MSE average over every state cannot see it)."""
+CREEP_WEIGHT = 0.5
+"""Weight of the at-rest creep share near an obstacle (``metrics.hold_still``: the deployed a above the label's by
+more than 0.01 m/s^2) in the selection score: a 10-point drop counts as an MSE gap of 0.05, about the whole spread of
+the logged MSE between a run's epochs. Creep at rest is what puts a student into the wall in closed loop, and the
+MSE cannot see it (issue 36): two epochs of one stride-4 lobby run, 4 and 6, creep in 10 % and 0.8 % of 773
+held-out rest states and hit walls in 58 % and 5 % of 60 `forward` validation trials, while the MSE chose epoch 4
+(0.078 against 0.102) at 0.05."""
+YAW_WEIGHT = 0.05
+"""Weight of the at-rest yaw share near an obstacle (|omega - omega_label| > 0.05 rad/s) in the selection score: a
+10-point drop counts as an MSE gap of 0.005, as an IoU gap of 0.05 does."""
 
 
 def selection_score(held_out: dict) -> float:
     """What the best epoch minimises: the mean squared error on the held-out logged commands (the only commands the
-    closed loop asks about) + IOU_WEIGHT (1 - boundary IoU) + HOLD_WEIGHT (at-rest creep share + yaw share near an
-    obstacle; 0 where no held-out state is at rest near one)."""
+    closed loop asks about) + IOU_WEIGHT (1 - boundary IoU) + CREEP_WEIGHT at-rest creep share + YAW_WEIGHT at-rest
+    yaw share near an obstacle (each 0 where no held-out state is at rest near one)."""
     iou = held_out.get("boundary_iou")
-    hold = sum(held_out.get(k) or 0.0 for k in ("logged_rest_creep_share", "logged_rest_yaw_share"))
-    return float(held_out["logged_mse"]) + IOU_WEIGHT * (1.0 - (iou if iou is not None else 0.0)) + HOLD_WEIGHT * hold
+    creep, yaw = (held_out.get(k) or 0.0 for k in ("logged_rest_creep_share", "logged_rest_yaw_share"))
+    return float(held_out["logged_mse"]) + IOU_WEIGHT * (1.0 - (iou if iou is not None else 0.0)) + CREEP_WEIGHT * creep + YAW_WEIGHT * yaw
 
 
 @dataclass(frozen=True)

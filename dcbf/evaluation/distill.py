@@ -47,7 +47,7 @@ from teacher_drake.progress import progress
 
 _log = logging.getLogger(__name__)
 
-STAGE_VERSIONS = {"probe": 1, "collect": 2, "augment": 1, "train": 4, "round": 4, "export": 1, "evaluate": 1}
+STAGE_VERSIONS = {"probe": 1, "collect": 2, "augment": 1, "train": 5, "round": 5, "export": 1, "evaluate": 1}
 """Bump a stage's version when its code changes what it writes: the next run redoes it and every later stage."""
 STAGE_JSON = "stage.json"
 DONE_JSON = "done.json"

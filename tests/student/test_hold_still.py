@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from student_edge import labels, metrics
-from student_edge.evaluate import HOLD_WEIGHT, IOU_WEIGHT, selection_score
+from student_edge.evaluate import CREEP_WEIGHT, IOU_WEIGHT, YAW_WEIGHT, selection_score
 from student_edge.train import TrainConfig, deployed_at_edge, training_loss
 from teacher_drake.dataset.info import rest_run_lengths
 
@@ -169,5 +169,9 @@ def test_selection_score_sees_the_creep():
     base = {"logged_mse": 0.05, "boundary_iou": 0.9}
     assert selection_score(base) == pytest.approx(0.05 + IOU_WEIGHT * 0.1)
     creeping = {**base, "logged_rest_creep_share": 0.33, "logged_rest_yaw_share": 0.4}
-    assert selection_score(creeping) == pytest.approx(0.05 + IOU_WEIGHT * 0.1 + HOLD_WEIGHT * 0.73)
+    assert selection_score(creeping) == pytest.approx(0.05 + IOU_WEIGHT * 0.1 + CREEP_WEIGHT * 0.33 + YAW_WEIGHT * 0.4)
+    # the two epochs of issue 36's stride-4 run: the creeping one loses although its MSE is lower
+    epoch4 = {"logged_mse": 0.078, "boundary_iou": 0.73, "logged_rest_creep_share": 0.10, "logged_rest_yaw_share": 0.53}
+    epoch6 = {"logged_mse": 0.102, "boundary_iou": 0.74, "logged_rest_creep_share": 0.008, "logged_rest_yaw_share": 0.47}
+    assert selection_score(epoch6) < selection_score(epoch4)
     assert selection_score({**base, "logged_rest_creep_share": None}) == selection_score(base)
