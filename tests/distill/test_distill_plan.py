@@ -182,6 +182,7 @@ def test_each_shipped_student_names_the_distill_command_of_its_recipe(scene):
     assert (config.round_epochs, config.round_lr) == (train["epochs"], train["lr"]) if rounds else (config.epochs, config.lr) == (train["epochs"], train["lr"])
     assert sorted(given) == sorted(["episodes", "epochs"] + (["round_episodes", "round_epochs"] if rounds else []))
     assert config.head == record["model_config"].get("head", "mlp") == train["model"].get("head", "mlp")
+    assert config.grid_stride == record["model_config"].get("grid_stride", 8) and config.rest_hold == record["model_config"].get("rest_hold", 0.0)
 
 
 LOBBY_P4 = DistillConfig(scene="lobby", nominals=("expert", "il", "rl", "forward"), episodes=250, epochs=12, rounds=1, round_episodes=60, round_epochs=3,
