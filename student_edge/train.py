@@ -29,8 +29,8 @@
    ``student_edge.curves``) and TensorBoard (``tb/``) logs, ``last.pt`` (with the optimiser state, for ``--resume``;
    rewritten mid-epoch too, every ``checkpoint_s``, at a buffer boundary) and ``best.pt`` (lowest
    ``evaluate.selection_score``: the held-out logged commands' MSE, the boundary IoU and the at-rest creep and yaw
-   shares near an obstacle, ``metrics.hold_still``). Training stops after ``patience`` epochs without a lower score,
-   or at ``epochs``. At the end the best weights are scored on every held-out state and saved as ``student.pt`` with
+   shares near an obstacle, ``metrics.hold_still``). Training stops after ``patience`` epochs without a lower score
+   (never before ``min_epochs``), or at ``epochs``. At the end the best weights are scored on every held-out state and saved as ``student.pt`` with
    the training report (``report.json`` too; ``stopped`` says why and when training ended).
 
 Determinism: the split, the initial weights and the order of every epoch derive from the
@@ -77,6 +77,10 @@ class TrainConfig:
     patience: int = 2
     """Stop when ``evaluate.selection_score`` on the held-out subsample has not improved for this many epochs in a row;
     0 = train all ``epochs``."""
+    min_epochs: int = 4
+    """Epochs trained before ``patience`` may stop the run (the best epoch is still chosen over all of them): a student of
+    one or two epochs brakes almost everywhere, so it creeps at rest in few states and its selection score can stay
+    unbeaten for two noisy epochs (a stride-4 lobby run stopped after epoch 3 with epoch 1 as its best)."""
     val_subsample: int = 4096
     """Held-out states scored after every epoch: a fixed seeded subsample (``data.held_out_subsample``, by ``split_seed``,
     in runs of ``run_states``), the same every epoch; the best epoch's weights are scored on the full held-out set at
@@ -165,8 +169,8 @@ class TrainConfig:
         for name in ("epochs", "batch_states", "block_rows", "buffer_blocks", "run_states"):
             if getattr(self, name) < 1:
                 raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
-        if self.patience < 0 or self.val_subsample < 0 or self.checkpoint_s < 0:
-            raise ValueError(f"TrainConfig needs patience, val_subsample and checkpoint_s >= 0: {self}")
+        if self.patience < 0 or self.min_epochs < 0 or self.val_subsample < 0 or self.checkpoint_s < 0:
+            raise ValueError(f"TrainConfig needs patience, min_epochs, val_subsample and checkpoint_s >= 0: {self}")
         if not (isinstance(self.rest_run_steps, int) and self.rest_run_steps >= 0):
             raise ValueError(f"TrainConfig.rest_run_steps must be an integer >= 0 (0 = no cap), got {self.rest_run_steps!r}")
         if not self.lr > 0.0 or self.weight_decay < 0.0 or self.vis_weight < 0.0:
@@ -496,7 +500,7 @@ def train(
         history = json.loads(state["history_json"])
         without_gain, best_epoch, stopped = int(state.get("without_gain", 0)), state.get("best_epoch"), state.get("stopped")
         position = json.loads(state["mid_epoch_json"]) if state.get("mid_epoch_json") else None
-        if stopped == "max_minutes" or (stopped == "patience" and not 0 < config.patience <= without_gain):
+        if stopped == "max_minutes" or (stopped == "patience" and not (0 < config.patience <= without_gain and start_epoch >= config.min_epochs)):
             stopped = None  # a new budget, or a patience the run has not yet run out of: training goes on
 
     step_fn = TrainStep(net)
@@ -608,7 +612,7 @@ def train(
                 save_checkpoint(out / "best.pt", net, model_config=student_config, dataset_meta=dataset_meta, report={"epoch": epoch + 1, "held_out": val})
             else:
                 without_gain += 1
-            gain_stop = float(config.patience > 0 and without_gain >= config.patience)
+            gain_stop = float(config.patience > 0 and without_gain >= config.patience and epoch + 1 >= config.min_epochs)
             row = {
                 "epoch": epoch + 1,
                 "row": "epoch",
@@ -696,7 +700,7 @@ def train(
     return final
 
 
-RESUMABLE_CHANGES = ("epochs", "threads", "patience", "checkpoint_s")
+RESUMABLE_CHANGES = ("epochs", "threads", "patience", "min_epochs", "checkpoint_s")
 """TrainConfig fields a resumed run may change (the budget, the stopping rule, the machine); any other is refused."""
 
 

@@ -32,6 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="run folder (student.pt, checkpoints, logs)")
     parser.add_argument("--epochs", type=int, default=10, help="most passes over the training episodes: the budget (default 10)")
     parser.add_argument("--patience", type=int, default=2, help="stop after this many epochs without a better held-out selection score (default 2; 0 = train every epoch)")
+    parser.add_argument("--min-epochs", type=int, default=4, help="epochs trained before --patience may stop the run (default 4)")
     parser.add_argument("--val-subsample", type=int, default=4096, help="held-out states scored every epoch, a fixed seeded subsample; the best epoch is scored on all at the end (default 4096; 0 = all every epoch)")
     parser.add_argument("--checkpoint-every", type=float, default=120.0, help="seconds between mid-epoch checkpoints (last.pt, resumable with --resume) (default 120)")
     parser.add_argument("--batch-states", type=int, default=64, help="states per batch, each with all its samples (default 64)")
@@ -86,6 +87,7 @@ def run(args: argparse.Namespace) -> int:
         config = TrainConfig(
             epochs=args.epochs,
             patience=args.patience,
+            min_epochs=args.min_epochs,
             val_subsample=args.val_subsample,
             checkpoint_s=args.checkpoint_every,
             batch_states=args.batch_states,

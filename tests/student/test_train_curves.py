@@ -95,6 +95,7 @@ def test_the_curves_csv_has_its_columns_and_marks_subsample_and_full_rows(tmp_pa
     ([3.0, 2.0, 2.5, 2.4, 1.0, 0.5, 0.4, 0.3], 4),  # epochs 3 and 4 bring no gain: stop after 4
     ([3.0, 2.0, 2.5, 1.9, 2.0, 2.1, 0.1, 0.1], 6),  # a gain at epoch 4 restarts the count: not before 6
     ([3.0, 2.0, 1.0, 0.9, 0.8, 0.7, 0.6, 0.5], 8),  # always improving: the budget ends it
+    ([1.0, 2.0, 2.5, 0.9, 1.0, 1.1, 0.5, 0.4], 6),  # no gain in epochs 2-3, but before min_epochs (4): on to a gain at 4, stop after 6
 ])
 def test_the_stopping_rule_stops_after_patience_epochs_without_gain_and_not_before(tmp_path, monkeypatch, scores, stopped_after):
     ds = _data(tmp_path)
