@@ -82,7 +82,13 @@ class SfmConfig:
     num_threads: int = -1
     """Threads for extraction, matching and mapping; -1: all cores."""
     seed: int = 0
-    """pycolmap random seed (RANSAC), for repeatable models."""
+    """pycolmap random seed: every ``random_seed`` in pycolmap's options (RANSAC of the two-view verification, the
+    mapper, the triangulation, the view-graph calibration; reconstruct.sfm.seed_options)."""
+    repeatable: bool = True
+    """Extract the SIFT features on one thread, so that COLMAP numbers the images in the video's order in every run;
+    with ``seed``, the same frames then give the same model (to 1e-9 of the model's units: the multithreaded bundle
+    adjustment sums in a varying order). On more threads the numbering follows the order the threads finish in, and
+    the mapping, which goes by the numbers, differs from run to run (docs/reconstruct.md, issue 40)."""
 
 
 @dataclass(frozen=True)

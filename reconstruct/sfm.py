@@ -70,7 +70,9 @@ def _run(conf: SfmConfig, frames_json: Path, out_dir: Path) -> Path:
     reader = pycolmap.ImageReaderOptions()
     reader.camera_model = conf.camera_model
     extraction = pycolmap.FeatureExtractionOptions()
-    extraction.num_threads = conf.num_threads
+    # COLMAP numbers the images in the order its extraction threads finish them, and the mapping goes by those ids:
+    # one thread numbers them in the video's order, the same in every run (conf.repeatable).
+    extraction.num_threads = 1 if conf.repeatable else conf.num_threads
     extraction.sift.max_num_features = conf.max_num_features
     extraction.sift.first_octave = conf.first_octave
     pycolmap.extract_features(
@@ -96,6 +98,7 @@ def _run(conf: SfmConfig, frames_json: Path, out_dir: Path) -> Path:
     pairing.num_threads = conf.num_threads
     verification = pycolmap.TwoViewGeometryOptions()
     verification.compute_relative_pose = conf.chain_max_deg > 0
+    seed_options(verification, conf.seed)
     pycolmap.match_sequential(database, matching_options=matching, pairing_options=pairing, verification_options=verification, device=pycolmap.Device.cpu)
     calibration = _calibrate_focal(conf, database, names, out_dir) if conf.calibrate_focal else None
     pair_check = _check_pairs_against_chain(conf, database, names) if conf.chain_max_deg > 0 else None
@@ -166,9 +169,30 @@ def _map(conf: SfmConfig, database: Path, image_dir: Path, model_root: Path) -> 
     global_ = conf.mapper == "global"
     options = pycolmap.GlobalPipelineOptions() if global_ else pycolmap.IncrementalPipelineOptions()
     options.num_threads = conf.num_threads
-    options.random_seed = conf.seed
+    seed_options(options, conf.seed)
     mapping = pycolmap.global_mapping if global_ else pycolmap.incremental_mapping
     return mapping(database, image_dir, model_root, options=options)
+
+
+def seed_options(options, seed: int) -> list[str]:
+    """Set every ``random_seed`` in a pycolmap options object, nested ones included, to ``seed``; returns their paths.
+
+    pycolmap seeds nothing by default (-1: a seed from the clock) and a top-level seed does not reach the nested ones:
+    with ``pycolmap.set_random_seed`` and the pipeline's ``random_seed`` alone, the two-view verification's RANSAC
+    (``TwoViewGeometryOptions.ransac``) still drew its own seed, so the verified pairs, and the model, differed from run
+    to run on the same frames (phone room 7: 359 against 358 verified pairs, 2.742 against 2.733 cm)."""
+    found = []
+
+    def walk(obj, fields: dict, prefix: str) -> None:
+        for key, value in fields.items():
+            if isinstance(value, dict):
+                walk(getattr(obj, key), value, f"{prefix}{key}.")
+            elif key == "random_seed":
+                setattr(obj, key, seed)
+                found.append(prefix + key)
+
+    walk(options, options.todict(), "")
+    return found
 
 
 def _positions(db, names: list[str]) -> dict[int, int]:
@@ -197,7 +221,7 @@ def _calibrate_focal(conf: SfmConfig, database: Path, names: list[str], out_dir:
             db.delete_two_view_geometry(a, b)
         before = float(next(iter(db.read_all_cameras())).params[0])
     options = pycolmap.ViewGraphCalibrationOptions()
-    options.random_seed = conf.seed
+    seed_options(options, conf.seed)
     ok = bool(pycolmap.calibrate_view_graph(copy, options))
     with pycolmap.Database.open(str(copy)) as db:
         after = float(next(iter(db.read_all_cameras())).params[0])
