@@ -77,6 +77,12 @@ class SfmConfig:
     deleted before the final mapping (reconstruct.pairs.agreeing_share), px; 0: no check."""
     loop_check_min_share: float = 0.8
     """Share of a long-range pair's inliers that must agree with the first model's poses for the pair to stay."""
+    refine_focal_per_frame: bool = False
+    """After mapping, one camera per registered frame, each with its own focal length, bundle-adjusted from the shared
+    camera (reconstruct.sfm): a phone's focal length breathes, and one focal for all puts each frame's centre off
+    along its optical axis by about its depth times its focal error."""
+    focal_per_frame_max_change: float = 0.05
+    """Keep the shared camera when a frame's own focal length moves further than this from it (relative)."""
     min_model_frames_ratio: float = 0.5
     """The largest model must register at least this fraction of the frames."""
     num_threads: int = -1

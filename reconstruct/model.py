@@ -45,7 +45,8 @@ class SparseModel:
     observations: tuple[tuple[np.ndarray, np.ndarray], ...]
     """Per image: (K, 2) keypoint pixels and (K,) row into ``points`` of each triangulated keypoint."""
     camera: object
-    """The shared pycolmap.Camera (intrinsics and distortion, px)."""
+    """The shared pycolmap.Camera (intrinsics and distortion, px); with a focal length per frame
+    (SfmConfig.refine_focal_per_frame), the median frame's: the later stages take one camera for all frames."""
 
     @property
     def centers(self) -> np.ndarray:
@@ -99,6 +100,12 @@ def img_from_cam(camera, p_C: np.ndarray) -> np.ndarray:
     return np.asarray(camera.img_from_cam(np.ascontiguousarray(p_C, dtype=float), check_cheirality=False))
 
 
+def median_focal_camera(model):
+    """The camera of a pycolmap model's registered images with the median focal length (the shared camera when there is one; one per frame after SfmConfig.refine_focal_per_frame)."""
+    cameras = sorted({model.images[i].camera_id for i in model.reg_image_ids()}, key=lambda c: model.cameras[c].mean_focal_length())
+    return model.cameras[cameras[len(cameras) // 2]]
+
+
 def load(model_dir: Path) -> SparseModel:
     """Read a pycolmap model folder into a :class:`SparseModel` (frames ordered by video index)."""
     import pycolmap
@@ -128,5 +135,5 @@ def load(model_dir: Path) -> SparseModel:
         track_lengths=track_lengths,
         errors=errors,
         observations=tuple(observations),
-        camera=rec.cameras[images[0].camera_id],
+        camera=median_focal_camera(rec),
     )

@@ -20,6 +20,7 @@ from reconstruct import pairs
 from reconstruct.config import SfmConfig
 from reconstruct.errors import ReconstructionError
 from reconstruct.frames import IMAGES_DIR
+from reconstruct.model import median_focal_camera
 
 _log = logging.getLogger(__name__)
 MODEL_DIR = "sparse"
@@ -133,12 +134,17 @@ def _run(conf: SfmConfig, frames_json: Path, out_dir: Path) -> Path:
             f"the largest model registers {registered} of {len(names)} frames (need {conf.min_model_frames_ratio:.0%}): "
             "the video breaks into disconnected pieces. Film one continuous, slow pass with overlapping views."
         )
+    focal_per_frame = None
+    if conf.refine_focal_per_frame:
+        start = time.perf_counter()
+        best, focal_per_frame = _refine_focal_per_frame(conf, best, out_dir)
+        timings["focal_per_frame_s"] = time.perf_counter() - start
     model_dir = out_dir / MODEL_DIR
     shutil.rmtree(model_dir, ignore_errors=True)
     model_dir.mkdir()
     best.write(str(model_dir))
     shutil.rmtree(model_root)
-    camera = next(iter(best.cameras.values()))
+    camera = median_focal_camera(best)
     summary = {
         "frames_total": len(names),
         "frames_registered": registered,
@@ -151,6 +157,7 @@ def _run(conf: SfmConfig, frames_json: Path, out_dir: Path) -> Path:
         "pair_check": pair_check,
         "focal_calibration": calibration,
         "loop_check": loop_check,
+        "focal_per_frame": focal_per_frame,
         "mapper": conf.mapper,
     }
     summary_file.write_text(json.dumps(summary, indent=1))
@@ -172,6 +179,61 @@ def _map(conf: SfmConfig, database: Path, image_dir: Path, model_root: Path) -> 
     seed_options(options, conf.seed)
     mapping = pycolmap.global_mapping if global_ else pycolmap.incremental_mapping
     return mapping(database, image_dir, model_root, options=options)
+
+
+def _refine_focal_per_frame(conf: SfmConfig, model, out_dir: Path) -> tuple[object, dict]:
+    """``model`` with its one shared camera split into one camera per registered image (each starting at the shared
+    focal length, its principal point and distortion held), bundle-adjusted with every camera's focal length free;
+    returns the model kept and what was done. The shared model is kept when a frame's focal moves more than
+    ``conf.focal_per_frame_max_change`` from the shared one (a focal the frame's points do not hold).
+
+    A phone's focal length breathes (autofocus, stabilisation; the phone-like family's 1 % rms over ~3 s): with one
+    focal for all, each frame trades its focal error against its distance to what it sees (zoom against dolly), and
+    its centre lands off along its optical axis by about depth x focal error (2-3 cm at 2.5 m and 1 %). COLMAP's
+    bundle adjustment takes no prior on the focal, so nothing holds a frame's focal near its neighbours' but its own
+    points. The split goes through COLMAP's text format without rigs.txt and frames.txt, which COLMAP reads as one
+    rig and one frame per camera and image."""
+    import numpy as np
+    import pycolmap
+
+    shared = [model.images[i].camera_id for i in model.reg_image_ids()]
+    if len(set(shared)) != 1:
+        return model, {"refined": False, "reason": "more than one camera"}
+    f_shared = float(model.cameras[shared[0]].mean_focal_length())
+    text = out_dir / "focal_per_frame"
+    shutil.rmtree(text, ignore_errors=True)
+    text.mkdir(parents=True)
+    model.write_text(str(text))
+    camera_line = next(line for line in (text / "cameras.txt").read_text().splitlines() if not line.startswith("#")).split()
+    lines = [line for line in (text / "images.txt").read_text().splitlines() if not line.startswith("#")]
+    cameras, images = [], []
+    for header, points in zip(lines[0::2], lines[1::2]):
+        fields = header.split()  # IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME
+        fields[8] = fields[0]
+        cameras.append(" ".join([fields[0]] + camera_line[1:]))
+        images += [" ".join(fields), points]
+    (text / "cameras.txt").write_text("\n".join(cameras) + "\n")
+    (text / "images.txt").write_text("\n".join(images) + "\n")
+    for name in ("rigs.txt", "frames.txt"):
+        (text / name).unlink(missing_ok=True)
+    split = pycolmap.Reconstruction(str(text))
+    shutil.rmtree(text)
+    options = pycolmap.BundleAdjustmentOptions()
+    options.refine_focal_length = True
+    options.refine_principal_point = False
+    options.refine_extra_params = False
+    options.ceres.solver_options.num_threads = conf.num_threads
+    error_before = split.compute_mean_reprojection_error()
+    pycolmap.bundle_adjustment(split, options)
+    focal = np.array([split.cameras[split.images[i].camera_id].mean_focal_length() for i in split.reg_image_ids()])
+    change = float(np.abs(focal / f_shared - 1.0).max())
+    kept = change <= conf.focal_per_frame_max_change
+    result = {"refined": kept, "shared_focal_px": f_shared, "median_px": float(np.median(focal)), "min_px": float(focal.min()), "max_px": float(focal.max()),
+              "max_change": change, "max_change_allowed": conf.focal_per_frame_max_change,
+              "reprojection_error_px": [error_before, split.compute_mean_reprojection_error()]}
+    _log.info("sfm: a focal length per frame %.1f-%.1f px (shared %.1f px)%s", focal.min(), focal.max(), f_shared,
+              "" if kept else f", {100 * change:.1f} % off the shared one: shared kept")
+    return (split if kept else model), result
 
 
 def seed_options(options, seed: int) -> list[str]:
