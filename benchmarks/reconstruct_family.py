@@ -47,7 +47,7 @@ rebuilt with ``accept_low_quality`` so its numbers still appear.
 spot) as a phone does (reconstruct.synthetic.phone_case: 30 fps, the walk in real time, blur, exposure steps, a
 breathing focal length, ``--duration`` s), rooms named ``pN``, and compares, in one run, ``today`` (the default
 ReconstructConfig: the baseline) with ``issue40`` (PHONE_SFM: the focal from the view graph, the long-range pairs
-checked against a model of the window pairs). Both keep ``--kept`` frames (default 4 a second of video). With
+checked against a model of the window pairs, a focal length per frame after mapping). Both keep ``--kept`` frames (default 4 a second of video). With
 ``--keep``, each room's rows are stored beside its twins (``rows_CONFIG.json``, with the config they came from) and a
 rerun with the same config reuses them, so a run cut short resumes at the next room. The one-line summary counts the
 issue's right models: 95 % registered and a median camera error of 2 cm or less.
@@ -81,8 +81,8 @@ CONFIGS = ("after", "before", "defaults", "today", "issue40")
 PHONE_ROOMS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 11, 13, 15)
 """Family rooms filmed as a phone does by --phone: repeating textures in 1, 3, 4, 5, 6 and 15; turns on the spot in
 3, 7, 11 and 15 (and every walk but a loop turns 180 deg on the spot at the end of each pass)."""
-PHONE_SFM = dict(calibrate_focal=True, loop_check_px=4.0)
-"""issue40's SfM settings (reconstruct.config.SfmConfig) over today's."""
+PHONE_SFM = dict(calibrate_focal=True, loop_check_px=4.0, refine_focal_per_frame=True)
+"""issue40's SfM settings (reconstruct.config.SfmConfig) over today's (the focal per frame since the third session)."""
 PHONE_TARGETS = {"registered_fraction": 0.95, "center_error_median_m": 0.02}
 """Issue 40's right model."""
 
@@ -322,6 +322,8 @@ def _evaluate_config(room_id: str, name: str, conf, video, twin: Path) -> dict:
     sfm_json = json.loads((twin / "work" / "sfm" / "sfm.json").read_text())
     row["loop_pairs_deleted"] = None if not sfm_json.get("loop_check") else len(sfm_json["loop_check"]["rejected"])
     row["focal_calibrated_px"] = None if not sfm_json.get("focal_calibration") else round(sfm_json["focal_calibration"]["calibrated_focal_px"], 1)
+    per_frame = sfm_json.get("focal_per_frame")
+    row["focal_per_frame_px"] = None if not per_frame or not per_frame["refined"] else [round(per_frame["min_px"], 1), round(per_frame["max_px"], 1)]
     return row
 
 
