@@ -239,10 +239,11 @@ def _refine_focal_per_frame(conf: SfmConfig, model, out_dir: Path) -> tuple[obje
 def seed_options(options, seed: int) -> list[str]:
     """Set every ``random_seed`` in a pycolmap options object, nested ones included, to ``seed``; returns their paths.
 
-    pycolmap seeds nothing by default (-1: a seed from the clock) and a top-level seed does not reach the nested ones:
-    with ``pycolmap.set_random_seed`` and the pipeline's ``random_seed`` alone, the two-view verification's RANSAC
-    (``TwoViewGeometryOptions.ransac``) still drew its own seed, so the verified pairs, and the model, differed from run
-    to run on the same frames (phone room 7: 359 against 358 verified pairs, 2.742 against 2.733 cm)."""
+    pycolmap's options default every seed to -1 (a seed from the clock), and setting the top-level one leaves the
+    nested ones at -1 in the options object: with ``pycolmap.set_random_seed`` and the pipeline's ``random_seed``
+    alone, the two-view verification's RANSAC (``TwoViewGeometryOptions.ransac``) still drew its own seed, so the
+    verified pairs, and the model, differed from run to run on the same frames (phone room 7: 359 against 358
+    verified pairs, 2.742 against 2.733 cm)."""
     found = []
 
     def walk(obj, fields: dict, prefix: str) -> None:
