@@ -114,17 +114,21 @@ def scaled_K(K: np.ndarray, scale: float) -> np.ndarray:
     return Ks
 
 
-def load_gray(path: Path, K: np.ndarray, dist: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
-    """The frame at ``path`` as float32 grey in [0, 1], downscaled by ``scale`` and undistorted; and its pinhole K."""
+def load_gray(path: Path, K: np.ndarray, dist: np.ndarray, scale: float, K_to: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The frame at ``path`` as float32 grey in [0, 1], downscaled by ``scale`` and undistorted; and its pinhole K.
+
+    ``K_to`` (at the original size): the frame is warped from its own intrinsics ``K`` to these (a frame whose focal
+    length differs from the shared camera's, SfmConfig.refine_focal_per_frame), and the K returned is ``K_to``'s."""
     img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
     if img is None:
         raise FileNotFoundError(path)
     if scale != 1.0:
         img = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
     Ks = scaled_K(K, scale)
-    if np.any(dist != 0):
-        img = cv2.undistort(img, Ks, dist)
-    return img.astype(np.float32) / 255.0, Ks
+    Kt = Ks if K_to is None else scaled_K(K_to, scale)
+    if np.any(dist != 0) or not np.array_equal(Kt, Ks):
+        img = cv2.undistort(img, Ks, dist, newCameraMatrix=Kt)
+    return img.astype(np.float32) / 255.0, Kt
 
 
 def choose_neighbours(cam_from_world: np.ndarray, covisible: np.ndarray, conf: DenseConfig, near: bool = False) -> list[np.ndarray]:
@@ -277,8 +281,12 @@ def compute(conf: DenseConfig, world_model, image_dir: Path) -> tuple[DepthFrame
     width = int(world_model.camera.width)
     scale = min(1.0, conf.max_size_px / width)
     images = []
-    for name in world_model.names:
-        img, K = load_gray(Path(image_dir) / name, K_full, dist, scale)
+    for i, name in enumerate(world_model.names):
+        if world_model.frame_cameras:  # a focal per frame: each warped from its own camera to the shared one
+            K_own, dist_own = pinhole_of(world_model.frame_cameras[i])
+            img, K = load_gray(Path(image_dir) / name, K_own, dist_own, scale, K_to=K_full)
+        else:
+            img, K = load_gray(Path(image_dir) / name, K_full, dist, scale)
         images.append(img)
     n = len(images)
     owners = np.zeros((n, len(world_model.points)), bool)

@@ -46,7 +46,10 @@ class SparseModel:
     """Per image: (K, 2) keypoint pixels and (K,) row into ``points`` of each triangulated keypoint."""
     camera: object
     """The shared pycolmap.Camera (intrinsics and distortion, px); with a focal length per frame
-    (SfmConfig.refine_focal_per_frame), the median frame's: the later stages take one camera for all frames."""
+    (SfmConfig.refine_focal_per_frame), the median frame's."""
+    frame_cameras: tuple = ()
+    """Per image, its own pycolmap.Camera where the model has one per frame (SfmConfig.refine_focal_per_frame; the
+    dense stage warps each frame from its own camera to ``camera``); empty when every frame has ``camera``."""
 
     @property
     def centers(self) -> np.ndarray:
@@ -136,4 +139,5 @@ def load(model_dir: Path) -> SparseModel:
         errors=errors,
         observations=tuple(observations),
         camera=median_focal_camera(rec),
+        frame_cameras=tuple(rec.cameras[im.camera_id] for im in images) if len({im.camera_id for im in images}) > 1 else (),
     )

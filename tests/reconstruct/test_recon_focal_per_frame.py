@@ -111,3 +111,32 @@ def test_a_focal_that_moves_too_far_keeps_the_shared_camera(breathing):
     kept, info = sfm._refine_focal_per_frame(SfmConfig(refine_focal_per_frame=True, focal_per_frame_max_change=0.01, num_threads=1), shared, root / "guard")
     assert not info["refined"] and info["max_change"] > 0.01
     assert kept is shared and kept.num_cameras() == 1
+
+
+def test_the_dense_stage_warps_a_frame_from_its_own_focal_to_the_shared_one(tmp_path):
+    """reconstruct.dense.load_gray with ``K_to``: a dot seen at pixel u by a frame of focal 520 px lies where the same
+    ray falls with the shared 500 px (the depth images share one K); without ``K_to`` nothing moves."""
+    import cv2
+
+    from reconstruct.dense import load_gray, scaled_K
+
+    K_own = np.array([[520.0, 0, 319.5], [0, 520.0, 239.5], [0, 0, 1]])
+    K_to = np.array([[500.0, 0, 319.5], [0, 500.0, 239.5], [0, 0, 1]])
+    image = np.zeros((480, 640), np.uint8)
+    u, v = 560, 400
+    image[v - 3:v + 4, u - 3:u + 4] = 255
+    cv2.imwrite(str(tmp_path / "f.png"), image)
+
+    def centroid(img):
+        ys, xs = np.nonzero(img > 0.2)
+        w = img[ys, xs]
+        return np.array([xs @ w, ys @ w]) / w.sum()
+
+    same, K_same = load_gray(tmp_path / "f.png", K_own, np.zeros(5), 0.5)
+    warped, K = load_gray(tmp_path / "f.png", K_own, np.zeros(5), 0.5, K_to=K_to)
+    np.testing.assert_allclose(K, scaled_K(K_to, 0.5))
+    ray = np.linalg.solve(K_own, [u, v, 1.0])
+    expected = (K @ ray)[:2]
+    assert np.linalg.norm(centroid(warped) - expected) < 0.3, (centroid(warped), expected)
+    assert np.linalg.norm(centroid(same) - (K_same @ ray)[:2]) < 0.3
+    assert np.linalg.norm(expected - (K_same @ ray)[:2]) > 5.0  # the two differ by more than the tolerance
