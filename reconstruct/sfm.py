@@ -20,6 +20,7 @@ from reconstruct import pairs
 from reconstruct.config import SfmConfig
 from reconstruct.errors import ReconstructionError
 from reconstruct.frames import IMAGES_DIR
+from reconstruct.model import median_focal_camera
 
 _log = logging.getLogger(__name__)
 MODEL_DIR = "sparse"
@@ -70,7 +71,9 @@ def _run(conf: SfmConfig, frames_json: Path, out_dir: Path) -> Path:
     reader = pycolmap.ImageReaderOptions()
     reader.camera_model = conf.camera_model
     extraction = pycolmap.FeatureExtractionOptions()
-    extraction.num_threads = conf.num_threads
+    # COLMAP numbers the images in the order its extraction threads finish them, and the mapping goes by those ids:
+    # one thread numbers them in the video's order, the same in every run (conf.repeatable).
+    extraction.num_threads = 1 if conf.repeatable else conf.num_threads
     extraction.sift.max_num_features = conf.max_num_features
     extraction.sift.first_octave = conf.first_octave
     pycolmap.extract_features(
@@ -96,6 +99,7 @@ def _run(conf: SfmConfig, frames_json: Path, out_dir: Path) -> Path:
     pairing.num_threads = conf.num_threads
     verification = pycolmap.TwoViewGeometryOptions()
     verification.compute_relative_pose = conf.chain_max_deg > 0
+    seed_options(verification, conf.seed)
     pycolmap.match_sequential(database, matching_options=matching, pairing_options=pairing, verification_options=verification, device=pycolmap.Device.cpu)
     calibration = _calibrate_focal(conf, database, names, out_dir) if conf.calibrate_focal else None
     pair_check = _check_pairs_against_chain(conf, database, names) if conf.chain_max_deg > 0 else None
@@ -130,12 +134,17 @@ def _run(conf: SfmConfig, frames_json: Path, out_dir: Path) -> Path:
             f"the largest model registers {registered} of {len(names)} frames (need {conf.min_model_frames_ratio:.0%}): "
             "the video breaks into disconnected pieces. Film one continuous, slow pass with overlapping views."
         )
+    focal_per_frame = None
+    if conf.refine_focal_per_frame:
+        start = time.perf_counter()
+        best, focal_per_frame = _refine_focal_per_frame(conf, best, out_dir)
+        timings["focal_per_frame_s"] = time.perf_counter() - start
     model_dir = out_dir / MODEL_DIR
     shutil.rmtree(model_dir, ignore_errors=True)
     model_dir.mkdir()
     best.write(str(model_dir))
     shutil.rmtree(model_root)
-    camera = next(iter(best.cameras.values()))
+    camera = median_focal_camera(best)
     summary = {
         "frames_total": len(names),
         "frames_registered": registered,
@@ -148,6 +157,7 @@ def _run(conf: SfmConfig, frames_json: Path, out_dir: Path) -> Path:
         "pair_check": pair_check,
         "focal_calibration": calibration,
         "loop_check": loop_check,
+        "focal_per_frame": focal_per_frame,
         "mapper": conf.mapper,
     }
     summary_file.write_text(json.dumps(summary, indent=1))
@@ -166,9 +176,86 @@ def _map(conf: SfmConfig, database: Path, image_dir: Path, model_root: Path) -> 
     global_ = conf.mapper == "global"
     options = pycolmap.GlobalPipelineOptions() if global_ else pycolmap.IncrementalPipelineOptions()
     options.num_threads = conf.num_threads
-    options.random_seed = conf.seed
+    seed_options(options, conf.seed)
     mapping = pycolmap.global_mapping if global_ else pycolmap.incremental_mapping
     return mapping(database, image_dir, model_root, options=options)
+
+
+def _refine_focal_per_frame(conf: SfmConfig, model, out_dir: Path) -> tuple[object, dict]:
+    """``model`` with its one shared camera split into one camera per registered image (each starting at the shared
+    focal length, its principal point and distortion held), bundle-adjusted with every camera's focal length free;
+    returns the model kept and what was done. The shared model is kept when a frame's focal moves more than
+    ``conf.focal_per_frame_max_change`` from the shared one (a focal the frame's points do not hold).
+
+    A phone's focal length breathes (autofocus, stabilisation; the phone-like family's 1 % rms over ~3 s): with one
+    focal for all, each frame trades its focal error against its distance to what it sees (zoom against dolly), and
+    its centre lands off along its optical axis by about depth x focal error (2-3 cm at 2.5 m and 1 %). COLMAP's
+    bundle adjustment takes no prior on the focal, so nothing holds a frame's focal near its neighbours' but its own
+    points. The split goes through COLMAP's text format without rigs.txt and frames.txt, which COLMAP reads as one
+    rig and one frame per camera and image."""
+    import numpy as np
+    import pycolmap
+
+    shared = [model.images[i].camera_id for i in model.reg_image_ids()]
+    if len(set(shared)) != 1:
+        return model, {"refined": False, "reason": "more than one camera"}
+    f_shared = float(model.cameras[shared[0]].mean_focal_length())
+    text = out_dir / "focal_per_frame"
+    shutil.rmtree(text, ignore_errors=True)
+    text.mkdir(parents=True)
+    model.write_text(str(text))
+    camera_line = next(line for line in (text / "cameras.txt").read_text().splitlines() if not line.startswith("#")).split()
+    lines = [line for line in (text / "images.txt").read_text().splitlines() if not line.startswith("#")]
+    cameras, images = [], []
+    for header, points in zip(lines[0::2], lines[1::2]):
+        fields = header.split()  # IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME
+        fields[8] = fields[0]
+        cameras.append(" ".join([fields[0]] + camera_line[1:]))
+        images += [" ".join(fields), points]
+    (text / "cameras.txt").write_text("\n".join(cameras) + "\n")
+    (text / "images.txt").write_text("\n".join(images) + "\n")
+    for name in ("rigs.txt", "frames.txt"):
+        (text / name).unlink(missing_ok=True)
+    split = pycolmap.Reconstruction(str(text))
+    shutil.rmtree(text)
+    options = pycolmap.BundleAdjustmentOptions()
+    options.refine_focal_length = True
+    options.refine_principal_point = False
+    options.refine_extra_params = False
+    options.ceres.solver_options.num_threads = conf.num_threads
+    error_before = split.compute_mean_reprojection_error()
+    pycolmap.bundle_adjustment(split, options)
+    focal = np.array([split.cameras[split.images[i].camera_id].mean_focal_length() for i in split.reg_image_ids()])
+    change = float(np.abs(focal / f_shared - 1.0).max())
+    kept = change <= conf.focal_per_frame_max_change
+    result = {"refined": kept, "shared_focal_px": f_shared, "median_px": float(np.median(focal)), "min_px": float(focal.min()), "max_px": float(focal.max()),
+              "max_change": change, "max_change_allowed": conf.focal_per_frame_max_change,
+              "reprojection_error_px": [error_before, split.compute_mean_reprojection_error()]}
+    _log.info("sfm: a focal length per frame %.1f-%.1f px (shared %.1f px)%s", focal.min(), focal.max(), f_shared,
+              "" if kept else f", {100 * change:.1f} % off the shared one: shared kept")
+    return (split if kept else model), result
+
+
+def seed_options(options, seed: int) -> list[str]:
+    """Set every ``random_seed`` in a pycolmap options object, nested ones included, to ``seed``; returns their paths.
+
+    pycolmap's options default every seed to -1 (a seed from the clock), and setting the top-level one leaves the
+    nested ones at -1 in the options object: with ``pycolmap.set_random_seed`` and the pipeline's ``random_seed``
+    alone, the two-view verification's RANSAC (``TwoViewGeometryOptions.ransac``) still drew its own seed, so the
+    verified pairs, and the model, differed from run to run on the same frames (phone room 7: 359 against 358
+    verified pairs, 2.742 against 2.733 cm)."""
+    found = []
+
+    def walk(obj, fields: dict, prefix: str) -> None:
+        for key, value in fields.items():
+            if isinstance(value, dict):
+                walk(getattr(obj, key), value, f"{prefix}{key}.")
+            elif key == "random_seed":
+                setattr(obj, key, seed)
+                found.append(prefix + key)
+
+    walk(options, options.todict(), "")
+    return found
 
 
 def _positions(db, names: list[str]) -> dict[int, int]:
@@ -197,7 +284,7 @@ def _calibrate_focal(conf: SfmConfig, database: Path, names: list[str], out_dir:
             db.delete_two_view_geometry(a, b)
         before = float(next(iter(db.read_all_cameras())).params[0])
     options = pycolmap.ViewGraphCalibrationOptions()
-    options.random_seed = conf.seed
+    seed_options(options, conf.seed)
     ok = bool(pycolmap.calibrate_view_graph(copy, options))
     with pycolmap.Database.open(str(copy)) as db:
         after = float(next(iter(db.read_all_cameras())).params[0])
