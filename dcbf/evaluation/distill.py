@@ -118,10 +118,6 @@ class DistillConfig:
         if self.rounds and len(self.nominals) * self.round_episodes < 2:
             raise ValueError(f"distill: a round's dataset needs >= 2 episodes (training holds one out): {len(self.nominals)} nominal(s) x "
                              f"{self.round_episodes} round-episodes; raise --round-episodes")
-        from student_edge.model import GRID_STRIDES
-
-        if self.grid_stride not in GRID_STRIDES:
-            raise ValueError(f"distill: grid-stride must be one of {GRID_STRIDES}, got {self.grid_stride}")
         if self.head not in ("mlp", "safe-set"):
             raise ValueError(f"distill: head must be 'mlp' or 'safe-set', got {self.head!r}")
         if not self.nominals or len(set(self.nominals)) != len(self.nominals):
@@ -470,12 +466,14 @@ def main(
     Raises:
         ConfigMismatch (a ValueError) when ``out`` holds a run of another config; ValueError for bad input.
     """
+    from student_edge.model import StudentConfig
     from teacher_drake.nominal.registry import check_nominal
     from teacher_drake.world.scene import load_scene
 
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
-    load_scene(config.scene)  # a bad scene or policy fails before anything is written
+    load_scene(config.scene)  # a bad scene, policy or model setting fails before anything is written
+    StudentConfig(head=config.head, **_model_fields(config.to_json()))
     for spec in config.nominals:
         check_nominal(spec, config.scene)
     out = Path(out)

@@ -252,5 +252,6 @@ def test_the_model_fields_reach_every_training_and_enter_the_train_record_only_w
     assert seen[0].model == {"head": "mlp"} and seen[1].model == {"head": "mlp", "grid_stride": 4, "rest_hold": 0.1}
     assert sorted(records["default"]) == ["epochs", "head", "lr", "patience", "rounds", "seed", "threads", "validation_trials"]
     assert records["finer"] == {**records["default"], "grid_stride": 4, "rest_hold": 0.1}
-    with pytest.raises(ValueError, match="grid-stride"):
-        replace(LOBBY_P4, grid_stride=6)
+    with pytest.raises(ValueError, match="grid_stride must be one of"):  # before anything is written
+        distill.main(replace(LOBBY_P4, grid_stride=6), tmp_path / "bad", given=given, workers=1, quiet=True)
+    assert not (tmp_path / "bad").exists()
