@@ -189,6 +189,10 @@ class TrainConfig:
         if bad:
             raise ValueError(f"model override(s) {bad} not allowed (choose from {', '.join(sorted(known))}; the camera size and box come from the dataset)")
 
+    def patience_spent(self, without_gain: int, epochs_done: int) -> bool:
+        """The stopping rule: ``patience`` (> 0) epochs in a row without a better score, ``min_epochs`` trained."""
+        return 0 < self.patience <= without_gain and epochs_done >= self.min_epochs
+
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
@@ -500,7 +504,7 @@ def train(
         history = json.loads(state["history_json"])
         without_gain, best_epoch, stopped = int(state.get("without_gain", 0)), state.get("best_epoch"), state.get("stopped")
         position = json.loads(state["mid_epoch_json"]) if state.get("mid_epoch_json") else None
-        if stopped == "max_minutes" or (stopped == "patience" and not (0 < config.patience <= without_gain and start_epoch >= config.min_epochs)):
+        if stopped == "max_minutes" or (stopped == "patience" and not config.patience_spent(without_gain, start_epoch)):
             stopped = None  # a new budget, or a patience the run has not yet run out of: training goes on
 
     step_fn = TrainStep(net)
@@ -612,7 +616,7 @@ def train(
                 save_checkpoint(out / "best.pt", net, model_config=student_config, dataset_meta=dataset_meta, report={"epoch": epoch + 1, "held_out": val})
             else:
                 without_gain += 1
-            gain_stop = float(config.patience > 0 and without_gain >= config.patience and epoch + 1 >= config.min_epochs)
+            gain_stop = float(config.patience_spent(without_gain, epoch + 1))
             row = {
                 "epoch": epoch + 1,
                 "row": "epoch",

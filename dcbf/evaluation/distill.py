@@ -417,8 +417,7 @@ class _Run:
     def train(self, datasets: list[Path], folder: Path, **kwargs) -> dict:
         from student_edge.train import TrainConfig, train
 
-        model = {"head": self.config.head, **_model_fields(self.config.to_json())}
-        config = TrainConfig(seed=self.config.seed, threads=self.config.threads, model=model, patience=self.config.patience, **kwargs)
+        config = TrainConfig(seed=self.config.seed, threads=self.config.threads, model=_model(self.config), patience=self.config.patience, **kwargs)
         if not (folder / "report.json").is_file():  # train writes it last, after student.pt
             train(datasets, folder, config, resume=(folder / "last.pt").is_file(), quiet=self.quiet)
         report = json.loads((folder / "report.json").read_text())
@@ -473,7 +472,7 @@ def main(
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     load_scene(config.scene)  # a bad scene, policy or model setting fails before anything is written
-    StudentConfig(head=config.head, **_model_fields(config.to_json()))
+    StudentConfig(**_model(config))
     for spec in config.nominals:
         check_nominal(spec, config.scene)
     out = Path(out)
@@ -547,6 +546,11 @@ def _model_fields(c: dict) -> dict:
     Defaults are left out, so a run recorded before these fields existed keeps its finished stages."""
     base = DistillConfig(scene="")
     return {k: c[k] for k in MODEL_FIELDS if c[k] != getattr(base, k)}
+
+
+def _model(config: DistillConfig) -> dict:
+    """The ``StudentConfig`` overrides of every student ``config`` trains (``TrainConfig.model``)."""
+    return {"head": config.head, **_model_fields(config.to_json())}
 
 
 def _with_defaults(stored: dict) -> dict:
