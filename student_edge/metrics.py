@@ -141,23 +141,29 @@ def constraint_margin(G: np.ndarray, b: np.ndarray, valid: np.ndarray, u: np.nda
     """
     G = np.asarray(G, dtype=np.float64)
     u = np.asarray(u, dtype=np.float64)
-    if u.ndim == 2:
-        u = np.broadcast_to(u, (G.shape[0],) + u.shape)
-    slack = np.einsum("bmk,bqk->bqm", G, u) - np.asarray(b, dtype=np.float64)[:, None, :]
-    slack = np.where(np.asarray(valid, dtype=bool)[:, None, :], slack, np.inf)
-    return slack.min(axis=2) if slack.shape[2] else np.full(u.shape[:2], np.inf)
+    slack = _row_values(G, u) - np.asarray(b, dtype=np.float64)[:, :, None]
+    slack = np.where(np.asarray(valid, dtype=bool)[:, :, None], slack, np.inf)
+    return slack.min(axis=1) if slack.shape[1] else np.full((G.shape[0], u.shape[-2]), np.inf)
 
 
 def admissible(G: np.ndarray, b: np.ndarray, valid: np.ndarray, u: np.ndarray, tol: float = ADMISSIBLE_TOL) -> np.ndarray:
     """(B, Q) bool: every valid CBF row holds at u (to the QP's relative tolerance)."""
     G = np.asarray(G, dtype=np.float64)
     u = np.asarray(u, dtype=np.float64)
-    if u.ndim == 2:
-        u = np.broadcast_to(u, (G.shape[0],) + u.shape)
     b = np.asarray(b, dtype=np.float64)
-    slack = np.einsum("bmk,bqk->bqm", G, u) - b[:, None, :]
-    ok = slack >= -tol * (1.0 + np.abs(np.where(np.isfinite(b), b, 0.0)))[:, None, :]
-    return np.all(ok | ~np.asarray(valid, dtype=bool)[:, None, :], axis=2)
+    bound = b - tol * (1.0 + np.abs(np.where(np.isfinite(b), b, 0.0)))
+    bound = np.where(np.asarray(valid, dtype=bool), bound, -np.inf)  # an invalid row holds everywhere
+    return np.all(_row_values(G, u) >= bound[:, :, None], axis=1)
+
+
+def _row_values(G: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """(B, M, Q) G_i u for (B, M, 2) rows and (B, Q, 2) or shared (Q, 2) commands.
+
+    Written out over the two action components: numpy's einsum over a contraction of length 2 ran 4x slower
+    (51 against 13 ms for 64 states, 60 rows and the 441-point grid), the largest numpy cost of a training batch.
+    """
+    u = u[None] if u.ndim == 2 else u
+    return G[:, :, 0, None] * u[:, None, :, 0] + G[:, :, 1, None] * u[:, None, :, 1]
 
 
 def iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -570,7 +570,7 @@ def train(
         t0 = time.perf_counter() - float(part["epoch_s"])
         saved_at, current = time.perf_counter(), int(part["buffer"])
         prev = f" (last loss {history[-1]['train_loss']:.4f}, {history[-1]['states_per_s']:.0f} states/s)" if history else ""
-        for j, batch in progress(batches, total=total, desc=f"epoch {epoch + 1}/{config.epochs}{prev}", quiet=quiet or not dist.main):
+        for j, batch in progress(batches, total=total, desc=f"epoch {epoch + 1}/{config.epochs}{prev}", quiet=quiet or not dist.main, initial=k):
             if limit is not None and k >= limit:  # every rank runs the same number of steps (DDP)
                 break
             if j != current and dist.world == 1:  # a buffer boundary: where a mid-epoch checkpoint can resume exactly

@@ -18,7 +18,7 @@ T = TypeVar("T")
 _log = logging.getLogger("dcbf.progress")
 
 
-def progress(iterable: Iterable[T], *, total: int | None = None, desc: str = "", quiet: bool = False) -> Iterator[T]:
+def progress(iterable: Iterable[T], *, total: int | None = None, desc: str = "", quiet: bool = False, initial: int = 0) -> Iterator[T]:
     """Yield from ``iterable`` while reporting progress on stderr.
 
     Args:
@@ -26,6 +26,8 @@ def progress(iterable: Iterable[T], *, total: int | None = None, desc: str = "",
         total: number of items, when ``iterable`` has no ``len``.
         desc: short label for the bar or log line.
         quiet: report nothing.
+        initial: items already done before ``iterable`` starts (a resumed job): the count starts there, so
+            ``total`` stays the whole job's.
     """
     if total is None and hasattr(iterable, "__len__"):
         total = len(iterable)  # type: ignore[arg-type]
@@ -33,15 +35,17 @@ def progress(iterable: Iterable[T], *, total: int | None = None, desc: str = "",
         yield from iterable
         return
     if sys.stderr.isatty():
-        yield from tqdm(iterable, total=total, desc=desc, dynamic_ncols=True, leave=False)
+        yield from tqdm(iterable, total=total, initial=initial, desc=desc, dynamic_ncols=True, leave=False)
         return
-    yield from _logged(iterable, total, desc)
+    yield from _logged(iterable, total, desc, initial)
 
 
-def _logged(iterable: Iterable[T], total: int | None, desc: str) -> Iterator[T]:
+def _logged(iterable: Iterable[T], total: int | None, desc: str, initial: int) -> Iterator[T]:
     start = time.perf_counter()
+    count = initial
     next_report = 0.1
-    count = 0
+    while total and count / total >= next_report - 1e-12:
+        next_report += 0.1
     for item in iterable:
         yield item
         count += 1

@@ -30,3 +30,10 @@ def test_unknown_length_logs_a_final_count(caplog):
     with caplog.at_level(logging.INFO, logger="dcbf.progress"):
         list(progress((i for i in range(3)), desc="frames"))
     assert [r.getMessage().split(" in ")[0] for r in caplog.records] == ["frames: 3 done"]
+
+
+def test_a_resumed_job_counts_from_where_it_was(caplog):
+    with caplog.at_level(logging.INFO, logger="dcbf.progress"):
+        list(progress(range(12, 20), total=20, desc="epoch", initial=12))
+    counts = [r.getMessage().split(" in ")[0] for r in caplog.records]
+    assert counts == ["epoch: 14/20 (70%)", "epoch: 16/20 (80%)", "epoch: 18/20 (90%)", "epoch: 20/20 (100%)"]

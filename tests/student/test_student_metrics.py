@@ -51,6 +51,35 @@ def test_admissible_half_box_and_margin():
     assert np.isinf(metrics.constraint_margin(G, b, valid & False, grid)).all()
 
 
+@pytest.mark.parametrize("shared", [True, False])
+def test_admissible_and_margin_match_a_row_by_row_loop(shared):
+    """Random rows (some invalid, some with an infinite bound) against the definition, one state, row and command at a time."""
+    rng = np.random.default_rng(3)
+    B, M, Q = 5, 7, 11
+    G = rng.standard_normal((B, M, 2))
+    u = rng.standard_normal((Q, 2) if shared else (B, Q, 2))
+    b = rng.standard_normal((B, M))
+    b[0, 2] = np.inf  # a valid row that no command meets
+    b[1, 3] = -np.inf
+    valid = rng.random((B, M)) < 0.7
+    valid[0, 2] = True
+    valid[2] = False
+    valid[2, 0] = True  # state 2: one row, which command 4 misses by half the tolerance (it holds)
+    b[2, 0] = float(G[2, 0] @ (u[4] if shared else u[2, 4])) + 0.5 * metrics.ADMISSIBLE_TOL
+    ok = metrics.admissible(G, b, valid, u)
+    margin = metrics.constraint_margin(G, b, valid, u)
+    assert ok.shape == margin.shape == (B, Q)
+    for i in range(B):
+        for q in range(Q):
+            uq = u[q] if shared else u[i, q]
+            rows = [G[i, m] @ uq - b[i, m] for m in range(M) if valid[i, m]]
+            holds = all(G[i, m] @ uq - b[i, m] >= -metrics.ADMISSIBLE_TOL * (1 + (abs(b[i, m]) if np.isfinite(b[i, m]) else 0.0))
+                        for m in range(M) if valid[i, m])
+            assert ok[i, q] == holds, (i, q)
+            assert margin[i, q] == pytest.approx(min(rows, default=np.inf)), (i, q)
+    assert ok[2, 4] and not ok[0].any()
+
+
 def test_iou_by_hand():
     a = np.array([[1, 1, 0, 0], [0, 0, 0, 0], [1, 0, 0, 0]], dtype=bool)
     b = np.array([[1, 0, 1, 0], [0, 0, 0, 0], [0, 1, 0, 0]], dtype=bool)
