@@ -14,6 +14,8 @@ same ``--trials`` evaluation trials (seed ``--seed``), beside none and the teach
 
     python benchmarks/data_size.py runs/data/lobby-250k --fractions 0.1,0.3,1 --state-visits 420000 --head safe-set \\
         --nominals expert,il,rl,forward --trials 20 --out runs/data_size/lobby
+    python benchmarks/data_size.py runs/distill/outside-s4/collect/data --fractions 0.2,0.45,1 --state-visits 1300000 --head mlp \\
+        --grid-stride 4 --rest-hold 0.1 --threads 2 --trials 20 --out runs/data_size/outside-s4   # the distill recipe's model
 
 Writes OUT/data_size.json and OUT/data_size.md and prints the JSON and a one-line summary.
 """
@@ -51,6 +53,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--state-visits", type=int, default=420_000, help="training states seen per share, in all (sets the epochs)")
     parser.add_argument("--epochs", type=int, default=None, help="the same epochs for every share instead (the recipe as it is, on less data)")
     parser.add_argument("--head", choices=("mlp", "safe-set"), default="safe-set")
+    parser.add_argument("--grid-stride", type=int, choices=(4, 8), default=None, help="the encoder's last grid stride, px (StudentConfig.grid_stride; default: the model's)")
+    parser.add_argument("--rest-hold", type=float, default=None, help="StudentConfig.rest_hold, m/s^2 (default: the model's)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--nominals", default="expert,il,rl,forward")
     parser.add_argument("--trials", type=int, default=20, help="closed-loop trials per (nominal, filter); 0: held-out metrics only")
@@ -74,12 +78,14 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     start = time.perf_counter()
     runs = {}
+    model = {"head": args.head, **({"grid_stride": args.grid_stride} if args.grid_stride is not None else {}),
+             **({"rest_hold": args.rest_hold} if args.rest_hold is not None else {})}
     for f in fractions if args.only_train is None else [args.only_train]:
         probe = TrainConfig(data_fraction=f)
         split = make_split(datasets, probe)
         train_states = int(sum(r.size for r in split.rows(datasets, "train")))
         epochs = args.epochs if args.epochs is not None else epochs_for(args.state_visits, train_states)
-        config = TrainConfig(data_fraction=f, epochs=epochs, threads=args.threads, model={"head": args.head})
+        config = TrainConfig(data_fraction=f, epochs=epochs, threads=args.threads, model=model)
         folder = out / f"f{f:g}"
         recorded = folder / "config.json"
         if recorded.is_file() and _same_recipe(json.loads(recorded.read_text())["train"]) != _same_recipe(config.to_dict()):
@@ -113,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
                 "ci95": {k: list(pooled_interval((r.metrics[k], r.trials) for r in cells)) for k in ("SR", "CFR")},
                 "per_nominal": {r.nominal: r.to_json() for r in cells},
             }
-    summary = {"dataset": args.dataset, "scene": scene, "head": args.head, "state_visits": None if args.epochs is not None else args.state_visits,
+    summary = {"dataset": args.dataset, "scene": scene, "head": args.head, "model": model, "state_visits": None if args.epochs is not None else args.state_visits,
                "epochs": args.epochs, "trials": args.trials, "seed": args.seed,
                "rows": rows, "closed_loop": closed_loop, "wall_s": time.perf_counter() - start}
     out.mkdir(parents=True, exist_ok=True)
