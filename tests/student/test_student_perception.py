@@ -92,13 +92,23 @@ def test_stride_4_encoder_keeps_a_grid_twice_as_fine_with_the_same_layers():
         StudentConfig(grid_stride=2)
 
 
-def test_a_shipped_student_written_before_the_grid_option_loads_as_stride_8():
-    from student_edge.checkpoint import read_checkpoint, resolve_spec
+def test_a_student_written_before_the_grid_option_loads_as_stride_8(tmp_path):
+    """A file of the shipped format from before ``grid_stride`` and ``aux_image`` (the 2026-12-15 to -18 students):
+    its model_config lacks both, and it loads as the stride-8 encoder it was."""
+    from student_edge.checkpoint import default_meta, read_checkpoint, save_checkpoint
 
-    record = read_checkpoint(resolve_spec("student:outside"))
-    assert "grid_stride" not in record["model_config"] and "aux_image" not in record["model_config"]
-    net, _ = load_student(resolve_spec("student:outside"))
+    torch.manual_seed(0)
+    old = StudentNet(StudentConfig())
+    path = save_checkpoint(tmp_path / "old.pt", old, model_config=old.config, dataset_meta=default_meta(old.config))
+    record = read_checkpoint(path)
+    for config in (record["model_config"], record["meta"]["model_config"]):
+        del config["grid_stride"], config["aux_image"]
+    torch.save(record, path)
+    net, _ = load_student(path)
     assert net.config.grid_stride == 8 and net.encoder.grid == (5, 10)
+    frames = torch.randint(0, 256, (2, 3, 40, 80, 3), dtype=torch.uint8)
+    speed, u_nom = torch.full((2, 1), 0.4), torch.tensor([[0.5, 0.2], [-1.0, 0.0]])
+    assert torch.equal(net(frames, speed, u_nom), old(frames, speed, u_nom))
 
 
 def test_a_version_1_dataset_reads_without_boxes_and_cannot_be_extended(blob_data, tmp_path):
