@@ -3,8 +3,10 @@
 One row per epoch (``row`` = 'epoch'): the training loss terms, the rate, the learning rate, and the held-out metrics
 of that epoch's weights (``evaluate.HeldOut.score``) on the fixed per-epoch subsample of the held-out states
 (``held_out_set`` = 'subsample'; 'full' when the subsample is the whole held-out set), with the stopping rule's state
-(``epochs_without_gain``, ``best_epoch``, ``stopped``: why the run ended, on its last epoch's row). After training one
-more row (``row`` = 'final', ``epoch`` = the best epoch): the best checkpoint on the full held-out set. Units: losses
+(``epochs_without_gain``, ``best_epoch``, ``stopped``: why the run ended, on its last epoch's row). With
+``TrainConfig.full_every`` k, every k-th epoch's weights are also scored on the full held-out set (``row`` = 'full',
+after that epoch's row). After training one more row (``row`` = 'final', ``epoch`` = the best epoch): the best
+checkpoint on the full held-out set. Units: losses
 and MSEs in squared command units, rates per s, wall time s, ranges and distance bands m, accelerations m/s^2.
 
 The file is shipped beside a student (``ship_curves``: ``student_edge/pretrained/{scene}.curves.csv``) and drawn by
@@ -64,16 +66,18 @@ class CurveLog:
             _log.warning("tensorboard is not installed: writing metrics.csv only")
 
     def write(self, row: dict) -> None:
-        """Add ``row``: an epoch's row replaces that epoch's and every later one (a resumed run redoes them) and drops
-        the final row; the final row replaces the previous final row."""
+        """Add ``row``: an epoch's row replaces that epoch's rows and every later one's (a resumed run redoes them) and
+        drops the final row; a full row replaces that epoch's full row; the final row replaces the previous final row."""
         unknown = sorted(set(row) - set(COLUMNS))
         if unknown:
             raise ValueError(f"curve row has columns outside COLUMNS: {unknown}")
         rows = read_rows(self.path) if self.path.exists() else []
         if row["row"] == "final":
             rows = [r for r in rows if r.get("row", "epoch") != "final"] + [row]
+        elif row["row"] == "full":
+            rows = [r for r in rows if not (r.get("row") == "full" and int(r["epoch"]) == int(row["epoch"]))] + [row]
         else:
-            rows = [r for r in rows if r.get("row", "epoch") == "epoch" and int(r["epoch"]) < int(row["epoch"])] + [row]
+            rows = [r for r in rows if r.get("row", "epoch") in ("epoch", "full") and int(r["epoch"]) < int(row["epoch"])] + [row]
         tmp = self.path.with_name(f".{self.path.name}.tmp")
         with tmp.open("w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=COLUMNS)
@@ -89,6 +93,24 @@ class CurveLog:
     def close(self) -> None:
         if self.tb is not None:
             self.tb.close()
+
+
+def best_epoch_check(rows: list[dict]) -> dict | None:
+    """Do the per-epoch subsample and the full held-out set choose the same epoch? Over the epochs scored on both
+    (``row`` 'epoch' on the subsample and 'full'), the epoch of the lowest ``val_selection_score`` on each (the first on
+    a tie, as training keeps the first best); None without such an epoch."""
+    def scores(kind: str, held_out_set: str) -> dict[int, float]:
+        return {int(r["epoch"]): float(r["val_selection_score"]) for r in rows
+                if r.get("row", "epoch") == kind and r.get("held_out_set") == held_out_set and r.get("val_selection_score") not in ("", None)}
+
+    sub, full = scores("epoch", "subsample"), scores("full", "full")
+    epochs = sorted(set(sub) & set(full))
+    if not epochs:
+        return None
+    on_sub = min(epochs, key=lambda e: (sub[e], e))
+    on_full = min(epochs, key=lambda e: (full[e], e))
+    return {"epochs": epochs, "subsample_best": on_sub, "full_best": on_full, "agree": on_sub == on_full,
+            "full_score_of_subsample_best": full[on_sub], "full_score_best": full[on_full]}
 
 
 def read_rows(path: str | Path) -> list[dict]:

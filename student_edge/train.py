@@ -58,7 +58,7 @@ import torch.nn.functional as F
 from student_edge import data as sdata
 from student_edge import metrics
 from student_edge.checkpoint import dataset_meta_of, read_checkpoint, resolve_spec, save_checkpoint
-from student_edge.curves import HELD_OUT_KEYS, CurveLog
+from student_edge.curves import HELD_OUT_KEYS, CurveLog, best_epoch_check, read_rows
 from student_edge.evaluate import EvalConfig, HeldOut, selection_score
 from student_edge import labels
 from student_edge.model import SafeSet, StudentConfig, StudentNet
@@ -85,6 +85,11 @@ class TrainConfig:
     """Held-out states scored after every epoch: a fixed seeded subsample (``data.held_out_subsample``, by ``split_seed``,
     in runs of ``run_states``), the same every epoch; the best epoch's weights are scored on the full held-out set at
     the end. 0 = the full set every epoch."""
+    full_every: int = 0
+    """With a subsample, also score every held-out state after every ``full_every``-th epoch (0: only the best epoch, at
+    the end). The rows (``row`` = 'full') go into the curves CSV beside the subsample's and ``report.json``
+    ``best_epoch_check`` says whether the two sets choose the same epoch (``curves.best_epoch_check``); the choice
+    itself stays on the subsample. Costs one full held-out pass per such epoch."""
     checkpoint_s: float = 120.0
     """Mid-epoch checkpoints: ``last.pt`` is rewritten at the first buffer boundary after this many seconds since the
     last one (with the optimiser, the epoch's position and partial sums, so ``--resume`` continues the epoch exactly);
@@ -169,8 +174,8 @@ class TrainConfig:
         for name in ("epochs", "batch_states", "block_rows", "buffer_blocks", "run_states"):
             if getattr(self, name) < 1:
                 raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
-        if self.patience < 0 or self.min_epochs < 0 or self.val_subsample < 0 or self.checkpoint_s < 0:
-            raise ValueError(f"TrainConfig needs patience, min_epochs, val_subsample and checkpoint_s >= 0: {self}")
+        if self.patience < 0 or self.min_epochs < 0 or self.val_subsample < 0 or self.full_every < 0 or self.checkpoint_s < 0:
+            raise ValueError(f"TrainConfig needs patience, min_epochs, val_subsample, full_every and checkpoint_s >= 0: {self}")
         if not (isinstance(self.rest_run_steps, int) and self.rest_run_steps >= 0):
             raise ValueError(f"TrainConfig.rest_run_steps must be an integer >= 0 (0 = no cap), got {self.rest_run_steps!r}")
         if not self.lr > 0.0 or self.weight_decay < 0.0 or self.vis_weight < 0.0:
@@ -527,6 +532,13 @@ def train(
     for d, table in enumerate(tables):  # every state this rank trains or validates on
         table.fill(np.concatenate([train_rows[d], val_rows[d]]), quiet=quiet or not dist.main)
     held_out = HeldOut(datasets, val_sub, config.eval, config.infeasible, tables=tables, keep_frames=subsampled) if dist.main else None
+    full_held_out = None  # every held-out state: built at its first use (a full check or the end)
+
+    def full_score() -> dict:
+        nonlocal full_held_out
+        if full_held_out is None:
+            full_held_out = HeldOut(datasets, val_rows, config.eval, config.infeasible, tables=tables)
+        return full_held_out.score("student", net, device)
     u_box_min, u_box_max = np.asarray(student_config.u_min), np.asarray(student_config.u_max)
     grid = metrics.action_grid(u_box_min, u_box_max, config.set_grid)
     grid_z = torch.from_numpy(((grid - 0.5 * (u_box_min + u_box_max)) / (0.5 * (u_box_max - u_box_min))).astype(np.float32)).to(device)
@@ -658,6 +670,10 @@ def train(
         if dist.main:
             row["stopped"] = stopped or ""
             writer.write(row)
+            if subsampled and config.full_every and (epoch + 1) % config.full_every == 0:
+                full = full_score()
+                writer.write({"epoch": epoch + 1, "row": "full", "held_out_set": "full", "held_out_states": full["states"], "wall_s": row["wall_s"],
+                              **_held_out_columns(full, selection_score(full)), "best_epoch": best_epoch})
             save_checkpoint(last_path, net, model_config=student_config, dataset_meta=dataset_meta, train_state=train_state(epoch + 1, row["wall_s"], None))
         if dist.world > 1:
             import torch.distributed as tdist
@@ -673,7 +689,7 @@ def train(
         net.load_state_dict(best["state_dict"])
         held = best["report"]["held_out"]
         if subsampled:  # the chosen epoch on every held-out state
-            held = HeldOut(datasets, val_rows, config.eval, config.infeasible, tables=tables).score("student", net, device)
+            held = full_score()
             writer.write({"epoch": best["report"]["epoch"], "row": "final", "held_out_set": "full", "held_out_states": held["states"],
                           "wall_s": wall_before + time.perf_counter() - t_start, **_held_out_columns(held, selection_score(held)), "best_epoch": best["report"]["epoch"],
                           "stopped": stopped or ""})
@@ -693,6 +709,7 @@ def train(
             "init_sha256": init_sha256,
             "held_out": held,
             "held_out_subsample": best["report"]["held_out"] if subsampled else None,
+            "best_epoch_check": best_epoch_check(read_rows(writer.path)) if subsampled and config.full_every else None,
         }
         save_checkpoint(final, net, model_config=student_config, dataset_meta=dataset_meta, report=report)
         (out / "report.json").write_text(json.dumps(report, indent=1))
@@ -704,7 +721,7 @@ def train(
     return final
 
 
-RESUMABLE_CHANGES = ("epochs", "threads", "patience", "min_epochs", "checkpoint_s")
+RESUMABLE_CHANGES = ("epochs", "threads", "patience", "min_epochs", "full_every", "checkpoint_s")
 """TrainConfig fields a resumed run may change (the budget, the stopping rule, the machine); any other is refused."""
 
 

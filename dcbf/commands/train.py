@@ -34,6 +34,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--patience", type=int, default=2, help="stop after this many epochs without a better held-out selection score (default 2; 0 = train every epoch)")
     parser.add_argument("--min-epochs", type=int, default=4, help="epochs trained before --patience may stop the run (default 4)")
     parser.add_argument("--val-subsample", type=int, default=4096, help="held-out states scored every epoch, a fixed seeded subsample; the best epoch is scored on all at the end (default 4096; 0 = all every epoch)")
+    parser.add_argument("--full-every", type=int, default=0, metavar="K",
+                        help="also score every held-out state after every K-th epoch, to check that the subsample chooses the full set's best epoch (default 0: only at the end)")
     parser.add_argument("--checkpoint-every", type=float, default=120.0, help="seconds between mid-epoch checkpoints (last.pt, resumable with --resume) (default 120)")
     parser.add_argument("--batch-states", type=int, default=64, help="states per batch, each with all its samples (default 64)")
     parser.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate, cosine-decayed to 10%% (default 1e-3)")
@@ -89,6 +91,7 @@ def run(args: argparse.Namespace) -> int:
             patience=args.patience,
             min_epochs=args.min_epochs,
             val_subsample=args.val_subsample,
+            full_every=args.full_every,
             checkpoint_s=args.checkpoint_every,
             batch_states=args.batch_states,
             lr=args.lr,

@@ -91,6 +91,52 @@ def test_the_curves_csv_has_its_columns_and_marks_subsample_and_full_rows(tmp_pa
     assert shipped.name == "blob.curves.csv" and shipped.read_text() == (tmp_path / "run" / "metrics.csv").read_text()
 
 
+def test_full_every_scores_every_held_out_state_beside_the_subsample_and_checks_the_best_epoch(tmp_path):
+    ds = _data(tmp_path)
+    train([ds], tmp_path / "run", _config(epochs=3, full_every=1), quiet=True)
+    rows = list(csv.DictReader((tmp_path / "run" / "metrics.csv").open()))
+    assert [(r["epoch"], r["row"], r["held_out_set"]) for r in rows[:6]] == [
+        ("1", "epoch", "subsample"), ("1", "full", "full"), ("2", "epoch", "subsample"), ("2", "full", "full"),
+        ("3", "epoch", "subsample"), ("3", "full", "full")]
+    final, full = rows[6], {int(r["epoch"]): r for r in rows if r["row"] == "full"}
+    assert final["row"] == "final" and len(rows) == 7
+    assert all(int(r["held_out_states"]) == int(final["held_out_states"]) > 6 for r in full.values())
+    # the best epoch's full row scored the same weights on the same states as the final row
+    assert float(full[int(final["epoch"])]["val_selection_score"]) == pytest.approx(float(final["val_selection_score"]), rel=1e-6)
+    check = json.loads((tmp_path / "run" / "report.json").read_text())["best_epoch_check"]
+    by_full = min(full, key=lambda e: (float(full[e]["val_selection_score"]), e))
+    assert check["epochs"] == [1, 2, 3] and check["subsample_best"] == int(final["epoch"]) and check["full_best"] == by_full
+    assert check["agree"] == (by_full == int(final["epoch"]))
+
+
+def test_best_epoch_check_by_hand_and_full_rows_survive_a_redone_epoch(tmp_path):
+    from student_edge.curves import CurveLog, best_epoch_check, read_rows
+
+    def row(epoch, kind, score):
+        return {"epoch": epoch, "row": kind, "held_out_set": "full" if kind == "full" else "subsample", "val_selection_score": score}
+
+    log = CurveLog(tmp_path)
+    for e, sub, full in [(1, 3.0, 3.1), (2, 1.0, 2.0), (3, 2.0, 1.5), (4, 1.0, 1.5)]:
+        log.write(row(e, "epoch", sub))
+        log.write(row(e, "full", full))
+    log.write(row(3, "epoch", 0.5))  # epoch 3 redone (a resumed run): its rows and later ones go, earlier full rows stay
+    rows = read_rows(log.path)
+    assert [(r["epoch"], r["row"]) for r in rows] == [("1", "epoch"), ("1", "full"), ("2", "epoch"), ("2", "full"), ("3", "epoch")]
+    log.write(row(3, "full", 1.5))
+    log.write(row(4, "epoch", 0.5))
+    log.write(row(4, "full", 1.5))
+    check = best_epoch_check(read_rows(log.path))
+    # subsample: epoch 3 (0.5, the first of a tie with 4); full: epoch 3 (1.5, the first of a tie with 4)
+    assert check == {"epochs": [1, 2, 3, 4], "subsample_best": 3, "full_best": 3, "agree": True,
+                     "full_score_of_subsample_best": 1.5, "full_score_best": 1.5}
+    log.write(row(4, "full", 1.0))  # replaces epoch 4's full row
+    assert [(r["epoch"], r["val_selection_score"]) for r in read_rows(log.path) if r["row"] == "full"] == [("1", "3.1"), ("2", "2.0"), ("3", "1.5"), ("4", "1.0")]
+    check = best_epoch_check(read_rows(log.path))
+    assert (check["full_best"], check["agree"], check["full_score_of_subsample_best"]) == (4, False, 1.5)
+    assert best_epoch_check([row(1, "epoch", 1.0)]) is None
+    log.close()
+
+
 @pytest.mark.parametrize("scores, stopped_after", [
     ([3.0, 2.0, 2.5, 2.4, 1.0, 0.5, 0.4, 0.3], 4),  # epochs 3 and 4 bring no gain: stop after 4
     ([3.0, 2.0, 2.5, 1.9, 2.0, 2.1, 0.1, 0.1], 6),  # a gain at epoch 4 restarts the count: not before 6
