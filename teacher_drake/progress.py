@@ -43,16 +43,20 @@ def progress(iterable: Iterable[T], *, total: int | None = None, desc: str = "",
 def _logged(iterable: Iterable[T], total: int | None, desc: str, initial: int) -> Iterator[T]:
     start = time.perf_counter()
     count = initial
-    next_report = 0.1
-    while total and count / total >= next_report - 1e-12:
-        next_report += 0.1
+    next_report = _next_tenth(0.1, count, total)
     for item in iterable:
         yield item
         count += 1
         if total and count / total >= next_report - 1e-12:
             elapsed = time.perf_counter() - start
             _log.info("%s: %d/%d (%.0f%%) in %.1f s", desc, count, total, 100.0 * count / total, elapsed)
-            while count / total >= next_report - 1e-12:
-                next_report += 0.1
+            next_report = _next_tenth(next_report, count, total)
     if not total:
         _log.info("%s: %d done in %.1f s", desc, count, time.perf_counter() - start)
+
+
+def _next_tenth(next_report: float, count: int, total: int | None) -> float:
+    """The first tenth of the way from ``next_report`` on that ``count`` of ``total`` has not reached."""
+    while total and count / total >= next_report - 1e-12:
+        next_report += 0.1
+    return next_report
