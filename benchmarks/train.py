@@ -9,7 +9,11 @@ size (40x80), batches of 64 states with K = 8 candidates each, on T torch thread
 - ``shared``: each state's three frames encoded once, the MLP applied to its K candidates (what
   ``dcbf train`` did before frame sharing: the "before" of the same run);
 - baseline ``per-sample``: the frames encoded once per sample (K times per state), what a plain
-  (frames, u, label) sample loader would do.
+  (frames, u, label) sample loader would do;
+- ``compiled`` (``--compile``): frame-sharing with the encoder through ``torch.compile`` (dynamic shapes), what
+  ``dcbf train --compile`` does; its one-off compilation (``compile_s``) is timed apart from the steps.
+
+``--grid-stride 4`` times the finer-grid encoder (issue 37) instead of the default stride 8.
 
 Whole loop (``--loop DATA``): ``dcbf train`` itself (targets, held-out pass, checkpoints) for E epochs on the dataset
 DATA, with each head, in a subprocess per run: this tree against the named baseline commit (``--baseline``, default
@@ -24,6 +28,7 @@ and the teacher relabelling the same held-out states (its own labels: the refere
     python benchmarks/train.py                       # 2 threads, 20 steps; table from runs/data
     python benchmarks/train.py --threads 1 --steps 10 --no-table
     python benchmarks/train.py --no-table --loop runs/data/lobby --loop-epochs 2 --val-subsample 4096
+    python benchmarks/train.py --no-table --compile --grid-stride 4   # eager against compiled, the stride-4 encoder
 """
 
 from __future__ import annotations
@@ -34,8 +39,10 @@ import time
 from pathlib import Path
 
 
-def throughput(threads: int, steps: int, batch: int = 64, k: int = 8, seed: int = 0, device: str = "cpu", run: int = 16, stride: int = 3) -> dict:
-    """states/s and samples/s of the frame-sharing step, the per-state encoding step and the per-sample baseline."""
+def throughput(threads: int, steps: int, batch: int = 64, k: int = 8, seed: int = 0, device: str = "cpu", run: int = 16, stride: int = 3,
+               grid_stride: int = 8, compiled: bool = False) -> dict:
+    """states/s and samples/s of the frame-sharing step, the per-state encoding step and the per-sample baseline (and
+    of the frame-sharing step through a compiled encoder, with ``compiled``)."""
     import torch
 
     from student_edge.model import StudentConfig, StudentNet
@@ -43,7 +50,7 @@ def throughput(threads: int, steps: int, batch: int = 64, k: int = 8, seed: int 
 
     torch.set_num_threads(threads)
     torch.manual_seed(seed)
-    cfg = StudentConfig()
+    cfg = StudentConfig(grid_stride=grid_stride)
     frames = torch.randint(0, 256, (batch, 3, cfg.image_height, cfg.image_width, 3), dtype=torch.uint8, device=device)
     speed = torch.rand(batch, 1, device=device) * 0.8 + 0.1
     u = torch.rand(batch * k, 2, device=device) * 2 - 1
@@ -55,13 +62,14 @@ def throughput(threads: int, steps: int, batch: int = 64, k: int = 8, seed: int 
     now = (t // run) * 10_000 + t % run + 2 * stride
     keys = torch.stack([now - 2 * stride, now - stride, now], dim=1)
     out = {}
-    for mode in ("frame-sharing", "shared", "per-sample"):
+    for mode in ("frame-sharing", "shared", "per-sample", *(["compiled"] if compiled else [])):
         net = StudentNet(cfg).to(device)
         opt = torch.optim.Adam(net.parameters(), 1e-3)
+        encoder = torch.compile(net.encoder, dynamic=True) if mode == "compiled" else None
 
         def step():
-            if mode == "frame-sharing":
-                feats = net.encode_shared(frames, keys)
+            if mode in ("frame-sharing", "compiled"):
+                feats = net.encode_shared(frames, keys, encoder=encoder)
                 pred = net.act(feats[state], speed[state], u, clip=False)
                 logits = net.visibility_logit(feats)
             elif mode == "shared":
@@ -77,14 +85,16 @@ def throughput(threads: int, steps: int, batch: int = 64, k: int = 8, seed: int 
             loss.backward()
             opt.step()
 
-        step()  # warm-up
+        start = time.perf_counter()
+        step()  # warm-up (and the compilation)
+        warm_s = time.perf_counter() - start
         start = time.perf_counter()
         for _ in range(steps):
             step()
         if device != "cpu":
             torch.cuda.synchronize()
         dt = (time.perf_counter() - start) / steps
-        out[mode] = {"states_per_s": batch / dt, "samples_per_s": batch * k / dt}
+        out[mode] = {"states_per_s": batch / dt, "samples_per_s": batch * k / dt, **({"compile_s": warm_s} if mode == "compiled" else {})}
     return out
 
 
@@ -117,8 +127,9 @@ def whole_loop(data: str, tree: Path, head: str, epochs: int, threads: int, extr
             "held_out_s_per_epoch": (report["wall_s"] - train_s) / report["epochs_done"], "process_s": json.loads(done.stdout.splitlines()[-1])["process_s"]}
 
 
-def loop_section(data: str, baseline: str, epochs: int, threads: int, val_subsample: int) -> dict:
-    """{head: {'baseline': ..., 'now': ...}} of ``whole_loop``, the baseline's files from ``git archive baseline``."""
+def loop_section(data: str, baseline: str, epochs: int, threads: int, val_subsample: int, compiled: bool = False) -> dict:
+    """{head: {'baseline': ..., 'now': ..., 'compiled': ...}} of ``whole_loop``, the baseline's files from ``git archive
+    baseline`` ('compiled': this tree with ``TrainConfig.compile``, with ``compiled``)."""
     import subprocess
     import tempfile
 
@@ -128,8 +139,10 @@ def loop_section(data: str, baseline: str, epochs: int, threads: int, val_subsam
         archive = subprocess.run(["git", "-C", str(root), "archive", baseline], capture_output=True, check=True).stdout
         subprocess.run(["tar", "-x", "-C", tmp], input=archive, check=True)
         for head in ("mlp", "safe-set"):
-            out[head] = {"baseline": whole_loop(data, Path(tmp), head, epochs, threads, {}),
-                         "now": whole_loop(data, root, head, epochs, threads, {"patience": 0, "val_subsample": val_subsample})}
+            now = {"patience": 0, "val_subsample": val_subsample}
+            out[head] = {"baseline": whole_loop(data, Path(tmp), head, epochs, threads, {}), "now": whole_loop(data, root, head, epochs, threads, now)}
+            if compiled:
+                out[head]["compiled"] = whole_loop(data, root, head, epochs, threads, {**now, "compile": True})
     return out
 
 
@@ -157,25 +170,33 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--loop", default=None, metavar="DATA", help="also time the whole dcbf train loop on this dataset, both heads, against --baseline")
     parser.add_argument("--loop-epochs", type=int, default=2, help="epochs of each whole-loop run (default 2)")
     parser.add_argument("--val-subsample", type=int, default=4096, help="this tree's per-epoch held-out subsample in the whole-loop runs (default 4096)")
+    parser.add_argument("--compile", action="store_true", help="also time the step (and the whole loop) through torch.compile of the encoder")
+    parser.add_argument("--grid-stride", type=int, choices=(4, 8), default=8, help="the encoder's last-grid stride in the step timings (default 8)")
     parser.add_argument("--baseline", default="d902fea", help="commit whose dcbf train is the whole loop's baseline (default d902fea)")
     args = parser.parse_args(argv)
 
-    result = {"threads": args.threads, "device": args.device, "throughput": throughput(args.threads, args.steps, device=args.device)}
+    result = {"threads": args.threads, "device": args.device, "grid_stride": args.grid_stride,
+              "throughput": throughput(args.threads, args.steps, device=args.device, grid_stride=args.grid_stride, compiled=args.compile)}
     if args.loop:
-        result["loop"] = loop_section(args.loop, args.baseline, args.loop_epochs, args.threads, args.val_subsample)
+        result["loop"] = loop_section(args.loop, args.baseline, args.loop_epochs, args.threads, args.val_subsample, args.compile)
     if not args.no_table:
         result["held_out"] = held_out_table(Path(args.data), args.boundary_states)
     print(json.dumps(result, indent=2))
     t = result["throughput"]
     summary = (
-        f"student training on {args.device} x{args.threads} threads: frame-sharing batches {t['frame-sharing']['states_per_s']:.0f} states/s "
+        f"student training (grid stride {args.grid_stride}) on {args.device} x{args.threads} threads: frame-sharing batches {t['frame-sharing']['states_per_s']:.0f} states/s "
         f"({t['frame-sharing']['samples_per_s']:.0f} samples/s, K=8, runs of 16) vs per-state encoding (before) {t['shared']['states_per_s']:.0f} states/s "
         f"({t['frame-sharing']['states_per_s'] / t['shared']['states_per_s']:.2f}x) vs per-sample encoding {t['per-sample']['states_per_s']:.0f} states/s"
     )
+    if "compiled" in t:
+        summary += (f"; compiled encoder {t['compiled']['states_per_s']:.0f} states/s ({t['compiled']['states_per_s'] / t['frame-sharing']['states_per_s']:.2f}x "
+                    f"frame-sharing, compiled in {t['compiled']['compile_s']:.0f} s)")
     for head, runs in result.get("loop", {}).items():
         b, n = runs["baseline"], runs["now"]
         summary += (f"; whole loop {head}: {n['loop_states_per_s']:.0f} states/s (held-out pass {n['held_out_s_per_epoch']:.1f} s/epoch) vs baseline "
                     f"{args.baseline} {b['loop_states_per_s']:.0f} ({b['held_out_s_per_epoch']:.1f} s/epoch), x{n['loop_states_per_s'] / b['loop_states_per_s']:.2f}")
+        if "compiled" in runs:
+            summary += f", compiled {runs['compiled']['loop_states_per_s']:.0f} states/s (x{runs['compiled']['loop_states_per_s'] / n['loop_states_per_s']:.2f} this tree eager)"
     for scene, rows in result.get("held_out", {}).items():
         by = {r["filter"]: r for r in rows}
         summary += f"; {scene}: IoU {by['student'].get('boundary_iou', 0):.2f} (pass-through {by['passthrough'].get('boundary_iou', 0):.2f})"

@@ -54,6 +54,7 @@ Design choices:
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields
 from typing import Any, NamedTuple
 
@@ -274,15 +275,16 @@ class StudentNet(nn.Module):
         """uint8 (B, 3, H, W, 3) -> features float (B, 3 * feature_dim), frame t-2D's first."""
         return self.encoder(self.preprocess(frames)).reshape(-1, N_FRAMES * self.config.feature_dim)
 
-    def encode_shared(self, frames: torch.Tensor, frame_key: torch.Tensor) -> torch.Tensor:
+    def encode_shared(self, frames: torch.Tensor, frame_key: torch.Tensor, encoder: Callable[[torch.Tensor], torch.Tensor] | None = None) -> torch.Tensor:
         """``encode`` with each distinct frame encoded once: uint8 (B, 3, H, W, 3) frames and (B, 3) int64 keys (equal
-        keys = the same stored frame, e.g. consecutive states of an episode sharing t-D) -> (B, 3 * feature_dim)."""
+        keys = the same stored frame, e.g. consecutive states of an episode sharing t-D) -> (B, 3 * feature_dim).
+        ``encoder``: what encodes the distinct frames instead of ``self.encoder`` (training's compiled copy of it)."""
         key = frame_key.reshape(-1)
         unique, inverse = torch.unique(key, return_inverse=True)
         positions = torch.arange(key.numel(), device=key.device)
         first = torch.full((unique.numel(),), key.numel(), dtype=torch.long, device=key.device).scatter_reduce(0, inverse, positions, reduce="amin")
         distinct = frames.reshape(-1, *frames.shape[2:])[first]
-        return self.encoder(self.preprocess(distinct))[inverse].reshape(-1, N_FRAMES * self.config.feature_dim)
+        return (self.encoder if encoder is None else encoder)(self.preprocess(distinct))[inverse].reshape(-1, N_FRAMES * self.config.feature_dim)
 
     def act(self, features: torch.Tensor, speed: torch.Tensor, u_nom: torch.Tensor, *, clip: bool = True) -> torch.Tensor:
         """The action head: (..., 60) features, (..., 1) speed m/s, (..., 2) u_nom -> (..., 2) u_safe^.

@@ -46,6 +46,7 @@ import json
 import logging
 import math
 import os
+import shutil
 import time
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
@@ -124,6 +125,11 @@ class TrainConfig:
     distinct frame is encoded once (``StudentNet.encode_shared``); 1 = single states (published)."""
     threads: int = 0
     """torch CPU threads (0: torch's default)."""
+    compile: bool = False
+    """Train through ``torch.compile`` of the frame encoder (inductor; dynamic shapes, since the count of distinct frames
+    varies from batch to batch): fused kernels for the step's forward and backward, after a one-off compilation of
+    about a minute. On CPU it needs a C++ compiler (g++ or clang++) on PATH. The held-out pass stays eager. Only the
+    order of float sums changes, so a run may be resumed with it switched (``RESUMABLE_CHANGES``)."""
     device: str = "cpu"
     """'cpu' or 'cuda'."""
     eval: EvalConfig = field(default_factory=EvalConfig)
@@ -293,12 +299,14 @@ class TrainStep(torch.nn.Module):
     """One forward of a batch: each distinct frame encoded once, the action head on every sample (the safe-set head
     once per state, its projection per sample), the visibility and auxiliary heads per state (what DDP wraps)."""
 
-    def __init__(self, net: StudentNet):
+    def __init__(self, net: StudentNet, compile: bool = False):
         super().__init__()
         self.net = net
+        # not a submodule: the compiled wrapper shares net.encoder's parameters and must not enter the state dict
+        object.__setattr__(self, "encoder", torch.compile(net.encoder, dynamic=True) if compile else net.encoder)
 
     def forward(self, frames, speed, u, sample_state, frame_key):
-        feats = self.net.encode_shared(frames, frame_key)
+        feats = self.net.encode_shared(frames, frame_key, encoder=self.encoder)
         if self.net.config.head == "safe-set":
             pred = self.net.safe_set(feats, speed)
             per_sample = SafeSet(pred.normal[sample_state], pred.offset[sample_state], pred.omega_fallback[sample_state])
@@ -462,6 +470,8 @@ def train(
     out = Path(out)
     if config.device == "cuda" and not torch.cuda.is_available():
         raise ValueError("--device cuda: no CUDA device visible to torch (install a CUDA build of torch, or use --device cpu)")
+    if config.compile and config.device == "cpu" and not any(shutil.which(cc) for cc in ("g++", "clang++", "c++")):
+        raise ValueError("--compile: torch.compile's CPU backend needs a C++ compiler (g++ or clang++) on PATH; none found (install one, or train without --compile)")
     if config.threads:
         torch.set_num_threads(config.threads)
     dist = _dist_from_env(config.device)
@@ -512,7 +522,7 @@ def train(
         if stopped == "max_minutes" or (stopped == "patience" and not config.patience_spent(without_gain, start_epoch)):
             stopped = None  # a new budget, or a patience the run has not yet run out of: training goes on
 
-    step_fn = TrainStep(net)
+    step_fn = TrainStep(net, compile=config.compile)
     if dist.world > 1:
         step_fn = torch.nn.parallel.DistributedDataParallel(step_fn, device_ids=None if config.device == "cpu" else [torch.device(device).index])
 
@@ -721,7 +731,7 @@ def train(
     return final
 
 
-RESUMABLE_CHANGES = ("epochs", "threads", "patience", "min_epochs", "full_every", "checkpoint_s")
+RESUMABLE_CHANGES = ("epochs", "threads", "compile", "patience", "min_epochs", "full_every", "checkpoint_s")
 """TrainConfig fields a resumed run may change (the budget, the stopping rule, the machine); any other is refused."""
 
 

@@ -65,6 +65,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rest-hold", type=float, default=d.rest_hold, help="hold at rest of the deployed output: below 0.05 m/s an acceleration under this brakes to rest, m/s^2 (default 0 = off)")
     parser.add_argument("--patience", type=int, default=d.patience, help=f"stop each training after this many epochs without a better held-out score; --epochs and --round-epochs are the budgets (default {d.patience}; 0 = every epoch)")
     parser.add_argument("--workers", type=int, default=1, help="parallel episode workers through Ray (default 1 = this process, no Ray)")
+    parser.add_argument("--compile", action="store_true", help="train through torch.compile of the frame encoder (about a minute to compile per training; on CPU needs g++ or clang++; a run may be resumed with or without it)")
     parser.add_argument("--address", default=None, help="Ray cluster address for collection (default a local Ray)")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
 
@@ -94,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         config, given = config_from_args(args)
-        path = distill.main(config, args.out, given=given, workers=args.workers, address=args.address, quiet=args.quiet)
+        path = distill.main(config, args.out, given=given, workers=args.workers, address=args.address, quiet=args.quiet, compile=args.compile)
     except ValueError as err:
         print(f"dcbf distill: error: {err}", file=sys.stderr)
         return 2

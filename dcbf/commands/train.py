@@ -67,6 +67,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--init", default="", help="start from this checkpoint's weights (path or student:SCENE; same architecture): fine-tuning, DAgger rounds")
     parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="training device (default cpu)")
     parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (default: torch's choice)")
+    parser.add_argument("--compile", action="store_true", help="train through torch.compile of the frame encoder (about a minute to compile; on CPU needs g++ or clang++)")
     parser.add_argument("--max-minutes", type=float, default=None, help="wall-time budget, min: stop early when another epoch would overrun it, keeping the best epoch so far")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its last.pt")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
@@ -103,6 +104,7 @@ def run(args: argparse.Namespace) -> int:
             augment=not args.no_augment,
             seed=args.seed,
             threads=args.threads,
+            compile=args.compile,
             device=args.device,
             model=model,
             init=args.init,

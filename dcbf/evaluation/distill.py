@@ -374,6 +374,8 @@ class _Run:
     quiet: bool
     hook: Hook | None
     validator: Validator
+    compile: bool = False
+    """Train through ``torch.compile`` (``TrainConfig.compile``): how, not what, so no stage's record names it."""
     stages: dict[str, dict] = field(default_factory=dict)
     """Stage name -> its done.json, in order."""
 
@@ -417,7 +419,7 @@ class _Run:
     def train(self, datasets: list[Path], folder: Path, **kwargs) -> dict:
         from student_edge.train import TrainConfig, train
 
-        config = TrainConfig(seed=self.config.seed, threads=self.config.threads, model=_model(self.config), patience=self.config.patience, **kwargs)
+        config = TrainConfig(seed=self.config.seed, threads=self.config.threads, compile=self.compile, model=_model(self.config), patience=self.config.patience, **kwargs)
         if not (folder / "report.json").is_file():  # train writes it last, after student.pt
             train(datasets, folder, config, resume=(folder / "last.pt").is_file(), quiet=self.quiet)
         report = json.loads((folder / "report.json").read_text())
@@ -449,6 +451,7 @@ def main(
     quiet: bool = False,
     hook: Hook | None = None,
     validator: Validator | None = None,
+    compile: bool = False,
 ) -> Path:
     """Run (or resume) the distillation of ``config`` into ``out``; returns ``out/report.json``.
 
@@ -462,6 +465,7 @@ def main(
         quiet: no progress output (the plan is still printed).
         hook: called with (stage, 'start' | 'end') around every stage that runs.
         validator: replaces ``validate_on_trials`` (tests inject one to build a worse round).
+        compile: train through ``torch.compile`` (``TrainConfig.compile``); a run may be resumed with it switched.
     Raises:
         ConfigMismatch (a ValueError) when ``out`` holds a run of another config; ValueError for bad input.
     """
@@ -476,7 +480,7 @@ def main(
     for spec in config.nominals:
         check_nominal(spec, config.scene)
     out = Path(out)
-    run = _Run(config, out, workers, address, quiet, hook, validator or (lambda f, c, r: validate_on_trials(f, c, r, workers=workers, quiet=quiet)))
+    run = _Run(config, out, workers, address, quiet, hook, validator or (lambda f, c, r: validate_on_trials(f, c, r, workers=workers, quiet=quiet)), compile)
     request = {"config": config.to_json(), "given": sorted(given), **({"workers": workers} if config.budget_minutes is not None else {})}
     _check_same(out, "request", request)
     out.mkdir(parents=True, exist_ok=True)
