@@ -22,10 +22,17 @@ Two sections, each against a named baseline in the same run:
   yaw shares near an obstacle (``metrics.hold_still``: issue 36's edge loss against ``--no-edge-loss`` is scored the
   same way), and the run's training rate (``report.json``).
 
+- ``sightings`` (``--students SCENE,...``): each shipped student (``student:SCENE``) on every held-out state of the
+  datasets its file names (its split: ``split_seed``, ``val_fraction``), the visibility head's recall per distance
+  band split by how the human was seen (``metrics.visibility_by_sighting``): in all three history frames (steady)
+  or in one or two (entering or leaving the view), against the band's recall over all visible states (the number
+  the issue's targets read), and the share of the band's misses that are transient.
+
 Prints one JSON object and a one-line summary.
 
     python benchmarks/perception.py [--episodes 6] [--calls 1000] [--steps 10] [--section rule|encoders|both]
     python benchmarks/perception.py --section recall --runs stride8=runs/s8,stride4=runs/s4
+    python benchmarks/perception.py --section sightings --students outside,library
 """
 
 from __future__ import annotations
@@ -218,9 +225,44 @@ def recall_section(runs: dict[str, Path]) -> dict:
     return out
 
 
+def sightings_section(scenes: list[str], chunk: int = 512) -> dict:
+    """Per shipped student: its held-out recall per band, steady against transient sightings (module docstring)."""
+    import torch
+
+    from student_edge import metrics
+    from student_edge.checkpoint import load_student
+    from student_edge.train import TrainConfig, make_split, open_datasets
+
+    torch.set_num_threads(1)
+    out = {}
+    for scene in scenes:
+        net, meta = load_student(f"student:{scene}")
+        report = meta["report"]
+        datasets = open_datasets(report["datasets"])
+        split = TrainConfig(split_seed=report["train_config"]["split_seed"], val_fraction=report["train_config"]["val_fraction"])
+        parts = {"logits": [], "visible": [], "distance": [], "seen": []}
+        for ds, rows in zip(datasets, make_split(datasets, split).rows(datasets, "val")):
+            visible = ds.read("visible", rows).astype(bool)
+            logits = np.full(rows.size, -np.inf)
+            for k in np.arange(0, rows.size, chunk):  # the head on the visible states only: the others are not scored
+                sel = np.flatnonzero(visible[k:k + chunk]) + k
+                if sel.size:
+                    with torch.no_grad():
+                        logits[sel] = net.visibility_logit(net.encode(torch.from_numpy(ds.history_frames(rows[sel])))).numpy().ravel()
+            parts["logits"].append(logits)
+            parts["visible"].append(visible)
+            parts["distance"].append(metrics.human_distance(ds.read("x", rows), ds.read("human_track", rows)))
+            parts["seen"].append(ds.read("human_visible", rows)[:, 0])
+        cat = {k: np.concatenate(v) for k, v in parts.items()}
+        out[scene] = {"datasets": report["datasets"], "held_out_states": int(cat["visible"].size),
+                      "bands_m": metrics.visibility_by_sighting(cat["logits"], cat["visible"], cat["distance"], cat["seen"])}
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--section", choices=("rule", "encoders", "both", "recall"), default="both")
+    parser.add_argument("--section", choices=("rule", "encoders", "both", "recall", "sightings"), default="both")
+    parser.add_argument("--students", default="outside", help="sightings section: shipped students' scenes, comma-separated (their datasets must exist)")
     parser.add_argument("--runs", default="", help="recall section: NAME=RUN_DIR,... (dcbf train run folders; the first is the baseline)")
     parser.add_argument("--episodes", type=int, default=6, help="lobby trials of the rule section (default 6)")
     parser.add_argument("--seed", type=int, default=0, help="trial seed of the rule section")
@@ -249,6 +291,12 @@ def main(argv: list[str] | None = None) -> int:
             + " ".join(f"{b} {'-' if v is None else f'{v:.2f}'}" for b, v in r["recall_by_band_m"].items())
             + ", false positives " + " ".join(f"{b} {'-' if v is None else f'{v:.2f}'}" for b, v in r["false_positive_rate_by_band_m"].items())
             for n, r in result["recall"].items()))
+    if args.section == "sightings":
+        result["sightings"] = sightings_section([s for s in args.students.split(",") if s])
+        fmt = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731
+        summary.append("sightings: " + "; ".join(
+            f"{scene} recall all / steady / transient " + " ".join(f"{b} {fmt(r['recall'])}/{fmt(r['steady_recall'])}/{fmt(r['transient_recall'])}" for b, r in row["bands_m"].items())
+            for scene, row in result["sightings"].items()))
     result["load_average_1min_end"] = os.getloadavg()[0]
     print(json.dumps(result, indent=2))
     print(" | ".join(summary))

@@ -120,6 +120,38 @@ def visibility_by_distance(logits: np.ndarray, visible: np.ndarray, distance_m: 
     return out
 
 
+def visibility_by_sighting(logits: np.ndarray, visible: np.ndarray, distance_m: np.ndarray, seen_frames: np.ndarray,
+                           bands: tuple[float, ...] = VISIBILITY_BANDS_M) -> dict:
+    """Recall per distance band (as ``visibility_by_distance``) of the states labelled visible, split by how the human was
+    seen: ``steady`` (in all three history frames t-2D, t-D, t) and ``transient`` (in one or two: entering or leaving
+    the view, or occluded in between). ``seen_frames`` (N, 3) bool is the store's ``human_visible`` of the nearest human.
+
+    Per band: ``visible``, ``recall`` (all visible states), ``steady_share`` (of them, seen in all three),
+    ``steady_recall``, ``transient_recall`` and ``transient_miss_share`` (of the misses, the transient ones); None
+    where a set is empty.
+    """
+    logits = np.asarray(logits, dtype=np.float64).reshape(-1)
+    visible = np.asarray(visible, dtype=bool).reshape(-1)
+    seen = np.asarray(seen_frames, dtype=bool)
+    if seen.shape != (visible.size, 3):
+        raise ValueError(f"seen_frames must be (N, 3) for N = {visible.size} states, got {seen.shape}")
+    distance = np.asarray(distance_m, dtype=np.float64).reshape(-1)
+    if not (logits.shape == visible.shape == distance.shape):
+        raise ValueError(f"logits {logits.shape}, labels {visible.shape} and distances {distance.shape} differ in length")
+    steady, missed = seen.all(axis=1), logits <= 0.0
+    edges = list(bands) + [np.inf]
+    out = {}
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        name = f">{lo:g}" if hi == np.inf else f"{lo:g}-{hi:g}"
+        pos = visible & np.isfinite(distance) & (distance >= lo) & (distance < hi)
+        n, n_steady, n_missed = int(pos.sum()), int((pos & steady).sum()), int((pos & missed).sum())
+        out[name] = {"visible": n, "recall": _ratio(n - n_missed, n), "steady_share": _ratio(n_steady, n),
+                     "steady_recall": _ratio(int((pos & steady & ~missed).sum()), n_steady),
+                     "transient_recall": _ratio(int((pos & ~steady & ~missed).sum()), n - n_steady),
+                     "transient_miss_share": _ratio(int((pos & ~steady & missed).sum()), n_missed)}
+    return out
+
+
 def action_grid(u_min: np.ndarray, u_max: np.ndarray, n: int = 21) -> np.ndarray:
     """(n*n, 2) grid over the box [u_min, u_max] (a varies slowest), corners included."""
     if n < 2:

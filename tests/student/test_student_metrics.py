@@ -112,6 +112,25 @@ def test_visibility_recall_by_distance_by_hand():
         metrics.visibility_by_distance(logits, visible, distance[:3])
 
 
+def test_visibility_by_sighting_splits_each_band_into_steady_and_transient_sightings():
+    # band 0-1.5 m: two steady sightings (one found, one missed), two transient ones (both missed), one unseen state
+    # (not scored); band 6-8 m: one steady sighting, found
+    logits = np.array([2.0, -1.0, -0.5, -3.0, 5.0, 1.0])
+    visible = np.array([1, 1, 1, 1, 0, 1], bool)
+    distance = np.array([1.0, 1.2, 0.8, 1.4, 1.0, 7.0])
+    seen = np.array([[1, 1, 1], [1, 1, 1], [0, 0, 1], [1, 0, 0], [0, 0, 0], [1, 1, 1]], bool)
+    by = metrics.visibility_by_sighting(logits, visible, distance, seen)
+    near = by["0-1.5"]
+    assert near["visible"] == 4 and near["recall"] == pytest.approx(0.25)
+    assert near["steady_share"] == pytest.approx(0.5) and near["steady_recall"] == pytest.approx(0.5)
+    assert near["transient_recall"] == 0.0 and near["transient_miss_share"] == pytest.approx(2 / 3)
+    far = by["6-8"]
+    assert far == {"visible": 1, "recall": 1.0, "steady_share": 1.0, "steady_recall": 1.0, "transient_recall": None, "transient_miss_share": None}
+    assert by["1.5-2.5"]["visible"] == 0 and by["1.5-2.5"]["recall"] is None
+    with pytest.raises(ValueError, match="seen_frames"):
+        metrics.visibility_by_sighting(logits, visible, distance, seen[:, :2])
+
+
 def test_human_distance_is_to_the_nearest_human_at_frame_t():
     x = np.array([[1.0, 2.0, 0.3, 0.5]])
     track = np.zeros((1, 2, 4, 2))
