@@ -249,7 +249,7 @@ def marker_pnp_scales(model: model_io.SparseModel, views: list[tuple[int, np.nda
     square = np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
     t_C, d_M, centers = [], [], []
     for i, corners in views:
-        rays = model.rays(corners + model_io.OPENCV_TO_COLMAP_PX)
+        rays = model.rays(i, corners + model_io.OPENCV_TO_COLMAP_PX)
         ok, _, tvec = cv2.solvePnP(square, rays, np.eye(3), None, flags=cv2.SOLVEPNP_IPPE_SQUARE)
         if not ok:
             continue
@@ -295,7 +295,7 @@ def marker_evidence(model: model_io.SparseModel, image_dir: Path, dictionary_nam
         if len(views) < 3:
             continue
         poses = [model.cam_from_world[i] for i, _ in views]
-        corners_M = [triangulate_robust(poses, [model.rays(c[k : k + 1] + model_io.OPENCV_TO_COLMAP_PX)[0] for _, c in views], max_error) for k in range(4)]
+        corners_M = [triangulate_robust(poses, [model.rays(i, c[k : k + 1] + model_io.OPENCV_TO_COLMAP_PX)[0] for i, c in views], max_error) for k in range(4)]
         if any(c is None for c in corners_M):
             distortions[marker_id] = None
             continue
@@ -356,7 +356,7 @@ def known_distance_scale(model: model_io.SparseModel, known: KnownDistance, imag
         near = np.argsort(np.linalg.norm(xy - p, axis=1))[:8]
         depth = float(np.median(depths[near]))
         spreads.append(float(np.median(np.abs(depths[near] - depth)) / depth))
-        ray = np.append(model.rays(p[None])[0], 1.0)
+        ray = np.append(model.rays(i, p[None])[0], 1.0)
         R, t = model.cam_from_world[i, :, :3], model.cam_from_world[i, :, 3]
         ends.append(R.T @ (depth * ray - t))
     distance = float(np.linalg.norm(ends[0] - ends[1]))

@@ -65,14 +65,19 @@ class SparseModel:
         t_cw = -np.einsum("nij,nj->ni", R_cw, centers)
         return replace(self, cam_from_world=np.concatenate([R_cw, t_cw[:, :, None]], axis=2), points=scale * self.points @ R.T + t)
 
-    def project(self, i: int, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Pixels (M, 2) and depths (M,) of world points (M, 3) in image ``i`` (depth <= 0: behind)."""
-        p_C = points @ self.cam_from_world[i, :, :3].T + self.cam_from_world[i, :, 3]
-        return img_from_cam(self.camera, p_C), p_C[:, 2]
+    def camera_of(self, i: int):
+        """Image ``i``'s own pycolmap.Camera: its ``frame_cameras`` entry where the model has one per frame, else ``camera``."""
+        return self.frame_cameras[i] if self.frame_cameras else self.camera
 
-    def rays(self, pixels: np.ndarray) -> np.ndarray:
-        """Undistorted normalized image coordinates (M, 2) of pixels (M, 2): the camera ray is (x, y, 1)."""
-        return np.asarray(self.camera.cam_from_img(np.ascontiguousarray(pixels, dtype=float)))
+    def project(self, i: int, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pixels (M, 2) and depths (M,) of world points (M, 3) in image ``i``, through its own camera (depth <= 0: behind)."""
+        p_C = points @ self.cam_from_world[i, :, :3].T + self.cam_from_world[i, :, 3]
+        return img_from_cam(self.camera_of(i), p_C), p_C[:, 2]
+
+    def rays(self, i: int, pixels: np.ndarray) -> np.ndarray:
+        """Undistorted normalized image coordinates (M, 2) of pixels (M, 2) of image ``i``, through its own camera: the
+        camera ray is (x, y, 1)."""
+        return np.asarray(self.camera_of(i).cam_from_img(np.ascontiguousarray(pixels, dtype=float)))
 
     @property
     def image_size(self) -> tuple[int, int]:

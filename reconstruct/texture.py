@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 
 from reconstruct.config import TextureConfig
-from reconstruct.model import OPENCV_TO_COLMAP_PX, img_from_cam
+from reconstruct.model import OPENCV_TO_COLMAP_PX
 
 
 @dataclass(frozen=True)
@@ -150,10 +150,9 @@ def choose_views(face: Face, model, max_views: int) -> list[int]:
     to_cam = model.centers - center
     dist = np.linalg.norm(to_cam, axis=1)
     cos = to_cam @ face.normal / dist
-    p_C = np.einsum("nij,j->ni", model.cam_from_world[:, :, :3], center) + model.cam_from_world[:, :, 3]
-    uv = img_from_cam(model.camera, p_C)
+    uv, depth = (np.concatenate(a) for a in zip(*(model.project(i, center[None]) for i in range(len(to_cam)))))
     W, H = model.image_size
-    ok = (cos > 0.15) & (p_C[:, 2] > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)
+    ok = (cos > 0.15) & (depth > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)
     return sorted(np.flatnonzero(ok).tolist(), key=lambda i: -cos[i] / dist[i])[:max_views]
 
 
