@@ -67,6 +67,15 @@ class SfmConfig:
     ``overlap`` frames apart (``pycolmap.calibrate_view_graph``, GLOMAP's view-graph calibration) and give it to the
     mapper as the camera's prior, instead of COLMAP's guess (1.2 x the longest side: 768 px at 640 px, where the
     family's true focal is 515 px)."""
+    focal_from_rotation: bool = False
+    """After matching (and after ``calibrate_focal``): where the view graph gave no focal length (``calibrate_focal``
+    off, failed, or left within ``rotation_focal_keep`` of COLMAP's guess, as on repeating textures), the focal from
+    the homographies of the verified window pairs that turn (reconstruct.focal) becomes the camera's prior, when at
+    least ``rotation_focal_min_pairs`` pairs give it."""
+    rotation_focal_min_pairs: int = 8
+    """Window pairs that must constrain the focal for ``focal_from_rotation`` to use it."""
+    rotation_focal_keep: float = 0.02
+    """A view-graph focal within this (relative) of COLMAP's guess counts as no calibration."""
     mapper: str = "incremental"
     """'incremental': ``pycolmap.incremental_mapping`` (registers frame after frame by PnP against the map);
     'global': ``pycolmap.global_mapping`` (GLOMAP: rotation averaging, then global positioning)."""

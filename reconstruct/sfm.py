@@ -16,6 +16,8 @@ import shutil
 import time
 from pathlib import Path
 
+import numpy as np
+
 from reconstruct import pairs
 from reconstruct.config import SfmConfig
 from reconstruct.errors import ReconstructionError
@@ -102,6 +104,7 @@ def _run(conf: SfmConfig, frames_json: Path, out_dir: Path) -> Path:
     seed_options(verification, conf.seed)
     pycolmap.match_sequential(database, matching_options=matching, pairing_options=pairing, verification_options=verification, device=pycolmap.Device.cpu)
     calibration = _calibrate_focal(conf, database, names, out_dir) if conf.calibrate_focal else None
+    rotation_focal = _focal_from_rotation(conf, database, names, calibration) if conf.focal_from_rotation else None
     pair_check = _check_pairs_against_chain(conf, database, names) if conf.chain_max_deg > 0 else None
     with pycolmap.Database.open(str(database)) as db:
         _, inliers = db.read_two_view_geometry_num_inliers()
@@ -156,6 +159,7 @@ def _run(conf: SfmConfig, frames_json: Path, out_dir: Path) -> Path:
         "timings": timings,
         "pair_check": pair_check,
         "focal_calibration": calibration,
+        "rotation_focal": rotation_focal,
         "loop_check": loop_check,
         "focal_per_frame": focal_per_frame,
         "mapper": conf.mapper,
@@ -290,15 +294,53 @@ def _calibrate_focal(conf: SfmConfig, database: Path, names: list[str], out_dir:
         after = float(next(iter(db.read_all_cameras())).params[0])
     copy.unlink()
     if ok:
-        with pycolmap.Database.open(str(database)) as db:
-            camera = next(iter(db.read_all_cameras()))
-            params = camera.params.copy()
-            params[camera.focal_length_idxs()] = after
-            camera.params = params
-            camera.has_prior_focal_length = True
-            db.update_camera(camera)
+        _set_prior_focal(database, after)
     _log.info("sfm: focal from the view graph of the window pairs %.1f px (guess %.1f px)%s", after, before, "" if ok else ", calibration failed")
     return {"succeeded": ok, "initial_focal_px": before, "calibrated_focal_px": after, "window": conf.overlap}
+
+
+def _set_prior_focal(database: Path, focal_px: float) -> None:
+    """Write ``focal_px`` into the database's shared camera as its prior focal length (the mapper starts from it)."""
+    import pycolmap
+
+    with pycolmap.Database.open(str(database)) as db:
+        camera = next(iter(db.read_all_cameras()))
+        params = camera.params.copy()
+        params[camera.focal_length_idxs()] = focal_px
+        camera.params = params
+        camera.has_prior_focal_length = True
+        db.update_camera(camera)
+
+
+def _focal_from_rotation(conf: SfmConfig, database: Path, names: list[str], calibration: dict | None) -> dict:
+    """The focal length from the turning window pairs' homographies (reconstruct.focal), written to ``database`` as the
+    camera's prior where the view graph gave none (``calibration`` None, failed, or within ``conf.rotation_focal_keep``
+    of the guess) and at least ``conf.rotation_focal_min_pairs`` pairs constrain it."""
+    import pycolmap
+
+    from reconstruct.focal import focal_from_rotations
+
+    with pycolmap.Database.open(str(database)) as db:
+        position = _positions(db, names)
+        camera = next(iter(db.read_all_cameras()))
+        guess = float(camera.params[camera.focal_length_idxs()[0]])
+        principal = [float(camera.params[k]) for k in camera.principal_point_idxs()]
+        pair_ids, geometries = db.read_two_view_geometries()
+        homographies = []
+        for pair_id, geometry in zip(pair_ids, geometries):
+            a, b = pycolmap.pair_id_to_image_pair(pair_id)
+            if abs(position[a] - position[b]) <= conf.overlap and len(geometry.inlier_matches) >= MIN_PAIR_INLIERS and geometry.H is not None:
+                homographies.append(np.asarray(geometry.H, float))
+    side = max(camera.width, camera.height)
+    found = focal_from_rotations(homographies, principal, (0.3 * side, 3.0 * side))
+    calibrated = calibration is not None and calibration["succeeded"] and abs(calibration["calibrated_focal_px"] / calibration["initial_focal_px"] - 1.0) > conf.rotation_focal_keep
+    used = not calibrated and found["focal_px"] is not None and found["kept"] >= conf.rotation_focal_min_pairs
+    if used:
+        _set_prior_focal(database, found["focal_px"])
+    reason = "the view graph's focal kept" if calibrated else ("used" if used else f"only {found['kept']} window pairs constrain it (need {conf.rotation_focal_min_pairs})")
+    _log.info("sfm: focal from %d of %d turning window pairs %s px (prior before %.1f px): %s", found["kept"], found["pairs"],
+              "none" if found["focal_px"] is None else f"{found['focal_px']:.1f}", guess, reason)
+    return {"focal_px": found["focal_px"], "pairs": found["pairs"], "kept": found["kept"], "spread": found["spread"], "prior_before_px": guess, "used": used, "reason": reason}
 
 
 def _check_loops_against_chain_model(conf: SfmConfig, database: Path, image_dir: Path, names: list[str], out_dir: Path) -> dict:
