@@ -17,8 +17,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-
-GOLDEN = (np.sqrt(5.0) - 1.0) / 2.0
+from scipy.optimize import minimize_scalar
 
 
 def rotation_residual(H: np.ndarray, focal_px: float, principal_point: Sequence[float]) -> float:
@@ -38,29 +37,19 @@ def rotation_residual(H: np.ndarray, focal_px: float, principal_point: Sequence[
 def focal_from_homography(H: np.ndarray, principal_point: Sequence[float], focal_range_px: tuple[float, float], *,
                           grid: int = 160, sharpness_step: float = 0.1) -> tuple[float, float, float]:
     """(f, residual at f, sharpness) for one homography: f minimises ``rotation_residual`` over ``focal_range_px``
-    (a log-spaced grid, then golden-section search around its best point); sharpness is the smaller residual at
-    f x (1 +- ``sharpness_step``) minus the residual at f (how much a 10 % error in f costs: ~0 where the pair does
-    not constrain f)."""
+    (a log-spaced grid, then scipy's bounded scalar minimiser between the best grid point's neighbours); sharpness is
+    the smaller residual at f x (1 +- ``sharpness_step``) minus the residual at f (how much a 10 % error in f costs:
+    ~0 where the pair does not constrain f)."""
     lo, hi = focal_range_px
     if not 0.0 < lo < hi:
         raise ValueError(f"focal_range_px must be 0 < lo < hi, got {focal_range_px}")
     logs = np.linspace(np.log(lo), np.log(hi), grid)
     costs = np.array([rotation_residual(H, float(np.exp(x)), principal_point) for x in logs])
     k = int(np.argmin(costs))
-    a, b = logs[max(k - 1, 0)], logs[min(k + 1, grid - 1)]
-    cost = lambda x: rotation_residual(H, float(np.exp(x)), principal_point)  # noqa: E731
-    c, d = b - GOLDEN * (b - a), a + GOLDEN * (b - a)
-    fc, fd = cost(c), cost(d)
-    for _ in range(40):
-        if fc < fd:
-            b, d, fd = d, c, fc
-            c = b - GOLDEN * (b - a)
-            fc = cost(c)
-        else:
-            a, c, fc = c, d, fd
-            d = a + GOLDEN * (b - a)
-            fd = cost(d)
-    f = float(np.exp((a + b) / 2.0))
+    bracket = (logs[max(k - 1, 0)], logs[min(k + 1, grid - 1)])
+    result = minimize_scalar(lambda x: rotation_residual(H, float(np.exp(x)), principal_point), bounds=bracket,
+                             method="bounded", options={"xatol": 1e-9})
+    f = float(np.exp(result.x))
     best = rotation_residual(H, f, principal_point)
     sharp = min(rotation_residual(H, f * (1.0 + sharpness_step), principal_point), rotation_residual(H, f / (1.0 + sharpness_step), principal_point)) - best
     return f, best, float(sharp)
