@@ -96,6 +96,14 @@ def human_distance(x: np.ndarray, human_track: np.ndarray) -> np.ndarray:
     return np.linalg.norm(rel, axis=-1).min(axis=1)
 
 
+def _distance_bands(distance: np.ndarray, bands: tuple[float, ...]):
+    """(name, mask) per band of ``distance`` (m): ``"lo-hi"`` holds lo <= distance < hi, ``">last"`` the rest beyond the
+    last edge; non-finite distances (no human) fall in none."""
+    edges = list(bands) + [np.inf]
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        yield (f">{lo:g}" if hi == np.inf else f"{lo:g}-{hi:g}"), np.isfinite(distance) & (distance >= lo) & (distance < hi)
+
+
 def visibility_by_distance(logits: np.ndarray, visible: np.ndarray, distance_m: np.ndarray, bands: tuple[float, ...] = VISIBILITY_BANDS_M) -> dict:
     """Recall of the visibility head (logit > 0) per band of the human's distance, and the false-positive rate per band.
 
@@ -109,11 +117,8 @@ def visibility_by_distance(logits: np.ndarray, visible: np.ndarray, distance_m: 
     if not (logits.shape == visible.shape == distance.shape):
         raise ValueError(f"logits {logits.shape}, labels {visible.shape} and distances {distance.shape} differ in length")
     said = logits > 0.0
-    edges = list(bands) + [np.inf]
     out = {}
-    for lo, hi in zip(edges[:-1], edges[1:]):
-        name = f">{lo:g}" if hi == np.inf else f"{lo:g}-{hi:g}"
-        inside = np.isfinite(distance) & (distance >= lo) & (distance < hi)
+    for name, inside in _distance_bands(distance, bands):
         pos, neg = inside & visible, inside & ~visible
         out[name] = {"visible": int(pos.sum()), "recall": _ratio(int((said & pos).sum()), int(pos.sum())),
                      "unseen": int(neg.sum()), "false_positive_rate": _ratio(int((said & neg).sum()), int(neg.sum()))}
@@ -139,11 +144,9 @@ def visibility_by_sighting(logits: np.ndarray, visible: np.ndarray, distance_m: 
     if not (logits.shape == visible.shape == distance.shape):
         raise ValueError(f"logits {logits.shape}, labels {visible.shape} and distances {distance.shape} differ in length")
     steady, missed = seen.all(axis=1), logits <= 0.0
-    edges = list(bands) + [np.inf]
     out = {}
-    for lo, hi in zip(edges[:-1], edges[1:]):
-        name = f">{lo:g}" if hi == np.inf else f"{lo:g}-{hi:g}"
-        pos = visible & np.isfinite(distance) & (distance >= lo) & (distance < hi)
+    for name, inside in _distance_bands(distance, bands):
+        pos = visible & inside
         n, n_steady, n_missed = int(pos.sum()), int((pos & steady).sum()), int((pos & missed).sum())
         out[name] = {"visible": n, "recall": _ratio(n - n_missed, n), "steady_share": _ratio(n_steady, n),
                      "steady_recall": _ratio(int((pos & steady & ~missed).sum()), n_steady),
