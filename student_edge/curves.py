@@ -2,7 +2,9 @@
 
 One row per epoch (``row`` = 'epoch'): the training loss terms, the rate, the learning rate, and the held-out metrics
 of that epoch's weights (``evaluate.HeldOut.score``) on the fixed per-epoch subsample of the held-out states
-(``held_out_set`` = 'subsample'; 'full' when the subsample is the whole held-out set), with the stopping rule's state
+(``held_out_set`` = 'subsample'; 'full' when the subsample is the whole held-out set; the hold-still columns
+``val_logged_rest_*`` / ``val_logged_slow_*`` on every held-out state at rest or slow near an obstacle, with
+``TrainConfig.hold_every_epoch``), with the stopping rule's state
 (``epochs_without_gain``, ``best_epoch``, ``stopped``: why the run ended, on its last epoch's row). With
 ``TrainConfig.full_every`` k, every k-th epoch's weights are also scored on the full held-out set (``row`` = 'full',
 after that epoch's row). After training one more row (``row`` = 'final', ``epoch`` = the best epoch): the best

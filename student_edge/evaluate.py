@@ -238,6 +238,37 @@ class HeldOut:
         return out
 
 
+def hold_still_rows(ds, rows: np.ndarray) -> np.ndarray:
+    """The ``rows`` of dataset ``ds`` (sorted) that ``metrics.hold_still`` scores: logged speed at most
+    ``metrics.SLOW_SPEED`` with the nearest hit ahead within ``metrics.HOLD_RANGE`` (at rest or slow near an obstacle).
+
+    These states come in long runs of one episode (a robot sits in front of a wall for hundreds of steps), so a
+    subsample drawn in short runs sees few of those episodes and its creep share swings with which ones: on the
+    library's stride-4 run 1.4 % on the 4,104-state subsample against 5.1 % on all 52,946 held-out states, for the same
+    weights. Training scores the hold-still metrics on all of them every epoch (``TrainConfig.hold_every_epoch``).
+    """
+    rows = np.sort(np.asarray(rows, dtype=np.int64))
+    if rows.size == 0:
+        return rows
+    ahead = metrics.ahead_mask(np.asarray(ds.meta["ray_bearings"], dtype=np.float64))
+    speed = np.asarray(ds.read("speed", rows), dtype=np.float64)
+    nearest = metrics.nearest_ahead(ds.read("ray_ranges", rows), ahead)
+    return rows[(speed <= metrics.SLOW_SPEED) & (nearest < metrics.HOLD_RANGE)]
+
+
+HOLD_STILL_KEYS = ("logged_rest_", "logged_slow_")
+"""Prefixes of the keys of ``HeldOut.score`` that come from ``metrics.hold_still``."""
+
+
+def with_hold_still(scored: dict, hold: dict) -> dict:
+    """``scored`` with its hold-still metrics (``HOLD_STILL_KEYS``) replaced by those of ``hold`` (the same filter scored
+    on ``hold_still_rows``: every state they count), and ``hold_states`` = its state count."""
+    out = {k: v for k, v in scored.items() if not k.startswith(HOLD_STILL_KEYS)}
+    out.update({k: v for k, v in hold.items() if k.startswith(HOLD_STILL_KEYS)})
+    out["hold_states"] = hold["states"]
+    return out
+
+
 def evaluate(
     datasets: Sequence,
     rows: Sequence[np.ndarray],

@@ -25,7 +25,8 @@
    rad/s), so the unscaled squared error already weighs them equally per range. Adam, cosine
    learning-rate decay to 10 %.
 5. Each epoch: held-out metrics (``evaluate.HeldOut``, built once per run) on a fixed seeded subsample of the
-   held-out states (``val_subsample``, the same every epoch), the learning-curve CSV (``metrics.csv``,
+   held-out states (``val_subsample``, the same every epoch; the hold-still metrics on every held-out state at rest or
+   slow near an obstacle, ``hold_every_epoch``), the learning-curve CSV (``metrics.csv``,
    ``student_edge.curves``) and TensorBoard (``tb/``) logs, ``last.pt`` (with the optimiser state, for ``--resume``;
    rewritten mid-epoch too, every ``checkpoint_s``, at a buffer boundary) and ``best.pt`` (lowest
    ``evaluate.selection_score``: the held-out logged commands' MSE, the boundary IoU and the at-rest creep and yaw
@@ -60,7 +61,7 @@ from student_edge import data as sdata
 from student_edge import metrics
 from student_edge.checkpoint import dataset_meta_of, read_checkpoint, resolve_spec, save_checkpoint
 from student_edge.curves import HELD_OUT_KEYS, CurveLog, best_epoch_check, read_rows
-from student_edge.evaluate import EvalConfig, HeldOut, selection_score
+from student_edge.evaluate import EvalConfig, HeldOut, hold_still_rows, selection_score, with_hold_still
 from student_edge import labels
 from student_edge.model import SafeSet, StudentConfig, StudentNet
 from student_edge.safe_set import set_loss
@@ -86,6 +87,11 @@ class TrainConfig:
     """Held-out states scored after every epoch: a fixed seeded subsample (``data.held_out_subsample``, by ``split_seed``,
     in runs of ``run_states``), the same every epoch; the best epoch's weights are scored on the full held-out set at
     the end. 0 = the full set every epoch."""
+    hold_every_epoch: bool = True
+    """With a subsample, score the hold-still metrics (``metrics.hold_still``: creep and yaw at rest, braking when slow,
+    near an obstacle; in the selection score) every epoch on every held-out state they count
+    (``evaluate.hold_still_rows``) instead of the subsample's few: those states sit in long runs of a few episodes, and
+    the subsample's creep share can be a third of the full set's for the same weights."""
     full_every: int = 0
     """With a subsample, also score every held-out state after every ``full_every``-th epoch (0: only the best epoch, at
     the end). The rows (``row`` = 'full') go into the curves CSV beside the subsample's and ``report.json``
@@ -542,6 +548,9 @@ def train(
     for d, table in enumerate(tables):  # every state this rank trains or validates on
         table.fill(np.concatenate([train_rows[d], val_rows[d]]), quiet=quiet or not dist.main)
     held_out = HeldOut(datasets, val_sub, config.eval, config.infeasible, tables=tables, keep_frames=subsampled) if dist.main else None
+    hold_rows = [hold_still_rows(ds, r) for ds, r in zip(datasets, val_rows)] if dist.main and subsampled and config.hold_every_epoch else []
+    hold_held_out = (HeldOut(datasets, hold_rows, replace(config.eval, boundary_states=0), config.infeasible, tables=tables, keep_frames=True)
+                     if any(r.size for r in hold_rows) else None)
     full_held_out = None  # every held-out state: built at its first use (a full check or the end)
 
     def full_score() -> dict:
@@ -632,6 +641,8 @@ def train(
         gain_stop = 0.0
         if dist.main:
             val = held_out.score("student", net, device)
+            if hold_held_out is not None:
+                val = with_hold_still(val, hold_held_out.score("student", net, device))
             score = selection_score(val)
             if score < best_loss:
                 best_loss, best_epoch, without_gain = score, epoch + 1, 0

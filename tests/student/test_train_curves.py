@@ -38,7 +38,7 @@ def test_the_held_out_subsample_is_one_fixed_set_disjoint_from_training(tmp_path
         return original(self, *args, **kwargs)
 
     monkeypatch.setattr(train_module.HeldOut, "score", spy)
-    config = _config(epochs=3)
+    config = _config(epochs=3, hold_every_epoch=False)  # the hold-still rows: the next test
     train([ds], tmp_path / "run", config, quiet=True)
     datasets = open_datasets([ds])
     split = make_split(datasets, config)
@@ -51,6 +51,27 @@ def test_the_held_out_subsample_is_one_fixed_set_disjoint_from_training(tmp_path
     assert np.array_equal(final[0], val)  # the best epoch on the full held-out set
     # the draw is fixed by the split seed, not the training seed
     assert np.array_equal(train_module.sdata.held_out_subsample([val], 6, 2, config.split_seed)[0], sub)
+
+
+def test_every_epoch_scores_holding_still_on_every_held_out_state_at_rest_or_slow_near_an_obstacle(tmp_path):
+    """The per-epoch rows' hold-still metrics are the full held-out set's (the same weights scored on every state they
+    count), while the rest of the row is the subsample's; without ``hold_every_epoch`` the subsample sees fewer."""
+    ds = write_wall_dataset(tmp_path / "wall", n_episodes=6, steps=12, seed=5)
+    hold = ("val_logged_rest_near_states", "val_logged_slow_near_states")
+    shares = ("val_logged_rest_creep_share", "val_logged_rest_yaw_share", "val_logged_rest_a_deployed", "val_logged_slow_brake_error")
+    for every_epoch in (True, False):
+        out = tmp_path / f"run-{every_epoch}"
+        train([ds], out, _config(epochs=2, val_subsample=6, full_every=1, hold_every_epoch=every_epoch), quiet=True)
+        rows = list(csv.DictReader((out / "metrics.csv").open()))
+        for epoch in ("1", "2"):
+            sub, full = (next(r for r in rows if r["epoch"] == epoch and r["row"] == kind) for kind in ("epoch", "full"))
+            assert int(sub["held_out_states"]) < int(full["held_out_states"])
+            if every_epoch:
+                assert [sub[k] for k in hold] == [full[k] for k in hold] and int(full[hold[0]]) > 0
+                assert [float(sub[k]) for k in shares] == pytest.approx([float(full[k]) for k in shares], abs=1e-6)
+                assert sub["val_logged_mse"] != full["val_logged_mse"]  # the rest of the row: the subsample
+            else:
+                assert sum(int(sub[k]) for k in hold) < sum(int(full[k]) for k in hold)
 
 
 EXPECTED_COLUMNS = [
