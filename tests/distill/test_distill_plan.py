@@ -177,10 +177,10 @@ def test_each_shipped_student_names_the_distill_command_of_its_recipe(scene):
     assert argv[:3] == ["dcbf", "distill", scene]
     config, given = config_from_args(build_parser().parse_args(argv[1:]))
     train = record["train_config"]
-    rounds = 1 if train.get("init") else 0  # lobby's shipped student is round 0 fine-tuned once
-    assert config.rounds == rounds and config.seed == train["seed"] and config.per_state == 8
-    assert (config.round_epochs, config.round_lr) == (train["epochs"], train["lr"]) if rounds else (config.epochs, config.lr) == (train["epochs"], train["lr"])
-    assert sorted(given) == sorted(["episodes", "epochs"] + (["round_episodes", "round_epochs"] if rounds else []))
+    kept = 1 if train.get("init") else 0  # a round's student is round 0's fine-tuned; the run's validation may keep either
+    assert config.rounds >= kept and config.seed == train["seed"] and config.per_state == 8
+    assert (config.round_epochs, config.round_lr) == (train["epochs"], train["lr"]) if kept else (config.epochs, config.lr) == (train["epochs"], train["lr"])
+    assert sorted(given) == sorted(["episodes", "epochs"] + (["round_episodes", "round_epochs"] if config.rounds else []))
     assert config.head == record["model_config"].get("head", "mlp") == train["model"].get("head", "mlp")
     assert config.grid_stride == record["model_config"].get("grid_stride", 8) and config.rest_hold == record["model_config"].get("rest_hold", 0.0)
 
