@@ -6,7 +6,8 @@ teacher rows on the same trials); the published student was trained on 1.5 M tra
 
 For each share f of the training episodes (``TrainConfig.data_fraction``: nested subsets, the held-out episodes
 the same for every share) a student is trained with the same compute: epochs = round(budget / training states),
-so every share sees about ``--state-visits`` states in all and the curve measures data, not training time
+so every share sees about ``--state-visits`` states in all (``--patience 0``, the distill recipe's: no share stops
+early) and the curve measures data, not training time
 (``--epochs N`` instead trains every share for N epochs: the recipe as it is, on less data). Each
 student is exported (checked) and run through the ONNX runtime in closed loop with every nominal policy on the
 same ``--trials`` evaluation trials (seed ``--seed``), beside none and the teacher. Run folders are reused
@@ -14,8 +15,8 @@ same ``--trials`` evaluation trials (seed ``--seed``), beside none and the teach
 
     python benchmarks/data_size.py runs/data/lobby-250k --fractions 0.1,0.3,1 --state-visits 420000 --head safe-set \\
         --nominals expert,il,rl,forward --trials 20 --out runs/data_size/lobby
-    python benchmarks/data_size.py runs/distill/outside-s4/collect/data --fractions 0.2,0.45,1 --state-visits 1300000 --head mlp \\
-        --grid-stride 4 --rest-hold 0.1 --threads 2 --trials 20 --out runs/data_size/outside-s4   # the distill recipe's model
+    python benchmarks/data_size.py runs/distill/library-s4/collect/data --fractions 0.25,0.5,1 --state-visits 508000 --head mlp \\
+        --grid-stride 4 --rest-hold 0.1 --threads 2 --trials 20 --workers 2 --out runs/data_size/library-s4   # the distill recipe's model
 
 Writes OUT/data_size.json and OUT/data_size.md and prints the JSON and a one-line summary.
 """
@@ -52,6 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fractions", default="0.1,0.3,1", help="shares of the training episodes, comma-separated")
     parser.add_argument("--state-visits", type=int, default=420_000, help="training states seen per share, in all (sets the epochs)")
     parser.add_argument("--epochs", type=int, default=None, help="the same epochs for every share instead (the recipe as it is, on less data)")
+    parser.add_argument("--patience", type=int, default=0, help="TrainConfig.patience (default 0: every share trains all its epochs, so the compute is equal)")
     parser.add_argument("--head", choices=("mlp", "safe-set"), default="safe-set")
     parser.add_argument("--grid-stride", type=int, choices=(4, 8), default=None, help="the encoder's last grid stride, px (StudentConfig.grid_stride; default: the model's)")
     parser.add_argument("--rest-hold", type=float, default=None, help="StudentConfig.rest_hold, m/s^2 (default: the model's)")
@@ -85,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
         split = make_split(datasets, probe)
         train_states = int(sum(r.size for r in split.rows(datasets, "train")))
         epochs = args.epochs if args.epochs is not None else epochs_for(args.state_visits, train_states)
-        config = TrainConfig(data_fraction=f, epochs=epochs, threads=args.threads, model=model)
+        config = TrainConfig(data_fraction=f, epochs=epochs, patience=args.patience, threads=args.threads, model=model)
         folder = out / f"f{f:g}"
         recorded = folder / "config.json"
         if recorded.is_file() and _same_recipe(json.loads(recorded.read_text())["train"]) != _same_recipe(config.to_dict()):
