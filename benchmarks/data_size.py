@@ -53,6 +53,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fractions", default="0.1,0.3,1", help="shares of the training episodes, comma-separated")
     parser.add_argument("--state-visits", type=int, default=420_000, help="training states seen per share, in all (sets the epochs)")
     parser.add_argument("--epochs", type=int, default=None, help="the same epochs for every share instead (the recipe as it is, on less data)")
+    parser.add_argument("--full-every", type=int, default=0, metavar="K",
+                        help="TrainConfig.full_every: also score every held-out state after every K-th epoch (the best-epoch check of the subsample)")
     parser.add_argument("--patience", type=int, default=0, help="TrainConfig.patience (default 0: every share trains all its epochs, so the compute is equal)")
     parser.add_argument("--head", choices=("mlp", "safe-set"), default="safe-set")
     parser.add_argument("--grid-stride", type=int, choices=(4, 8), default=None, help="the encoder's last grid stride, px (StudentConfig.grid_stride; default: the model's)")
@@ -87,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
         split = make_split(datasets, probe)
         train_states = int(sum(r.size for r in split.rows(datasets, "train")))
         epochs = args.epochs if args.epochs is not None else epochs_for(args.state_visits, train_states)
-        config = TrainConfig(data_fraction=f, epochs=epochs, patience=args.patience, threads=args.threads, model=model)
+        config = TrainConfig(data_fraction=f, epochs=epochs, patience=args.patience, full_every=args.full_every, threads=args.threads, model=model)
         folder = out / f"f{f:g}"
         recorded = folder / "config.json"
         if recorded.is_file() and _same_recipe(json.loads(recorded.read_text())["train"]) != _same_recipe(config.to_dict()):
@@ -105,6 +107,7 @@ def main(argv: list[str] | None = None) -> int:
             export_student(run["checkpoint"], onnx, dataset=args.dataset)
         report = json.loads((run["folder"] / "report.json").read_text())
         rows.append({"fraction": f, "train_states": run["train_states"], "train_episodes": report["train_episodes"], "val_states": report["val_states"],
+                     "best_epoch_check": report.get("best_epoch_check"),
                      "epochs": run["epochs"], "best_epoch": report["best_epoch"], "wall_s": report["wall_s"], "states_per_s": report["states_per_s"],
                      "held_out": {k: report["held_out"].get(k) for k in HELD_OUT_KEYS}, "onnx": str(onnx)})
     closed_loop = {}
