@@ -100,10 +100,15 @@ class SfmConfig:
     """pycolmap random seed: every ``random_seed`` in pycolmap's options (RANSAC of the two-view verification, the
     mapper, the triangulation, the view-graph calibration; reconstruct.sfm.seed_options)."""
     repeatable: bool = True
-    """Extract the SIFT features on one thread, so that COLMAP numbers the images in the video's order in every run;
-    with ``seed``, the same frames then give the same model (to 1e-9 of the model's units: the multithreaded bundle
-    adjustment sums in a varying order). On more threads the numbering follows the order the threads finish in, and
-    the mapping, which goes by the numbers, differs from run to run (docs/reconstruct.md, issue 40)."""
+    """Extract the SIFT features and match and verify the pairs on one thread each, so that COLMAP numbers the images in
+    the video's order and verifies every pair with the same random draws in every run; with ``seed``, the same frames
+    then give the same model (to 1e-9 of the model's units: the multithreaded bundle adjustment sums in a varying
+    order). On more extraction threads the numbering follows the order the threads finish in, and the mapping, which
+    goes by the numbers, differs from run to run (docs/reconstruct.md, issue 40). On more matching threads a pair is
+    verified by whichever thread is free, and COLMAP's random generator is per thread: in one clean-clone CI run on a
+    fully loaded machine two runs of the same 16 frames verified 4 of 39 pairs with other inlier counts (199 against
+    999). Not reproduced on demand (6 runs on each thread count under lighter load were identical); one thread takes
+    the scheduling out of the verification. Matching is the cheap stage (1.5 s of 13 s on 16 frames)."""
 
 
 @dataclass(frozen=True)

@@ -93,8 +93,7 @@ def _run(conf: SfmConfig, frames_json: Path, out_dir: Path) -> Path:
         )
 
     start = time.perf_counter()
-    matching = pycolmap.FeatureMatchingOptions()
-    matching.num_threads = conf.num_threads
+    matching = matching_options(conf)
     pairing = pycolmap.SequentialPairingOptions()
     pairing.overlap = conf.overlap
     pairing.quadratic_overlap = conf.quadratic_overlap
@@ -238,6 +237,17 @@ def _refine_focal_per_frame(conf: SfmConfig, model, out_dir: Path) -> tuple[obje
     _log.info("sfm: a focal length per frame %.1f-%.1f px (shared %.1f px)%s", focal.min(), focal.max(), f_shared,
               "" if kept else f", {100 * change:.1f} % off the shared one: shared kept")
     return (split if kept else model), result
+
+
+def matching_options(conf: SfmConfig):
+    """pycolmap's feature matching options for ``conf``: one matching and verification thread when ``conf.repeatable``
+    (a pair's RANSAC draws from the generator of the thread that verifies it, so more threads verify differently from
+    one run to the next), else ``conf.num_threads``."""
+    import pycolmap
+
+    matching = pycolmap.FeatureMatchingOptions()
+    matching.num_threads = 1 if conf.repeatable else conf.num_threads
+    return matching
 
 
 def seed_options(options, seed: int) -> list[str]:

@@ -85,3 +85,14 @@ def test_the_model_is_the_same(two_runs):
         s, R, t = similarity_from_points(centres, true)
         errors.append(np.linalg.norm(s * centres @ R.T + t - true, axis=1))
     assert np.abs(errors[0] - errors[1]).max() < 1e-4
+
+
+def test_a_repeatable_run_matches_and_verifies_on_one_thread():
+    """The race the two-run test above can only catch now and then (under full load): more matching threads verify a
+    pair with the draws of whichever thread takes it. Repeatable runs use one; the others as many as asked."""
+    pytest.importorskip("pycolmap")
+    from reconstruct.config import SfmConfig
+    from reconstruct.sfm import matching_options
+
+    assert matching_options(SfmConfig(num_threads=4, repeatable=True)).num_threads == 1
+    assert matching_options(SfmConfig(num_threads=4, repeatable=False)).num_threads == 4
