@@ -22,7 +22,7 @@ import logging
 import shutil
 from pathlib import Path
 
-from student_edge.metrics import VISIBILITY_BANDS_M
+from student_edge.metrics import HOLD_STILL_KEYS, VISIBILITY_BANDS_M
 
 _log = logging.getLogger("dcbf.train")
 
@@ -34,14 +34,10 @@ def _bands() -> list[str]:
     return [f"{lo:g}-{hi:g}" for lo, hi in zip(edges[:-1], edges[1:])] + [f">{edges[-1]:g}"]
 
 
-HOLD_KEYS = ("rest_near_states", "rest_creep_share", "rest_yaw_share", "rest_a_deployed", "rest_a_label", "rest_yaw_deployed", "rest_yaw_label",
-             "slow_near_states", "slow_brake_error", "slow_brake_abs_error")
-"""The at-rest metrics of ``metrics.hold_still`` (on the logged commands: columns ``val_logged_*``)."""
-
 HELD_OUT_KEYS = (
     "selection_score", "loss", "logged_mse", "mse", "precision", "recall", "logged_precision", "logged_recall",
     "action_error_intervened", "action_error_untouched", "boundary_iou", "visibility_accuracy", "visibility_majority",
-    *(f"visibility_recall_{b}m" for b in _bands()), *(f"visibility_fpr_{b}m" for b in _bands()), *(f"logged_{k}" for k in HOLD_KEYS),
+    *(f"visibility_recall_{b}m" for b in _bands()), *(f"visibility_fpr_{b}m" for b in _bands()), *(f"logged_{k}" for k in HOLD_STILL_KEYS),
 )
 """Held-out metrics of a row (columns ``val_*``; ``selection_score`` is ``evaluate.selection_score``)."""
 

@@ -251,22 +251,15 @@ def hold_still_rows(ds, rows: np.ndarray) -> np.ndarray:
     if rows.size == 0:
         return rows
     ahead = metrics.ahead_mask(np.asarray(ds.meta["ray_bearings"], dtype=np.float64))
-    speed = np.asarray(ds.read("speed", rows), dtype=np.float64)
-    nearest = metrics.nearest_ahead(ds.read("ray_ranges", rows), ahead)
-    return rows[(speed <= metrics.SLOW_SPEED) & (nearest < metrics.HOLD_RANGE)]
-
-
-HOLD_STILL_KEYS = ("logged_rest_", "logged_slow_")
-"""Prefixes of the keys of ``HeldOut.score`` that come from ``metrics.hold_still``."""
+    rest, slow = metrics.hold_still_states(ds.read("speed", rows), metrics.nearest_ahead(ds.read("ray_ranges", rows), ahead))
+    return rows[rest | slow]
 
 
 def with_hold_still(scored: dict, hold: dict) -> dict:
-    """``scored`` with its hold-still metrics (``HOLD_STILL_KEYS``) replaced by those of ``hold`` (the same filter scored
-    on ``hold_still_rows``: every state they count), and ``hold_states`` = its state count."""
-    out = {k: v for k, v in scored.items() if not k.startswith(HOLD_STILL_KEYS)}
-    out.update({k: v for k, v in hold.items() if k.startswith(HOLD_STILL_KEYS)})
-    out["hold_states"] = hold["states"]
-    return out
+    """``scored`` with its hold-still metrics (``metrics.HOLD_STILL_KEYS``, as ``logged_*``) replaced by those of ``hold``
+    (the same filter scored on ``hold_still_rows``: every state they count), and ``hold_states`` = its state count."""
+    keys = [f"logged_{k}" for k in metrics.HOLD_STILL_KEYS]
+    return {**scored, **{k: hold[k] for k in keys}, "hold_states": hold["states"]}
 
 
 def evaluate(

@@ -252,6 +252,19 @@ def ahead_mask(bearings: np.ndarray, within: float = AHEAD_RAD) -> np.ndarray:
     return np.abs(np.asarray(bearings, dtype=np.float64)) <= within
 
 
+HOLD_STILL_KEYS = ("rest_near_states", "rest_creep_share", "rest_yaw_share", "rest_a_deployed", "rest_a_label", "rest_yaw_deployed",
+                   "rest_yaw_label", "slow_near_states", "slow_brake_error", "slow_brake_abs_error")
+"""The keys of ``hold_still``, in order."""
+
+
+def hold_still_states(speed: np.ndarray, nearest: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(rest, slow) bool masks of the states ``hold_still`` scores: near an obstacle (``nearest`` < HOLD_RANGE m) and at
+    rest (``speed`` < REST_SPEED m/s) / slow (REST_SPEED <= speed <= SLOW_SPEED)."""
+    near = np.asarray(nearest, dtype=np.float64) < HOLD_RANGE
+    speed = np.asarray(speed, dtype=np.float64)
+    return near & (speed < REST_SPEED), near & (speed >= REST_SPEED) & (speed <= SLOW_SPEED)
+
+
 def hold_still(speed: np.ndarray, nearest: np.ndarray, u_label: np.ndarray, u_deployed: np.ndarray) -> dict:
     """How a filter holds still near an obstacle, on B logged states.
 
@@ -272,9 +285,7 @@ def hold_still(speed: np.ndarray, nearest: np.ndarray, u_label: np.ndarray, u_de
         raise ValueError(f"hold_still needs (B,) speed and nearest, (B, 2) labels and commands; got {speed.shape}, {nearest.shape}, {u_label.shape}, {u_deployed.shape}")
     if not (np.all(np.isfinite(speed)) and np.all(np.isfinite(u_label)) and np.all(np.isfinite(u_deployed))) or np.any(np.isnan(nearest)):
         raise ValueError("hold_still: non-finite speed or commands, or NaN ranges (no hit is +inf)")
-    near = nearest < HOLD_RANGE
-    rest = near & (speed < REST_SPEED)
-    slow = near & (speed >= REST_SPEED) & (speed <= SLOW_SPEED)
+    rest, slow = hold_still_states(speed, nearest)
     da = u_deployed[:, 0] - u_label[:, 0]
     dw = np.abs(u_deployed[:, 1] - u_label[:, 1])
 

@@ -141,7 +141,10 @@ def test_hold_still_by_hand():
     deployed = label + np.array([[0.02, 0.0], [0.005, 0.0], [0.0, 0.1], [0.0, 0.04], [-0.02, 0.0], [0.9, 0.9], [2.0, 0.0], [1.0, 0.0],
                                  [0.1, 0.0], [-0.3, 0.0]])
     out = metrics.hold_still(speed, nearest, label, deployed)
+    assert tuple(out) == metrics.HOLD_STILL_KEYS  # the curves' columns and the per-epoch merge name them from it
     assert out["rest_near_states"] == 5 and out["slow_near_states"] == 2
+    rest, slow = metrics.hold_still_states(speed, nearest)
+    assert rest.tolist() == [True] * 5 + [False] * 5 and slow.tolist() == [False] * 8 + [True] * 2
     assert out["rest_creep_share"] == pytest.approx(0.2) and out["rest_yaw_share"] == pytest.approx(0.2)
     assert out["rest_a_deployed"] == pytest.approx(0.005 / 5) and out["rest_a_label"] == 0.0
     assert out["rest_yaw_deployed"] == pytest.approx((0.3 + 0.04) / 5) and out["rest_yaw_label"] == pytest.approx(0.04)
