@@ -13,13 +13,14 @@ size (40x80), batches of 64 states with K = 8 candidates each, on T torch thread
 - ``compiled`` (``--compile``): frame-sharing with the encoder through ``torch.compile`` (dynamic shapes), what
   ``dcbf train --compile`` does; its one-off compilation (``compile_s``) is timed apart from the steps.
 
-``--grid-stride 4`` times the finer-grid encoder (issue 37) instead of the default stride 8.
+``--grid-stride 4`` times the finer-grid encoder (issue 37) instead of the default stride 8 (the step and the whole loop).
 
 Whole loop (``--loop DATA``): ``dcbf train`` itself (targets, held-out pass, checkpoints) for E epochs on the dataset
-DATA, with each head, in a subprocess per run: this tree against the named baseline commit (``--baseline``, default
-d902fea, before issue 38's held-out cache, subsample and stopping rule; its files from ``git archive``) in the same
-run. Rate: training states x epochs / the loop's wall time (held-out passes included); the held-out pass's time per
-epoch is the wall time left after the epochs' training time.
+DATA, with each head and the shipped recipe's targets (7 fresh candidates per state, the auxiliary heads), in a
+subprocess per run: this tree against the named baseline commit (``--baseline``, default 270c075, before the frame
+cache, the prefetching thread and the fused optimiser; its files from ``git archive``) and against this tree with the
+frame cache and prefetching off (``in-line``), in the same run. Rate: training states x epochs / the loop's wall time
+(held-out passes included); the held-out pass's time per epoch is the wall time left after the epochs' training time.
 
 Held-out table: for each ``student_edge/pretrained/{scene}.pt`` whose dataset folder exists
 (``--data DIR/{scene}``), the student, the pass-through filter (the baseline any filter must beat)
@@ -103,7 +104,8 @@ import json, sys, time
 from student_edge.train import TrainConfig, train
 data, out, head, epochs, threads, extra = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), int(sys.argv[5]), json.loads(sys.argv[6])
 started = time.perf_counter()
-train([data], out, TrainConfig(epochs=epochs, threads=threads, model={"head": head}, **extra), quiet=True)
+model = {"head": head, **extra.pop("model", {})}
+train([data], out, TrainConfig(epochs=epochs, threads=threads, model=model, **extra), quiet=True)
 print(json.dumps({"process_s": time.perf_counter() - started}))
 """
 
@@ -127,9 +129,11 @@ def whole_loop(data: str, tree: Path, head: str, epochs: int, threads: int, extr
             "held_out_s_per_epoch": (report["wall_s"] - train_s) / report["epochs_done"], "process_s": json.loads(done.stdout.splitlines()[-1])["process_s"]}
 
 
-def loop_section(data: str, baseline: str, epochs: int, threads: int, val_subsample: int, compiled: bool = False) -> dict:
-    """{head: {'baseline': ..., 'now': ..., 'compiled': ...}} of ``whole_loop``, the baseline's files from ``git archive
-    baseline`` ('compiled': this tree with ``TrainConfig.compile``, with ``compiled``)."""
+def loop_section(data: str, baseline: str, epochs: int, threads: int, val_subsample: int, compiled: bool = False, grid_stride: int = 8) -> dict:
+    """{head: {'baseline': ..., 'now': ..., 'in-line': ..., 'compiled': ...}} of ``whole_loop`` with the shipped recipe's
+    targets (7 fresh candidates, the auxiliary heads at 0.5), the baseline's files from ``git archive baseline`` (it must
+    know those fields: 270c075 or later), 'in-line': this tree without the frame cache and prefetching, 'compiled': this
+    tree with ``TrainConfig.compile`` (with ``compiled``)."""
     import subprocess
     import tempfile
 
@@ -139,8 +143,9 @@ def loop_section(data: str, baseline: str, epochs: int, threads: int, val_subsam
         archive = subprocess.run(["git", "-C", str(root), "archive", baseline], capture_output=True, check=True).stdout
         subprocess.run(["tar", "-x", "-C", tmp], input=archive, check=True)
         for head in ("mlp", "safe-set"):
-            now = {"patience": 0, "val_subsample": val_subsample}
-            out[head] = {"baseline": whole_loop(data, Path(tmp), head, epochs, threads, {}), "now": whole_loop(data, root, head, epochs, threads, now)}
+            now = {"patience": 0, "val_subsample": val_subsample, "fresh_candidates": 7, "aux_weight": 0.5, "model": {"grid_stride": grid_stride}}
+            out[head] = {"baseline": whole_loop(data, Path(tmp), head, epochs, threads, now), "now": whole_loop(data, root, head, epochs, threads, now),
+                         "in-line": whole_loop(data, root, head, epochs, threads, {**now, "prefetch": 0, "frame_cache_mb": 0.0})}
             if compiled:
                 out[head]["compiled"] = whole_loop(data, root, head, epochs, threads, {**now, "compile": True})
     return out
@@ -171,14 +176,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--loop-epochs", type=int, default=2, help="epochs of each whole-loop run (default 2)")
     parser.add_argument("--val-subsample", type=int, default=4096, help="this tree's per-epoch held-out subsample in the whole-loop runs (default 4096)")
     parser.add_argument("--compile", action="store_true", help="also time the step (and the whole loop) through torch.compile of the encoder")
-    parser.add_argument("--grid-stride", type=int, choices=(4, 8), default=8, help="the encoder's last-grid stride in the step timings (default 8)")
-    parser.add_argument("--baseline", default="d902fea", help="commit whose dcbf train is the whole loop's baseline (default d902fea)")
+    parser.add_argument("--grid-stride", type=int, choices=(4, 8), default=8, help="the encoder's last-grid stride in the step timings and the whole loop (default 8)")
+    parser.add_argument("--baseline", default="270c075", help="commit whose dcbf train is the whole loop's baseline (default 270c075, before the frame cache and prefetching)")
     args = parser.parse_args(argv)
 
     result = {"threads": args.threads, "device": args.device, "grid_stride": args.grid_stride,
               "throughput": throughput(args.threads, args.steps, device=args.device, grid_stride=args.grid_stride, compiled=args.compile)}
     if args.loop:
-        result["loop"] = loop_section(args.loop, args.baseline, args.loop_epochs, args.threads, args.val_subsample, args.compile)
+        result["loop"] = loop_section(args.loop, args.baseline, args.loop_epochs, args.threads, args.val_subsample, args.compile, args.grid_stride)
     if not args.no_table:
         result["held_out"] = held_out_table(Path(args.data), args.boundary_states)
     print(json.dumps(result, indent=2))
@@ -194,7 +199,8 @@ def main(argv: list[str] | None = None) -> int:
     for head, runs in result.get("loop", {}).items():
         b, n = runs["baseline"], runs["now"]
         summary += (f"; whole loop {head}: {n['loop_states_per_s']:.0f} states/s (held-out pass {n['held_out_s_per_epoch']:.1f} s/epoch) vs baseline "
-                    f"{args.baseline} {b['loop_states_per_s']:.0f} ({b['held_out_s_per_epoch']:.1f} s/epoch), x{n['loop_states_per_s'] / b['loop_states_per_s']:.2f}")
+                    f"{args.baseline} {b['loop_states_per_s']:.0f} ({b['held_out_s_per_epoch']:.1f} s/epoch), x{n['loop_states_per_s'] / b['loop_states_per_s']:.2f}; "
+                    f"in line (no frame cache, no prefetch) {runs['in-line']['loop_states_per_s']:.0f}")
         if "compiled" in runs:
             summary += f", compiled {runs['compiled']['loop_states_per_s']:.0f} states/s (x{runs['compiled']['loop_states_per_s'] / n['loop_states_per_s']:.2f} this tree eager)"
     for scene, rows in result.get("held_out", {}).items():

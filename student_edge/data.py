@@ -175,6 +175,58 @@ class StateBlock:
             )
 
 
+class FrameCache:
+    """``ds`` with every stored frame held decoded in memory after its first ``history_frames`` call: an epoch then
+    gathers its frames from RAM instead of decompressing the store's chunks again (a seventh of a lobby epoch here).
+    Everything else is ``ds``'s own. ``frame_cache`` builds it within a memory budget."""
+
+    def __init__(self, ds, quiet: bool = True) -> None:
+        self.base = ds
+        self.quiet = quiet
+        self._frames: np.ndarray | None = None
+
+    def __getattr__(self, name: str):
+        return getattr(self.base, name)
+
+    @property
+    def frame_bytes(self) -> int:
+        """Bytes of the decoded frames (uint8 n x H x W x 3)."""
+        return frame_bytes(self.base)
+
+    def history_frames(self, rows) -> np.ndarray:
+        """uint8 (n, 3, H, W, 3) as ``ds.history_frames``, from memory."""
+        if self._frames is None:
+            from teacher_drake.progress import progress
+
+            n = int(self.base.n_transitions)
+            frames = np.empty((n, *self.base.image_shape, 3), dtype=np.uint8)
+            step = 8192
+            for start in progress(range(0, n, step), desc="frames into memory", quiet=self.quiet):
+                frames[start:start + step] = self.base.read("frames", slice(start, min(start + step, n)))
+            self._frames = frames
+        return self._frames[np.asarray(self.base.read("history", rows), dtype=np.int64)]
+
+
+def frame_bytes(ds) -> int:
+    """Bytes of ``ds``'s frames decoded (uint8 n x H x W x 3)."""
+    h, w = ds.image_shape
+    return int(ds.n_transitions) * h * w * 3
+
+
+def frame_cache(datasets: Sequence, budget_mb: float, quiet: bool = True) -> list:
+    """``datasets`` with their frames held in memory (``FrameCache``) while their decoded frames fit ``budget_mb``
+    MiB together, in order; the rest read from their stores as before. 0 = none held."""
+    out, used = [], 0
+    for ds in datasets:
+        size = frame_bytes(ds)
+        if budget_mb > 0 and used + size <= budget_mb * 2**20:
+            out.append(FrameCache(ds, quiet=quiet))
+            used += size
+        else:
+            out.append(ds)
+    return out
+
+
 def load_states(ds, rows: np.ndarray, *, augment: bool, dataset_index: int = 0) -> StateBlock:
     """The states at sorted transition ``rows`` of ``ds`` and their feasible samples.
 

@@ -273,7 +273,7 @@ def _gather(tables: list[TeacherRows], dataset: np.ndarray, rows: np.ndarray) ->
     return StateRows(**parts), fields_
 
 
-def batch_targets(batch, tables: list[TeacherRows], grid: np.ndarray, rng: np.random.Generator, *, fresh: int, infeasible: str,
+def batch_targets(batch, tables: list[TeacherRows], grid: np.ndarray | None, rng: np.random.Generator, *, fresh: int, infeasible: str,
                   logged_share: float, decisive_weight: float, rest_weight: float, u_min: np.ndarray, u_max: np.ndarray,
                   rest_run_steps: int = 0) -> dict[str, np.ndarray]:
     """The targets of a batch (a ``data.StateBlock``) of B states.
@@ -282,8 +282,9 @@ def batch_targets(batch, tables: list[TeacherRows], grid: np.ndarray, rng: np.ra
     ``fresh`` = 0: the batch's stored samples and labels, plus the logged u_nom with the fallback label for an
     infeasible state (which has no stored sample). Returns numpy arrays: ``u``, ``u_safe`` (P, 2),
     ``sample_state`` (P,), ``u_lo`` and ``u_hi`` (P, 2) (the sample's state's realisable box), ``sample_weight`` (P,), ``state_weight`` (B,) (0 where ``infeasible='drop'``
-    discards the state), ``decisive`` and ``rest`` (B,) bool, ``grid_admissible`` and ``grid_mask`` (B, Q),
-    ``log_range`` (B, N), ``human`` (B, 4), ``human_seen`` (B,).
+    discards the state), ``decisive`` and ``rest`` (B,) bool, ``grid_admissible`` and ``grid_mask`` (B, Q) on the action
+    ``grid`` (left out where ``grid`` is None: only the safe-set head's set loss reads them, and they cost a third of
+    the targets), ``log_range`` (B, N), ``human`` (B, 4), ``human_seen`` (B,).
     """
     n_states = len(batch)
     rows, cols = _gather(tables, batch.dataset, batch.rows)
@@ -318,8 +319,7 @@ def batch_targets(batch, tables: list[TeacherRows], grid: np.ndarray, rng: np.ra
         share = np.where(logged, np.where(n_s > 1, logged_share, 1.0), (1.0 - logged_share) / np.maximum(n_s - 1, 1))
     else:
         share = np.ones(state.size)
-    admissible, mask = admissible_grid(rows, grid)
-    return {
+    out = {
         "u": np.asarray(u, dtype=np.float32),
         "u_safe": np.asarray(u_safe, dtype=np.float32),
         "sample_state": np.asarray(state, dtype=np.int64),
@@ -329,9 +329,10 @@ def batch_targets(batch, tables: list[TeacherRows], grid: np.ndarray, rng: np.ra
         "state_weight": weight.astype(np.float32),
         "decisive": decisive,
         "rest": rest,
-        "grid_admissible": admissible,
-        "grid_mask": mask,
         "log_range": log_ranges(cols["ray_ranges"]),
         "human": cols["human"],
         "human_seen": cols["human_seen"],
     }
+    if grid is not None:
+        out["grid_admissible"], out["grid_mask"] = admissible_grid(rows, grid)
+    return out

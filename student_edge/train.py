@@ -64,6 +64,7 @@ from student_edge.curves import HELD_OUT_KEYS, CurveLog, best_epoch_check, read_
 from student_edge.evaluate import EvalConfig, HeldOut, hold_still_rows, selection_score, with_hold_still
 from student_edge import labels
 from student_edge.model import SafeSet, StudentConfig, StudentNet
+from student_edge.prefetch import Prefetch
 from student_edge.safe_set import set_loss
 from teacher_drake.dataset.info import REST_RUN_STEPS
 
@@ -136,6 +137,13 @@ class TrainConfig:
     varies from batch to batch): fused kernels for the step's forward and backward, after a one-off compilation of
     about a minute. On CPU it needs a C++ compiler (g++ or clang++) on PATH. The held-out pass stays eager. Only the
     order of float sums changes, so a run may be resumed with it switched (``RESUMABLE_CHANGES``)."""
+    frame_cache_mb: float = 8192.0
+    """MiB of decoded frames held in memory (``data.frame_cache``: whole datasets, in order, while they fit): after the
+    first read an epoch gathers its frames from RAM instead of decompressing the store again (270 k lobby frames at
+    80 x 40 px: 2.5 GiB). 0 = every read from the store."""
+    prefetch: int = 2
+    """Batches made ahead on a background thread (frames read from the store, targets, tensors) while the step trains
+    (``student_edge.prefetch``); 0 = each made in line before its step. The same batches and draws either way."""
     device: str = "cpu"
     """'cpu' or 'cuda'."""
     eval: EvalConfig = field(default_factory=EvalConfig)
@@ -186,6 +194,10 @@ class TrainConfig:
         for name in ("epochs", "batch_states", "block_rows", "buffer_blocks", "run_states"):
             if getattr(self, name) < 1:
                 raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if not (math.isfinite(self.frame_cache_mb) and self.frame_cache_mb >= 0.0):
+            raise ValueError(f"TrainConfig.frame_cache_mb must be a finite number >= 0 (0 = off), got {self.frame_cache_mb!r}")
+        if not (isinstance(self.prefetch, int) and self.prefetch >= 0):
+            raise ValueError(f"TrainConfig.prefetch must be an integer >= 0 (0 = in line), got {self.prefetch!r}")
         if self.patience < 0 or self.min_epochs < 0 or self.val_subsample < 0 or self.full_every < 0 or self.checkpoint_s < 0:
             raise ValueError(f"TrainConfig needs patience, min_epochs, val_subsample, full_every and checkpoint_s >= 0: {self}")
         if not (isinstance(self.rest_run_steps, int) and self.rest_run_steps >= 0):
@@ -489,6 +501,7 @@ def train(
         from teacher_drake.dataset.relabel import Relabelled
 
         datasets = [Relabelled(ds, config.relabel) for ds in datasets]
+    datasets = sdata.frame_cache(datasets, config.frame_cache_mb, quiet=quiet or not dist.main)
     split = make_split(datasets, config)
     hashes = [ds.config_hash for ds in datasets]
     student_config = student_config_for(datasets, config.model, aux=config.aux_weight > 0.0, image=config.image_weight > 0.0)
@@ -503,7 +516,7 @@ def train(
     torch.manual_seed(config.seed)
     net = StudentNet(student_config).to(device)
     init_sha256 = _load_init(net, student_config, config.init) if config.init and not resume else None
-    optimiser = torch.optim.AdamW(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    optimiser = torch.optim.AdamW(net.parameters(), lr=config.lr, weight_decay=config.weight_decay, fused=True)
     start_epoch, history, best_loss, wall_before = 0, [], math.inf, 0.0
     without_gain, best_epoch, stopped, position = 0, None, None, None
     last_path = out / "last.pt"
@@ -561,6 +574,7 @@ def train(
     u_box_min, u_box_max = np.asarray(student_config.u_min), np.asarray(student_config.u_max)
     grid = metrics.action_grid(u_box_min, u_box_max, config.set_grid)
     grid_z = torch.from_numpy(((grid - 0.5 * (u_box_min + u_box_max)) / (0.5 * (u_box_max - u_box_min))).astype(np.float32)).to(device)
+    set_grid = grid if student_config.head == "safe-set" and config.set_weight > 0.0 else None  # only the set loss reads its targets
     fresh = config.fresh_candidates if config.augment else 0
     stored_augment = config.augment and fresh == 0
 
@@ -598,39 +612,49 @@ def train(
         buffers = sdata.stream(datasets, mine, buffer_blocks=config.buffer_blocks, rng=rng, augment=stored_augment, run_states=config.run_states,
                                start_buffer=int(part["buffer"]))
         batches = ((j, b) for j, buf in enumerate(buffers, start=int(part["buffer"])) for b in buf.batches(config.batch_states))
+
+        def made(batches, candidate_rng=candidate_rng):
+            """(buffer, states, samples, inputs, targets, the candidate draws' state before the buffer's first batch)."""
+            current = None
+            for j, batch in batches:
+                rng_state = candidate_rng.bit_generator.state if j != current else None  # where a resumed buffer restarts them
+                current = j
+                targets = labels.batch_targets(
+                    batch, tables, set_grid, candidate_rng, fresh=fresh, infeasible=config.infeasible,
+                    logged_share=config.logged_share, decisive_weight=config.decisive_weight, rest_weight=config.rest_weight,
+                    u_min=u_box_min, u_max=u_box_max, rest_run_steps=config.rest_run_steps,
+                )
+                yield (j, len(batch), int(targets["u"].shape[0]), rng_state, *_to(batch, targets, device))
+
         t0 = time.perf_counter() - float(part["epoch_s"])
         saved_at, current = time.perf_counter(), int(part["buffer"])
         prev = f" (last loss {history[-1]['train_loss']:.4f}, {history[-1]['states_per_s']:.0f} states/s)" if history else ""
-        for j, batch in progress(batches, total=total, desc=f"epoch {epoch + 1}/{config.epochs}{prev}", quiet=quiet or not dist.main, initial=k):
-            if limit is not None and k >= limit:  # every rank runs the same number of steps (DDP)
-                break
-            if j != current and dist.world == 1:  # a buffer boundary: where a mid-epoch checkpoint can resume exactly
-                current = j
-                if time.perf_counter() - saved_at >= config.checkpoint_s or stop_at == (epoch, j):
-                    mid = {"epoch": epoch, "buffer": j, "batches": k, "sums": sums.tolist(), "states": n_states, "samples": n_samples,
-                           "epoch_s": time.perf_counter() - t0, "candidate_rng": candidate_rng.bit_generator.state}
-                    save_checkpoint(last_path, net, model_config=student_config, dataset_meta=dataset_meta,
-                                    train_state=train_state(epoch, wall_before + time.perf_counter() - t_start, mid))
-                    saved_at = time.perf_counter()
-                    if stop_at == (epoch, j):
-                        writer.close()
-                        return last_path
-            for group in optimiser.param_groups:
-                group["lr"] = _lr_at(config, (epoch + min(1.0, k / max(1, total))) / config.epochs)
-            targets = labels.batch_targets(
-                batch, tables, grid, candidate_rng, fresh=fresh, infeasible=config.infeasible,
-                logged_share=config.logged_share, decisive_weight=config.decisive_weight, rest_weight=config.rest_weight,
-                u_min=u_box_min, u_max=u_box_max, rest_run_steps=config.rest_run_steps,
-            )
-            inputs, t = _to(batch, targets, device)
-            loss, terms = training_loss(step_fn(*inputs), t, grid_z, config)
-            optimiser.zero_grad(set_to_none=True)
-            loss.backward()
-            optimiser.step()
-            sums += [float(loss.detach()) * len(batch), float(terms["action"].detach()) * len(batch), float(terms["vis_bce"].detach()) * len(batch)]
-            n_states += len(batch)
-            n_samples += int(targets["u"].shape[0])
-            k += 1
+        with Prefetch(made(batches), depth=config.prefetch) as ahead:
+            for j, states, samples, rng_state, inputs, t in progress(ahead, total=total, desc=f"epoch {epoch + 1}/{config.epochs}{prev}",
+                                                                     quiet=quiet or not dist.main, initial=k):
+                if limit is not None and k >= limit:  # every rank runs the same number of steps (DDP)
+                    break
+                if j != current and dist.world == 1:  # a buffer boundary: where a mid-epoch checkpoint can resume exactly
+                    current = j
+                    if time.perf_counter() - saved_at >= config.checkpoint_s or stop_at == (epoch, j):
+                        mid = {"epoch": epoch, "buffer": j, "batches": k, "sums": sums.tolist(), "states": n_states, "samples": n_samples,
+                               "epoch_s": time.perf_counter() - t0, "candidate_rng": rng_state}
+                        save_checkpoint(last_path, net, model_config=student_config, dataset_meta=dataset_meta,
+                                        train_state=train_state(epoch, wall_before + time.perf_counter() - t_start, mid))
+                        saved_at = time.perf_counter()
+                        if stop_at == (epoch, j):
+                            writer.close()
+                            return last_path
+                for group in optimiser.param_groups:
+                    group["lr"] = _lr_at(config, (epoch + min(1.0, k / max(1, total))) / config.epochs)
+                loss, terms = training_loss(step_fn(*inputs), t, grid_z, config)
+                optimiser.zero_grad(set_to_none=True)
+                loss.backward()
+                optimiser.step()
+                sums += [float(loss.detach()) * states, float(terms["action"].detach()) * states, float(terms["vis_bce"].detach()) * states]
+                n_states += states
+                n_samples += samples
+                k += 1
         dt = time.perf_counter() - t0
         if dist.world > 1:
             import torch.distributed as tdist
@@ -742,7 +766,7 @@ def train(
     return final
 
 
-RESUMABLE_CHANGES = ("epochs", "threads", "compile", "patience", "min_epochs", "full_every", "checkpoint_s")
+RESUMABLE_CHANGES = ("epochs", "threads", "compile", "frame_cache_mb", "prefetch", "patience", "min_epochs", "full_every", "checkpoint_s")
 """TrainConfig fields a resumed run may change (the budget, the stopping rule, the machine); any other is refused."""
 
 

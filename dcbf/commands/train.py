@@ -68,6 +68,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="training device (default cpu)")
     parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (default: torch's choice)")
     parser.add_argument("--compile", action="store_true", help="train through torch.compile of the frame encoder (about a minute to compile; on CPU needs g++ or clang++)")
+    parser.add_argument("--frame-cache-mb", type=float, default=8192.0, help="MiB of decoded frames kept in memory after the first read (whole datasets while they fit; default 8192; 0 = read the store every epoch)")
+    parser.add_argument("--prefetch", type=int, default=2, help="batches made ahead on a background thread while the step trains (default 2; 0 = in line)")
     parser.add_argument("--max-minutes", type=float, default=None, help="wall-time budget, min: stop early when another epoch would overrun it, keeping the best epoch so far")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its last.pt")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
@@ -105,6 +107,8 @@ def run(args: argparse.Namespace) -> int:
             seed=args.seed,
             threads=args.threads,
             compile=args.compile,
+            frame_cache_mb=args.frame_cache_mb,
+            prefetch=args.prefetch,
             device=args.device,
             model=model,
             init=args.init,

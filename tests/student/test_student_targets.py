@@ -84,7 +84,10 @@ def test_infeasible_states_reach_training_with_the_fallback_label(tmp_path, wall
             mine = t["sample_state"] == s
             assert mine.any() and t["sample_weight"][mine].sum() > 0 and t["state_weight"][s] > 0
             np.testing.assert_allclose(t["u_safe"][mine], np.broadcast_to(_fallback(ds, int(rows[s])), (int(mine.sum()), 2)), atol=1e-6)
-            assert not t["grid_admissible"][s].any() and t["grid_mask"][s].any()  # nothing admissible in its box
+            if head == "safe-set":  # the set loss's grid targets (the mlp head has none)
+                assert not t["grid_admissible"][s].any() and t["grid_mask"][s].any()  # nothing admissible in its box
+            else:
+                assert "grid_admissible" not in t
             checked += 1
     assert checked > 20
 
