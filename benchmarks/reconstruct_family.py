@@ -40,14 +40,17 @@ rebuilt with ``accept_low_quality`` so its numbers still appear.
     python benchmarks/reconstruct_family.py                 # rooms 0-7 and hard0-hard4, before and after
     python benchmarks/reconstruct_family.py --seeds 0 3 --hard --configs after
     python benchmarks/reconstruct_family.py --keep /tmp/family   # keep videos and twins (reruns reuse them)
-    python benchmarks/reconstruct_family.py --phone --keep /tmp/phone              # the 12 phone rooms, today and issue40
+    python benchmarks/reconstruct_family.py --phone --keep /tmp/phone              # the 12 phone rooms, pre40 and today
     python benchmarks/reconstruct_family.py --phone 2 3 --duration 20 --kept 96 --keep /tmp/phone
 
 ``--phone [N ...]`` films family rooms N (default PHONE_ROOMS: 12 rooms, 6 with repeating textures, 4 turning on the
 spot) as a phone does (reconstruct.synthetic.phone_case: 30 fps, the walk in real time, blur, exposure steps, a
-breathing focal length, ``--duration`` s), rooms named ``pN``, and compares, in one run, ``today`` (the default
-ReconstructConfig: the baseline) with ``issue40`` (PHONE_SFM: the focal from the view graph, the long-range pairs
-checked against a model of the window pairs, a focal length per frame after mapping). Both keep ``--kept`` frames (default 4 a second of video). With
+breathing focal length, ``--duration`` s), rooms named ``pN``, and compares, in one run, ``pre40`` (the SfM defaults
+before 2026-12-25, PRE40_SFM: COLMAP's focal guess, no loop check, one focal for all frames: the baseline) with
+``today`` (the default ReconstructConfig, whose SfM has issue 40's settings since then: the focal from the view graph,
+the long-range pairs checked against a model of the window pairs, a focal length per frame after mapping; ``issue40``
+names those settings over the defaults explicitly, the same config today). Both keep ``--kept`` frames (default 4 a
+second of video). With
 ``--keep``, each room's rows are stored beside its twins (``rows_CONFIG.json``, with the config they came from) and a
 rerun with the same config reuses them, so a run cut short resumes at the next room. The one-line summary counts the
 issue's right models: 95 % registered and a median camera error of 2 cm or less.
@@ -77,12 +80,14 @@ OBSTACLE_CHECKS = ("unexplained_obstacle_points", "observed_boundary_share", "ob
 TARGETS = {"registered_fraction": 0.95, "center_error_median_m": 0.05, "up_error_deg": 2.0, "scale_error": 0.03, "min_iou": 0.5}
 OBSTACLE_TARGETS = {"min_iou": 0.5, "mean_iou": 0.75, "height_error": 0.10, "accepted_min_iou": 0.4, "min_height_m": 0.4, "min_frames": 10}
 """Issue 26, over the obstacles taller than min_height_m in view in min_frames+ kept frames."""
-CONFIGS = ("after", "before", "defaults", "today", "issue40")
+CONFIGS = ("after", "before", "defaults", "today", "issue40", "pre40")
 PHONE_ROOMS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 11, 13, 15)
 """Family rooms filmed as a phone does by --phone: repeating textures in 1, 3, 4, 5, 6 and 15; turns on the spot in
 3, 7, 11 and 15 (and every walk but a loop turns 180 deg on the spot at the end of each pass)."""
 PHONE_SFM = dict(calibrate_focal=True, loop_check_px=4.0, refine_focal_per_frame=True)
-"""issue40's SfM settings (reconstruct.config.SfmConfig) over today's (the focal per frame since the third session)."""
+"""issue40's SfM settings (reconstruct.config.SfmConfig), the defaults since 2026-12-25."""
+PRE40_SFM = dict(calibrate_focal=False, loop_check_px=0.0, refine_focal_per_frame=False)
+"""The SfM defaults before 2026-12-25 (``pre40``: the baseline of --phone)."""
 PHONE_TARGETS = {"registered_fraction": 0.95, "center_error_median_m": 0.02}
 """Issue 40's right model."""
 
@@ -96,7 +101,7 @@ def configs(num_threads: int) -> dict:
     before = replace(after, obstacles=replace(after.obstacles, source="sparse"))
     pycolmap_defaults = SfmConfig(max_num_features=8192, first_octave=-1, overlap=10, quadratic_overlap=True, num_threads=num_threads)
     return {"after": after, "before": before, "defaults": replace(after, sfm=pycolmap_defaults), "today": after,
-            "issue40": replace(after, sfm=replace(after.sfm, **PHONE_SFM))}
+            "issue40": replace(after, sfm=replace(after.sfm, **PHONE_SFM)), "pre40": replace(after, sfm=replace(after.sfm, **PRE40_SFM))}
 
 
 def frames_in_view(X_WC, footprint, height: float, focal_px: float, max_distance_m: float = 6.0) -> int:
@@ -190,14 +195,14 @@ def evaluate_room(room_id: str, root: Path, names: list[str], num_threads: int, 
             rows.append(json.loads(cached.read_text())["row"])
             continue
         twin = folder / f"twin_{name}"
-        shared = {"before": ("after", ("frames", "sfm", "align")), "after": ("before", ("frames", "sfm", "align")),
-                  "today": ("issue40", ("frames",)), "issue40": ("today", ("frames",))}
+        shared = {"before": (("after",), ("frames", "sfm", "align")), "after": (("before",), ("frames", "sfm", "align")),
+                  "today": (("issue40", "pre40"), ("frames",)), "issue40": (("today", "pre40"), ("frames",)), "pre40": (("today", "issue40"), ("frames",))}
         if name in shared:
-            # before and after share the frames, SfM and align stages, today and issue40 the frames (same configs): made once, copied.
-            other = folder / f"twin_{shared[name][0]}"
-            for stage in shared[name][1]:
-                if (other / "work" / stage).is_dir() and not (twin / "work" / stage).is_dir():
-                    shutil.copytree(other / "work" / stage, twin / "work" / stage)
+            # before and after share the frames, SfM and align stages, today, issue40 and pre40 the frames (same configs): made once, copied.
+            for other in (folder / f"twin_{o}" for o in shared[name][0]):
+                for stage in shared[name][1]:
+                    if (other / "work" / stage).is_dir() and not (twin / "work" / stage).is_dir():
+                        shutil.copytree(other / "work" / stage, twin / "work" / stage)
         row = _evaluate_config(room_id, name, conf, video, twin)
         if cache_rows:
             cached.write_text(json.dumps({"config": repr(conf), "row": row}))
@@ -375,14 +380,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--phone", type=int, nargs="*", help=f"family rooms filmed as a phone does (default with the flag alone: {' '.join(map(str, PHONE_ROOMS))})")
     parser.add_argument("--duration", type=float, default=60.0, help="phone videos' length, s (default 60)")
     parser.add_argument("--kept", type=int, help="frames kept from a phone video (default 4 a second)")
-    parser.add_argument("--configs", nargs="+", choices=CONFIGS, help="default: before after; with --phone, today issue40")
+    parser.add_argument("--configs", nargs="+", choices=CONFIGS, help="default: before after; with --phone, pre40 today")
     parser.add_argument("--threads", type=int, default=2, help="pycolmap threads (default 2)")
     parser.add_argument("--keep", type=Path, help="keep videos and twins here (a rerun reuses them) instead of a temporary folder")
     args = parser.parse_args(argv)
     phone = None if args.phone is None else (args.phone or list(PHONE_ROOMS))
     seeds = args.seeds if args.seeds is not None else ([] if phone else list(range(8)))
     hard = args.hard if args.hard is not None else ([] if phone else [0, 1, 2, 3, 4])
-    names = args.configs or (["today", "issue40"] if phone else ["before", "after"])
+    names = args.configs or (["pre40", "today"] if phone else ["before", "after"])
     kept = args.kept or int(round(4 * args.duration))
 
     start = time.perf_counter()

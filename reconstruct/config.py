@@ -62,11 +62,13 @@ class SfmConfig:
     first) are deleted before mapping (reconstruct.pairs), deg; 0: no check."""
     chain_per_step_deg: float = 0.5
     """Allowance for the chain's own error, deg per consecutive pair it goes through beyond the first."""
-    calibrate_focal: bool = False
+    calibrate_focal: bool = True
     """After matching, estimate the focal length from the fundamental matrices of the verified pairs at most
     ``overlap`` frames apart (``pycolmap.calibrate_view_graph``, GLOMAP's view-graph calibration) and give it to the
     mapper as the camera's prior, instead of COLMAP's guess (1.2 x the longest side: 768 px at 640 px, where the
-    family's true focal is 515 px)."""
+    family's true focal is 515 px). On by default since 2026-12-25 with ``loop_check_px`` and
+    ``refine_focal_per_frame`` (issue 40: 9 of 12 phone-like rooms right against 2 without them, and none of today's
+    family's right rooms broken; docs/reconstruct.md)."""
     focal_from_rotation: bool = False
     """After matching (and after ``calibrate_focal``): where the view graph gave no focal length (``calibrate_focal``
     off, failed, or left within ``rotation_focal_keep`` of COLMAP's guess, as on repeating textures), the focal from
@@ -79,14 +81,14 @@ class SfmConfig:
     mapper: str = "incremental"
     """'incremental': ``pycolmap.incremental_mapping`` (registers frame after frame by PnP against the map);
     'global': ``pycolmap.global_mapping`` (GLOMAP: rotation averaging, then global positioning)."""
-    loop_check_px: float = 0.0
+    loop_check_px: float = 4.0
     """Long-range pairs (more than ``overlap`` frames apart in the kept sequence) are checked against a first model
     mapped from the window pairs alone: a pair with under ``loop_check_min_share`` of its inlier matches within this
     Sampson distance of the epipolar geometry that model gives its two frames (with that model's refined camera) is
     deleted before the final mapping (reconstruct.pairs.agreeing_share), px; 0: no check."""
     loop_check_min_share: float = 0.8
     """Share of a long-range pair's inliers that must agree with the first model's poses for the pair to stay."""
-    refine_focal_per_frame: bool = False
+    refine_focal_per_frame: bool = True
     """After mapping, one camera per registered frame, each with its own focal length, bundle-adjusted from the shared
     camera (reconstruct.sfm): a phone's focal length breathes, and one focal for all puts each frame's centre off
     along its optical axis by about its depth times its focal error."""
