@@ -188,11 +188,6 @@ class FrameCache:
     def __getattr__(self, name: str):
         return getattr(self.base, name)
 
-    @property
-    def frame_bytes(self) -> int:
-        """Bytes of the decoded frames (uint8 n x H x W x 3)."""
-        return frame_bytes(self.base)
-
     def history_frames(self, rows) -> np.ndarray:
         """uint8 (n, 3, H, W, 3) as ``ds.history_frames``, from memory."""
         if self._frames is None:

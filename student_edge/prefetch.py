@@ -31,7 +31,6 @@ class Prefetch(Generic[T]):
         if not (isinstance(depth, int) and depth >= 0):
             raise ValueError(f"Prefetch depth must be an integer >= 0, got {depth!r}")
         self._items = iter(items)
-        self._depth = depth
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         if depth:

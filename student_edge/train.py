@@ -613,7 +613,7 @@ def train(
                                start_buffer=int(part["buffer"]))
         batches = ((j, b) for j, buf in enumerate(buffers, start=int(part["buffer"])) for b in buf.batches(config.batch_states))
 
-        def made(batches, candidate_rng=candidate_rng):
+        def made(batches):
             """(buffer, states, samples, inputs, targets, the candidate draws' state before the buffer's first batch)."""
             current = None
             for j, batch in batches:
