@@ -86,8 +86,10 @@ PHONE_ROOMS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 11, 13, 15)
 3, 7, 11 and 15 (and every walk but a loop turns 180 deg on the spot at the end of each pass)."""
 PHONE_SFM = dict(calibrate_focal=True, loop_check_px=4.0, refine_focal_per_frame=True)
 """issue40's SfM settings (reconstruct.config.SfmConfig), the defaults since 2026-12-25."""
-PRE40_SFM = dict(calibrate_focal=False, loop_check_px=0.0, refine_focal_per_frame=False)
-"""The SfM defaults before 2026-12-25 (``pre40``: the baseline of --phone)."""
+PRE40_SFM = dict(calibrate_focal=False, loop_check_px=0.0, refine_focal_per_frame=False, ba_global_ratio=1.1)
+"""The SfM defaults before 2026-12-25 (``pre40``: the baseline of --phone; with PRE40_DENSE)."""
+PRE40_DENSE = dict(max_frames=0)
+"""The dense stage's defaults before 2026-12-25: a depth map for every registered frame."""
 PHONE_TARGETS = {"registered_fraction": 0.95, "center_error_median_m": 0.02}
 """Issue 40's right model."""
 
@@ -101,7 +103,7 @@ def configs(num_threads: int) -> dict:
     before = replace(after, obstacles=replace(after.obstacles, source="sparse"))
     pycolmap_defaults = SfmConfig(max_num_features=8192, first_octave=-1, overlap=10, quadratic_overlap=True, num_threads=num_threads)
     return {"after": after, "before": before, "defaults": replace(after, sfm=pycolmap_defaults), "today": after,
-            "issue40": replace(after, sfm=replace(after.sfm, **PHONE_SFM)), "pre40": replace(after, sfm=replace(after.sfm, **PRE40_SFM))}
+            "issue40": replace(after, sfm=replace(after.sfm, **PHONE_SFM)), "pre40": replace(after, sfm=replace(after.sfm, **PRE40_SFM), dense=replace(after.dense, **PRE40_DENSE))}
 
 
 def frames_in_view(X_WC, footprint, height: float, focal_px: float, max_distance_m: float = 6.0) -> int:

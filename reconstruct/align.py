@@ -44,14 +44,17 @@ import cv2
 import numpy as np
 
 from reconstruct import model as model_io
+from reconstruct import provenance
 from reconstruct.config import ScaleConfig
 from reconstruct.errors import ReconstructionError
 from reconstruct.frames import IMAGES_DIR
 from reconstruct.geometry import ransac_plane, triangulate
-from reconstruct.sfm import MODEL_DIR
+from reconstruct.sfm import MODEL_DIR, SFM_JSON
 
 _log = logging.getLogger(__name__)
 ALIGN_JSON = "align.json"
+STAGE_VERSION = 1
+"""Bumped when the stage's output changes for the same model and config (an older output is recomputed, not reused)."""
 MAX_MARKER_DISTORTION = 0.05
 """A triangulated marker whose sides or diagonals differ by more than this fraction is not a marker."""
 MARKER_CORNER_PX = 0.3
@@ -389,16 +392,20 @@ def _load_world_model(points_file: str, align_json: str, *_mtimes: int) -> model
 
 
 def main(conf: ScaleConfig, frames_json: Path, sfm_dir: Path, out_dir: Path) -> Path:
-    """Estimate floor, scale and ``world_from_model``; returns ``out_dir/align.json`` (skips if it exists).
+    """Estimate floor, scale and ``world_from_model``; returns ``out_dir/align.json`` (skips if it exists and was made
+    from this SfM model by this stage version and config; reconstruct.provenance).
 
     align.json: world_from_model {scale, R, t}; scale {source, metres_per_unit,
     rel_uncertainty, detail}; floor {inliers, points, rms_m}; camera_height_m {median, min, max};
     marker (when a marker size is given): MarkerEvidence.summary().
     """
     out_file = Path(out_dir) / ALIGN_JSON
+    made_by = provenance.made_by(STAGE_VERSION, conf, {"sfm": Path(sfm_dir) / SFM_JSON})
     if out_file.is_file():
-        _log.info("align: %s exists, skipping", out_file)
-        return out_file
+        if provenance.of(out_file) == made_by:
+            _log.info("align: %s exists, skipping", out_file)
+            return out_file
+        _log.info("align: %s was made from another SfM model or by another version or config of this stage; recomputing", out_file)
     frames_info = json.loads(Path(frames_json).read_text())
     model = model_io.load(Path(sfm_dir) / MODEL_DIR)
     centers = model.centers
@@ -424,6 +431,7 @@ def main(conf: ScaleConfig, frames_json: Path, sfm_dir: Path, out_dir: Path) -> 
     }
     if marker is not None:
         result["marker"] = marker.summary()
+    result["made_by"] = made_by
     out_file.parent.mkdir(parents=True, exist_ok=True)
     out_file.write_text(json.dumps(result, indent=1))
     _log.info("align: scale from %s (%.4f m/unit, +-%.1f%%), floor %d inliers", estimate.source, s, 100 * estimate.rel_uncertainty, inliers.sum())

@@ -81,6 +81,12 @@ class SfmConfig:
     mapper: str = "incremental"
     """'incremental': ``pycolmap.incremental_mapping`` (registers frame after frame by PnP against the map);
     'global': ``pycolmap.global_mapping`` (GLOMAP: rotation averaging, then global positioning)."""
+    ba_global_ratio: float = 1.3
+    """Incremental mapper: the model is bundle-adjusted as a whole each time its registered frames or points have grown
+    by this factor since the last time (pycolmap's ``ba_global_frames_ratio`` and ``ba_global_points_ratio``; its
+    default 1.1); between, only the new frame's neighbourhood is. The model is refined as a whole at the end either
+    way. On a 60 s phone video (240 frames) 1.3 maps in 53 s against 72 s at 1.1, to the same camera error (1.95 /
+    1.92 cm; docs/reconstruct.md, issue 40's 5-minute budget)."""
     loop_check_px: float = 4.0
     """Long-range pairs (more than ``overlap`` frames apart in the kept sequence) are checked against a first model
     mapped from the window pairs alone: a pair with under ``loop_check_min_share`` of its inlier matches within this
@@ -137,6 +143,11 @@ class DenseConfig:
 
     max_size_px: int = 320
     """Depth images are downscaled to this width, px (a 5 cm voxel at 3 m is ~4 px at 320 px and 50 deg)."""
+    max_frames: int = 120
+    """Depth maps for at most this many registered frames, evenly spread over the video's order (the rest of a longer
+    video's frames are not swept and not used as neighbours); 0: every registered frame. A 60 s phone video keeps 240
+    frames, and at 0.5 m/s every other one is 12 cm from the next: the sweep's cost halves while the neighbours it finds
+    stay as close as a 30 s video's (issue 40's 5-minute budget)."""
     num_neighbours: int = 4
     """Neighbours matched per frame."""
     best_of: int = 2

@@ -29,12 +29,13 @@ from __future__ import annotations
 import json
 import logging
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from reconstruct import provenance
 from reconstruct.config import DenseConfig
 from reconstruct.frames import IMAGES_DIR
 
@@ -273,15 +274,26 @@ def depth_range_of(points_W: np.ndarray, cam_from_world: np.ndarray, conf: Dense
     return max(conf.min_depth_m, 0.7 * lo), min(conf.max_depth_m, 1.4 * hi)
 
 
+def depth_frame_indices(num_registered: int, max_frames: int) -> np.ndarray:
+    """Indices (into the registered frames, in the video's order) of the frames that get a depth map: all of them when
+    there are at most ``max_frames`` (or ``max_frames`` is 0), else ``max_frames`` evenly spread, first and last
+    included."""
+    if max_frames <= 0 or num_registered <= max_frames:
+        return np.arange(num_registered)
+    return np.unique(np.round(np.linspace(0, num_registered - 1, max_frames)).astype(int))
+
+
 def compute(conf: DenseConfig, world_model, image_dir: Path) -> tuple[DepthFrames, dict]:
-    """Depth maps of every registered frame of ``world_model`` (a SparseModel in W) from the images in ``image_dir``;
-    returns them and a summary (timings, kept fraction)."""
+    """Depth maps of the registered frames of ``world_model`` (a SparseModel in W; at most ``conf.max_frames`` of them,
+    :func:`depth_frame_indices`) from the images in ``image_dir``; returns them and a summary (timings, kept fraction)."""
     start = time.perf_counter()
     K_full, dist = pinhole_of(world_model.camera)
     width = int(world_model.camera.width)
     scale = min(1.0, conf.max_size_px / width)
+    chosen = depth_frame_indices(len(world_model.names), conf.max_frames)
     images = []
-    for i, name in enumerate(world_model.names):
+    for i in chosen:
+        name = world_model.names[i]
         if world_model.frame_cameras:  # a focal per frame: each warped from its own camera to the shared one
             K_own, dist_own = pinhole_of(world_model.frame_cameras[i])
             img, K = load_gray(Path(image_dir) / name, K_own, dist_own, scale, K_to=K_full)
@@ -290,10 +302,10 @@ def compute(conf: DenseConfig, world_model, image_dir: Path) -> tuple[DepthFrame
         images.append(img)
     n = len(images)
     owners = np.zeros((n, len(world_model.points)), bool)
-    for i, (_, rows) in enumerate(world_model.observations):
-        owners[i, rows] = True
+    for k, i in enumerate(chosen):
+        owners[k, world_model.observations[i][1]] = True
     covisible = owners.astype(np.float32) @ owners.T.astype(np.float32)
-    P = world_model.cam_from_world
+    P = world_model.cam_from_world[chosen]
     neighbours = choose_neighbours(P, covisible, conf)
     nearest = choose_neighbours(P, covisible, conf, near=True) if conf.near_planes > 0 else [np.zeros(0, int)] * n
     raw = np.zeros((n,) + images[0].shape, np.float32)
@@ -322,9 +334,10 @@ def compute(conf: DenseConfig, world_model, image_dir: Path) -> tuple[DepthFrame
         score[i] = s
     sweep_s = time.perf_counter() - start
     depth = consistency_filter(raw, K, P, [np.union1d(a, b) for a, b in zip(neighbours, nearest)], conf)
-    frames = DepthFrames(tuple(world_model.names), K, P.copy(), depth, score)
+    frames = DepthFrames(tuple(world_model.names[i] for i in chosen), K, P.copy(), depth, score)
     summary = {
         "frames": n,
+        "registered_frames": len(world_model.names),
         "image_size": [int(images[0].shape[1]), int(images[0].shape[0])],
         "raw_fraction": float((raw > 0).mean()),
         "kept_fraction": float((depth > 0).mean()),
@@ -347,13 +360,14 @@ def load(path: Path) -> DepthFrames:
 def main(conf: DenseConfig, frames_json: Path, sfm_dir: Path, align_json: Path, out_dir: Path) -> Path:
     """Stage: depth maps of the registered frames; returns ``out_dir/dense.json`` (with ``depth.npz`` beside it).
 
-    Skips when both exist and were made by this stage version and config.
+    Skips when both exist and were made from this aligned model by this stage version and config
+    (reconstruct.provenance).
     """
     from reconstruct.align import load_world_model
 
     out_dir = Path(out_dir)
     out_file = out_dir / DENSE_JSON
-    made_by = {"stage_version": STAGE_VERSION, "config": json.loads(json.dumps(asdict(conf)))}
+    made_by = provenance.made_by(STAGE_VERSION, conf, {"align": Path(align_json)})
     if out_file.is_file() and (out_dir / DEPTH_NPZ).is_file():
         if json.loads(out_file.read_text()).get("made_by") == made_by:
             _log.info("dense: %s exists, skipping", out_file)

@@ -13,16 +13,20 @@ from __future__ import annotations
 
 import json
 import logging
+import shutil
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from reconstruct import provenance
 from reconstruct.config import FramesConfig
 from reconstruct.errors import ReconstructionError
 
 _log = logging.getLogger(__name__)
+STAGE_VERSION = 1
+"""Bumped when the stage's output changes for the same video and config (an older output is recomputed, not reused)."""
 FRAMES_JSON = "frames.json"
 IMAGES_DIR = "images"
 
@@ -165,16 +169,20 @@ def choose(conf: FramesConfig, video: Path, scores: np.ndarray) -> tuple[list[in
 def main(conf: FramesConfig, video: Path, out_dir: Path) -> Path:
     """Extract frames from ``video`` into ``out_dir``; returns ``out_dir/frames.json``.
 
-    Skips when ``frames.json`` exists and all its images are there.
+    Skips when ``frames.json`` exists, was made from this video (its name and size) by this stage version and config
+    (reconstruct.provenance), and all its images are there.
     Raises ReconstructionError when the video cannot be read or too few sharp frames remain.
     """
     out_dir = Path(out_dir)
     index_file = out_dir / FRAMES_JSON
+    made_by = provenance.made_by(STAGE_VERSION, conf, {"video": provenance.video_identity(video)})
     if index_file.is_file():
         listed = json.loads(index_file.read_text())["frames"]
-        if all((out_dir / IMAGES_DIR / f["name"]).is_file() for f in listed):
+        if provenance.of(index_file) == made_by and all((out_dir / IMAGES_DIR / f["name"]).is_file() for f in listed):
             _log.info("frames: %d frames already in %s, skipping", len(listed), out_dir)
             return index_file
+        _log.info("frames: %s was made from another video or config, or is incomplete; recomputing", index_file)
+        shutil.rmtree(out_dir / IMAGES_DIR, ignore_errors=True)
     if conf.num_frames < conf.min_frames:
         raise ReconstructionError(f"frames to keep ({conf.num_frames}) is below the {conf.min_frames} that structure from motion needs: keep at least {conf.min_frames} (--frames)")
     capture = cv2.VideoCapture(str(video))
@@ -223,6 +231,7 @@ def main(conf: FramesConfig, video: Path, out_dir: Path) -> Path:
             wanted.discard(index)
         index += 1
     capture.release()
-    index_file.write_text(json.dumps({"video": str(video), "fps": fps, "num_decoded": len(scores), "image_scale": image_scale, "selection": selection, "frames": records}, indent=1))
+    index_file.write_text(json.dumps({"video": str(video), "fps": fps, "num_decoded": len(scores), "image_scale": image_scale, "selection": selection, "frames": records,
+                                      "made_by": made_by}, indent=1))
     _log.info("frames: kept %d of %d decoded frames (%s)", len(records), len(scores), selection)
     return index_file

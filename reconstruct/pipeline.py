@@ -3,9 +3,10 @@
 Output folder DIR (a scene folder ``dcbf`` commands accept):
 ``DIR/scene.yaml`` + meshes and textures, ``DIR/reconstruction_report.json``,
 ``DIR/map.png``, and the stage outputs under ``DIR/work/`` (frames, sfm,
-align, dense, geometry; no dense with ``obstacles.source = 'sparse'``). Each stage skips when its output is complete, so a rerun
-after a crash or a changed late-stage setting is cheap (delete a stage's
-folder under ``work/`` to redo it and everything after it).
+align, dense, geometry; no dense with ``obstacles.source = 'sparse'``). Each stage skips when its output is complete
+and was made by this stage version and config from the same inputs (``made_by``, reconstruct.provenance): a rerun
+after a crash or a changed late-stage setting is cheap, and a changed early setting redoes its stage and everything
+after it.
 """
 
 from __future__ import annotations

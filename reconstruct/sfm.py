@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from reconstruct import pairs
+from reconstruct import pairs, provenance
 from reconstruct.config import SfmConfig
 from reconstruct.errors import ReconstructionError
 from reconstruct.frames import IMAGES_DIR
@@ -27,6 +27,8 @@ from reconstruct.model import median_focal_camera
 _log = logging.getLogger(__name__)
 MODEL_DIR = "sparse"
 SFM_JSON = "sfm.json"
+STAGE_VERSION = 1
+"""Bumped when the stage's output changes for the same frames and config (an older output is recomputed, not reused)."""
 MIN_PAIR_INLIERS = 30
 """A frame pair with fewer verified matches does not count as connected."""
 
@@ -36,7 +38,8 @@ def main(conf: SfmConfig, frames_json: Path, out_dir: Path) -> Path:
 
     ``sfm.json`` holds registered/total frames, points, mean reprojection
     error (px), the fitted camera and sub-stage timings (s); the model is in
-    ``out_dir/sparse``. Skips when both exist.
+    ``out_dir/sparse``. Skips when both exist and were made from these frames by this stage version and config
+    (``num_threads`` aside; reconstruct.provenance).
     Raises ReconstructionError naming the cause (featureless frames, too few
     matches, too few registered frames) and what to try.
     """
@@ -44,19 +47,22 @@ def main(conf: SfmConfig, frames_json: Path, out_dir: Path) -> Path:
 
     out_dir = Path(out_dir)
     summary_file = out_dir / SFM_JSON
+    made_by = provenance.made_by(STAGE_VERSION, conf, {"frames": Path(frames_json)}, exclude=("num_threads",))
     if summary_file.is_file() and (out_dir / MODEL_DIR / "images.bin").is_file():
-        _log.info("sfm: model already in %s, skipping", out_dir)
-        return summary_file
+        if provenance.of(summary_file) == made_by:
+            _log.info("sfm: model already in %s, skipping", out_dir)
+            return summary_file
+        _log.info("sfm: %s was made from other frames or by another version or config of this stage; recomputing", summary_file)
     # COLMAP logs every image at INFO through glog; pass it on only when this logger is at DEBUG.
     previous = pycolmap.logging.minloglevel
     pycolmap.logging.minloglevel = 0 if _log.isEnabledFor(logging.DEBUG) else 1
     try:
-        return _run(conf, Path(frames_json), out_dir)
+        return _run(conf, Path(frames_json), out_dir, made_by)
     finally:
         pycolmap.logging.minloglevel = previous
 
 
-def _run(conf: SfmConfig, frames_json: Path, out_dir: Path) -> Path:
+def _run(conf: SfmConfig, frames_json: Path, out_dir: Path, made_by: dict) -> Path:
     import pycolmap
 
     summary_file = out_dir / SFM_JSON
@@ -85,6 +91,12 @@ def _run(conf: SfmConfig, frames_json: Path, out_dir: Path) -> Path:
     with pycolmap.Database.open(str(database)) as db:
         keypoints = {img.name: db.num_keypoints_for_image(img.image_id) for img in db.read_all_images()}
     timings["extract_s"] = time.perf_counter() - start
+    unread = [n for n in names if n not in keypoints]
+    if unread:
+        raise ReconstructionError(
+            f"COLMAP could not read {len(unread)} of {len(names)} frames ({', '.join(unread[:3])}{', ...' if len(unread) > 3 else ''} in {image_dir}): "
+            "the frames stage's images are missing or damaged. Delete the work/frames folder and run again."
+        )
     featureless = [n for n, k in keypoints.items() if k < 100]
     if len(featureless) > 0.5 * len(names):
         raise ReconstructionError(
@@ -162,6 +174,7 @@ def _run(conf: SfmConfig, frames_json: Path, out_dir: Path) -> Path:
         "loop_check": loop_check,
         "focal_per_frame": focal_per_frame,
         "mapper": conf.mapper,
+        "made_by": made_by,
     }
     summary_file.write_text(json.dumps(summary, indent=1))
     _log.info("sfm: %d/%d frames, %d points, %.2f px", registered, len(names), summary["points"], summary["mean_reprojection_error_px"])
@@ -179,6 +192,8 @@ def _map(conf: SfmConfig, database: Path, image_dir: Path, model_root: Path) -> 
     global_ = conf.mapper == "global"
     options = pycolmap.GlobalPipelineOptions() if global_ else pycolmap.IncrementalPipelineOptions()
     options.num_threads = conf.num_threads
+    if not global_:
+        options.ba_global_frames_ratio = options.ba_global_points_ratio = conf.ba_global_ratio
     seed_options(options, conf.seed)
     mapping = pycolmap.global_mapping if global_ else pycolmap.incremental_mapping
     return mapping(database, image_dir, model_root, options=options)
@@ -362,8 +377,10 @@ def _check_loops_against_chain_model(conf: SfmConfig, database: Path, image_dir:
     its refined camera: the poses the chained relative poses give, with one scale. A long-range pair keeps its place
     when at least ``conf.loop_check_min_share`` of its inliers lie within ``conf.loop_check_px`` of the epipolar
     geometry of those two poses (reconstruct.pairs.agreeing_share); where the two centres nearly coincide (a turn on
-    the spot: baseline under 1 % of the scene's size) the rotation's homography must carry the matches instead. A pair
-    with a frame the first model did not register is kept (nothing to check it against).
+    the spot: baseline under 1 % of the scene's size) the rotation's homography must carry the matches instead. Where
+    the window pairs map into several models (a turn on the spot wider than the view can break their chain), a pair is
+    checked in the largest one that registered both its frames; a pair no model registered both frames of is kept
+    (nothing to check it against). ``chain_models`` lists the models' sizes.
     """
     import numpy as np
     import pycolmap
@@ -386,42 +403,60 @@ def _check_loops_against_chain_model(conf: SfmConfig, database: Path, image_dir:
     chain_db.unlink()
     shutil.rmtree(out_dir / "chain_models", ignore_errors=True)
     result = {"window": conf.overlap, "max_px": conf.loop_check_px, "min_share": conf.loop_check_min_share, "long_range_pairs": len(long_range),
-              "chain_model_registered": 0, "unchecked": 0, "rejected": []}
+              "chain_models": sorted((m.num_reg_images() for m in models.values()), reverse=True), "chain_model_registered": 0, "unchecked": 0, "rejected": []}
     if not models:
         result["unchecked"] = len(long_range)
         return result
-    chain = max(models.values(), key=lambda r: r.num_reg_images())
-    result["chain_model_registered"] = chain.num_reg_images()
-    by_name = {im.name: im for im in chain.images.values()}
-    camera = next(iter(chain.cameras.values()))
-    focal = float(camera.mean_focal_length())
-    centres = np.array([im.projection_center() for im in by_name.values()])
-    xyz = np.array([p.xyz for p in chain.points3D.values()]).reshape(-1, 3)
-    scene_size = float(np.median(np.linalg.norm(xyz - np.median(centres, axis=0), axis=1))) if len(xyz) else 1.0
+    result["chain_model_registered"] = result["chain_models"][0]
+    # Largest first: a pair is checked in the largest chain model that registered both its frames.
+    checks = [_ChainModel(m) for m in sorted(models.values(), key=lambda r: r.num_reg_images(), reverse=True)]
     rejected = []
     with pycolmap.Database.open(str(database)) as db:
         for pid, g in long_range:
             id1, id2 = pycolmap.pair_id_to_image_pair(pid)
-            im1, im2 = by_name.get(image_name[id1]), by_name.get(image_name[id2])
-            if im1 is None or im2 is None:
+            check = model_for(checks, image_name[id1], image_name[id2])
+            if check is None:
                 result["unchecked"] += 1
                 continue
             matches = np.asarray(g.inlier_matches)
-            x1 = camera.cam_from_img(np.asarray(db.read_keypoints(id1))[matches[:, 0], :2].astype(float))
-            x2 = camera.cam_from_img(np.asarray(db.read_keypoints(id2))[matches[:, 1], :2].astype(float))
-            X_21 = im2.cam_from_world() * im1.cam_from_world().inverse()
-            R_21, t_21 = np.asarray(X_21.rotation.matrix()), np.asarray(X_21.translation)
-            if np.linalg.norm(t_21) < 0.01 * scene_size:
-                share = pairs.rotation_agreeing_share(x1, x2, R_21, focal, conf.loop_check_px)
-            else:
-                share = pairs.agreeing_share(x1, x2, R_21, t_21, focal, conf.loop_check_px)
+            share = check.agreeing_share(image_name[id1], image_name[id2], np.asarray(db.read_keypoints(id1))[matches[:, 0], :2].astype(float),
+                                         np.asarray(db.read_keypoints(id2))[matches[:, 1], :2].astype(float), conf.loop_check_px)
             if share < conf.loop_check_min_share:
                 db.delete_two_view_geometry(id1, id2)
                 rejected.append([image_name[id1], image_name[id2], round(share, 3)])
     result["rejected"] = sorted(rejected)
-    _log.info("sfm: %d long-range pairs checked against a model of the window pairs (%d frames), %d deleted",
-              len(long_range) - result["unchecked"], result["chain_model_registered"], len(rejected))
+    _log.info("sfm: %d long-range pairs checked against the models of the window pairs (%s frames), %d deleted",
+              len(long_range) - result["unchecked"], "+".join(map(str, result["chain_models"])), len(rejected))
     return result
+
+
+def model_for(models: list, name1: str, name2: str):
+    """The first of ``models`` (each with ``by_name``: the frames it registered, by name) that registered both frames, or
+    None."""
+    return next((m for m in models if name1 in m.by_name and name2 in m.by_name), None)
+
+
+class _ChainModel:
+    """One model of the window pairs, as the loop check asks it: the poses it gives two frames, with its camera."""
+
+    def __init__(self, model) -> None:
+        self.by_name = {im.name: im for im in model.images.values()}
+        self.camera = next(iter(model.cameras.values()))
+        self.focal = float(self.camera.mean_focal_length())
+        centres = np.array([im.projection_center() for im in self.by_name.values()])
+        xyz = np.array([p.xyz for p in model.points3D.values()]).reshape(-1, 3)
+        self.scene_size = float(np.median(np.linalg.norm(xyz - np.median(centres, axis=0), axis=1))) if len(xyz) else 1.0
+
+    def agreeing_share(self, name1: str, name2: str, pixels1: np.ndarray, pixels2: np.ndarray, max_px: float) -> float:
+        """Share of the matches (pixels (M, 2) in each image) within ``max_px`` of the epipolar geometry this model gives
+        the two frames; where their centres nearly coincide (a turn on the spot: a baseline under 1 % of the scene's
+        size), of the rotation's homography (reconstruct.pairs)."""
+        X_21 = self.by_name[name2].cam_from_world() * self.by_name[name1].cam_from_world().inverse()
+        R_21, t_21 = np.asarray(X_21.rotation.matrix()), np.asarray(X_21.translation)
+        x1, x2 = self.camera.cam_from_img(pixels1), self.camera.cam_from_img(pixels2)
+        if np.linalg.norm(t_21) < 0.01 * self.scene_size:
+            return pairs.rotation_agreeing_share(x1, x2, R_21, self.focal, max_px)
+        return pairs.agreeing_share(x1, x2, R_21, t_21, self.focal, max_px)
 
 
 def _check_pairs_against_chain(conf: SfmConfig, database: Path, names: list[str]) -> dict:

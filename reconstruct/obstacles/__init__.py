@@ -29,6 +29,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from reconstruct import provenance
 from reconstruct.config import ObstaclesConfig
 from reconstruct.obstacles import dense_geometry, sparse_geometry
 
@@ -49,7 +50,8 @@ _log = logging.getLogger(__name__)
 
 def main(conf: ObstaclesConfig, sfm_dir: Path, align_json: Path, out_dir: Path, dense_json: Path | None = None, fusion_conf=None) -> Path:
     """Stage: geometry of the SfM model moved into W; returns ``out_dir/geometry.json`` (skips if it and free_space.png
-    exist and were made by this stage version and config, and from the same dense depth).
+    exist and were made by this stage version and config, from the same aligned model and dense depth;
+    reconstruct.provenance).
 
     ``conf.source`` 'dense' needs the dense stage's ``dense_json`` (reconstruct.dense) and a FusionConfig.
     """
@@ -59,7 +61,7 @@ def main(conf: ObstaclesConfig, sfm_dir: Path, align_json: Path, out_dir: Path, 
 
     out_dir = Path(out_dir)
     out_file = out_dir / GEOMETRY_JSON
-    made_by = {"stage_version": STAGE_VERSION, "config": json.loads(json.dumps(asdict(conf)))}
+    made_by = provenance.made_by(STAGE_VERSION, conf, {"align": Path(align_json)})
     if conf.source == "dense":
         if dense_json is None or fusion_conf is None:
             raise ValueError("obstacles: source 'dense' needs the dense stage's output and a FusionConfig")

@@ -110,7 +110,8 @@ def build_geometry_dense(conf: ObstaclesConfig, fusion_conf, world_model, depth_
             records.append(record)
     image_size = depth_frames.depth.shape[:0:-1]
     for fp, rec in zip(footprints, records):
-        rec["frames_in_view"] = frames_in_view(depth_frames.cam_from_world, depth_frames.K, image_size, fp.polygon, fp.height, conf.view_max_distance_m)
+        # Every registered frame counts, not only those with a depth map (DenseConfig.max_frames): they share the depth maps' pinhole camera.
+        rec["frames_in_view"] = frames_in_view(world_model.cam_from_world, depth_frames.K, image_size, fp.polygon, fp.height, conf.view_max_distance_m)
     free = free_of(region, footprints, grid)
     seen_xy = np.vstack([surface[above & (surface[:, 2] <= conf.max_height_m), :2], wall_surface[wall_surface[:, 2] <= conf.max_height_m, :2]])
     data = {

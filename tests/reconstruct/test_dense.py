@@ -5,6 +5,9 @@ room's walking loop at 320 x 240, so the test isolates the dense stage from SfM;
 same scene's depth image from the same pose.
 """
 
+from dataclasses import replace
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
@@ -110,7 +113,7 @@ def test_dense_stage_is_reused_only_when_this_stage_version_and_config_made_it(t
 
     from reconstruct.dense import DENSE_JSON, DEPTH_NPZ, STAGE_VERSION, main
 
-    made_by = {"stage_version": STAGE_VERSION, "config": json.loads(json.dumps(asdict(DenseConfig())))}
+    made_by = {"stage_version": STAGE_VERSION, "config": json.loads(json.dumps(asdict(DenseConfig()))), "align": None}  # no align.json: made by none
     (tmp_path / DENSE_JSON).write_text(json.dumps({"made_by": made_by}))
     (tmp_path / DEPTH_NPZ).write_bytes(b"")
     # Complete output: returned without reading the (here missing) inputs.
@@ -119,6 +122,11 @@ def test_dense_stage_is_reused_only_when_this_stage_version_and_config_made_it(t
         (tmp_path / DENSE_JSON).write_text(json.dumps({"made_by": stale}))
         with pytest.raises(FileNotFoundError):
             main(conf, tmp_path / "f.json", tmp_path / "no_sfm", tmp_path / "no_align.json", tmp_path)
+    # Depth maps of an earlier aligned model (the align stage's made_by changed since) are recomputed.
+    (tmp_path / DENSE_JSON).write_text(json.dumps({"made_by": made_by}))
+    (tmp_path / "align.json").write_text(json.dumps({"made_by": {"stage_version": 1}}))
+    with pytest.raises(FileNotFoundError):
+        main(DenseConfig(), tmp_path / "f.json", tmp_path / "no_sfm", tmp_path / "align.json", tmp_path)
 
 
 def test_near_sweep_gives_the_surfaces_nearer_than_the_main_range_their_depth(views):
@@ -174,3 +182,45 @@ def test_near_neighbours_are_the_nearest_candidates_and_main_ones_prefer_wide_ba
     # 0.05 m is below min_baseline_m (0.08): never a neighbour.
     assert choose_neighbours(P, covisible, conf, near=True)[0].tolist() == [2, 3]
     assert choose_neighbours(P, covisible, conf)[0].tolist() == [4, 5]
+
+
+def test_depth_frame_indices_spread_at_most_max_frames_over_the_video():
+    from reconstruct.dense import depth_frame_indices
+
+    assert depth_frame_indices(96, 120).tolist() == list(range(96))
+    assert depth_frame_indices(239, 0).tolist() == list(range(239))
+    chosen = depth_frame_indices(239, 120)
+    assert len(chosen) == 120 and chosen[0] == 0 and chosen[-1] == 238
+    assert set(np.diff(chosen)) <= {1, 2, 3} and np.all(np.diff(chosen) > 0)
+
+
+def test_dense_with_max_frames_is_the_dense_of_those_frames_alone(views, tmp_path):
+    """Depth maps for 3 of 5 frames (DenseConfig.max_frames) are those of a model holding only the 3: the frames'
+    images, poses and sparse points stay together."""
+    import cv2
+    import pycolmap
+
+    from reconstruct.dense import compute
+
+    grey, poses, truth, K = views
+    names = [f"{k:06d}.png" for k in range(len(grey))]
+    for name, img in zip(names, grey):
+        cv2.imwrite(str(tmp_path / name), np.round(255 * img).astype(np.uint8))
+    rows, cols = np.mgrid[10:H:20, 10:W:20]
+    z = truth[rows, cols]
+    ok = np.isfinite(z) & (z > 0)
+    p_C = np.column_stack([(cols[ok] - K[0, 2]) / K[0, 0] * z[ok], (rows[ok] - K[1, 2]) / K[1, 1] * z[ok], z[ok]])
+    points = p_C @ poses[2][:3, :3].T + poses[2][:3, 3]
+    camera = pycolmap.Camera(model="SIMPLE_PINHOLE", width=W, height=H, params=[K[0, 0], W / 2, H / 2])
+
+    def model(keep):
+        return SimpleNamespace(names=tuple(names[k] for k in keep), cam_from_world=np.array([cam_from_world(poses[k]) for k in keep]), points=points,
+                               observations=tuple((np.zeros((len(points), 2)), np.arange(len(points))) for _ in keep), camera=camera, frame_cameras=())
+
+    conf = DenseConfig(max_size_px=W, min_baseline_m=0.01, near_planes=0, num_planes=32)
+    some, summary = compute(replace(conf, max_frames=3), model(range(5)), tmp_path)
+    alone, _ = compute(replace(conf, max_frames=0), model([0, 2, 4]), tmp_path)
+    assert some.names == (names[0], names[2], names[4]) and summary["frames"] == 3 and summary["registered_frames"] == 5
+    assert (some.depth > 0).mean() > 0.1
+    np.testing.assert_array_equal(some.depth, alone.depth)
+    np.testing.assert_array_equal(some.cam_from_world, alone.cam_from_world)

@@ -70,7 +70,7 @@ def scene(cameras, box_hi=BOX_HI):
     frames = DepthFrames(tuple(f"f{k}" for k in range(len(cameras))), K, cam_from_world, depth, np.ones_like(depth, np.float16))
     rng = np.random.default_rng(0)
     floor = np.column_stack([rng.uniform(-ROOM, ROOM, (2000, 2)), np.zeros(2000)])
-    model = SimpleNamespace(points=floor, centers=np.stack([X[:3, 3] for X in cameras]))
+    model = SimpleNamespace(points=floor, centers=np.stack([X[:3, 3] for X in cameras]), cam_from_world=cam_from_world)
     return frames, model
 
 

@@ -68,7 +68,7 @@ def test_extracts_sharp_frames_with_timestamps_and_skips_rerun(tmp_path):
     img = cv2.imread(str(tmp_path / "frames" / "images" / info["frames"][0]["name"]))
     assert img.shape == (120, 160, 3)
     stamp = index_file.stat().st_mtime_ns
-    main(conf, tmp_path / "missing.mp4", tmp_path / "frames")  # complete output: the video is not even opened
+    main(conf, video, tmp_path / "frames")  # complete output from this video and config: not made again
     assert index_file.stat().st_mtime_ns == stamp
 
 

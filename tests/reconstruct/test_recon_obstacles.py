@@ -108,7 +108,7 @@ def test_stage_skips_when_output_exists_from_this_stage_version_and_config(tmp_p
     from reconstruct.obstacles import STAGE_VERSION
 
     conf = ObstaclesConfig(source="sparse")  # the dense source also keys on the dense stage's output (test_dense_stage_reuse)
-    made_by = {"stage_version": STAGE_VERSION, "config": json.loads(json.dumps(asdict(conf)))}
+    made_by = {"stage_version": STAGE_VERSION, "config": json.loads(json.dumps(asdict(conf))), "align": None}  # no align.json: made by none
     (tmp_path / "geometry.json").write_text(json.dumps({"made_by": made_by}))
     (tmp_path / "free_space.png").write_bytes(b"")
     # Complete output: the stage returns without reading its (here missing) inputs.
@@ -121,6 +121,10 @@ def test_stage_skips_when_output_exists_from_this_stage_version_and_config(tmp_p
     (tmp_path / "geometry.json").write_text(json.dumps({"made_by": made_by}))
     with pytest.raises(FileNotFoundError):
         main(ObstaclesConfig(source="sparse", min_area_m2=0.05), tmp_path / "no_sfm", tmp_path / "no_align.json", tmp_path)
+    # An align stage rerun (its own made_by changed) recomputes the obstacles made from the old one.
+    (tmp_path / "align.json").write_text(json.dumps({"made_by": {"stage_version": 1}}))
+    with pytest.raises(FileNotFoundError):
+        main(conf, tmp_path / "no_sfm", tmp_path / "align.json", tmp_path)
 
 
 def test_fit_footprint_shapes():
