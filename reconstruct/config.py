@@ -103,12 +103,13 @@ class SfmConfig:
     min_model_frames_ratio: float = 0.5
     """The largest model must register at least this fraction of the frames."""
     num_threads: int = -1
-    """Threads for extraction, matching and mapping; -1: all cores."""
+    """Threads for extraction (processes, when ``repeatable``), matching and mapping; -1: all cores."""
     seed: int = 0
     """pycolmap random seed: every ``random_seed`` in pycolmap's options (RANSAC of the two-view verification, the
     mapper, the triangulation, the view-graph calibration; reconstruct.sfm.seed_options)."""
     repeatable: bool = True
-    """Extract the SIFT features and match and verify the pairs on one thread each, so that COLMAP numbers the images in
+    """Extract the SIFT features on one thread per process (contiguous parts of the video, one process each, appended in
+    order: reconstruct.features) and match and verify the pairs on one thread, so that COLMAP numbers the images in
     the video's order and verifies every pair with the same random draws in every run; with ``seed``, the same frames
     then give the same model (to 1e-9 of the model's units: the multithreaded bundle adjustment sums in a varying
     order). On more extraction threads the numbering follows the order the threads finish in, and the mapping, which

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from reconstruct import pairs, provenance
+from reconstruct import features, pairs, provenance
 from reconstruct.config import SfmConfig
 from reconstruct.errors import ReconstructionError
 from reconstruct.frames import IMAGES_DIR
@@ -76,18 +76,18 @@ def _run(conf: SfmConfig, frames_json: Path, out_dir: Path, made_by: dict) -> Pa
 
     timings: dict[str, float] = {}
     start = time.perf_counter()
-    reader = pycolmap.ImageReaderOptions()
-    reader.camera_model = conf.camera_model
-    extraction = pycolmap.FeatureExtractionOptions()
-    # COLMAP numbers the images in the order its extraction threads finish them, and the mapping goes by those ids:
-    # one thread numbers them in the video's order, the same in every run (conf.repeatable).
-    extraction.num_threads = 1 if conf.repeatable else conf.num_threads
-    extraction.sift.max_num_features = conf.max_num_features
-    extraction.sift.first_octave = conf.first_octave
-    pycolmap.extract_features(
-        database, image_dir, image_names=names, camera_mode=pycolmap.CameraMode.SINGLE,
-        reader_options=reader, extraction_options=extraction, device=pycolmap.Device.cpu,
-    )
+    if conf.repeatable:
+        # One thread per process on contiguous parts of the video, appended in order: ids follow the video (features).
+        features.extract(database, image_dir, names, conf.camera_model, conf.max_num_features, conf.first_octave, conf.num_threads)
+    else:
+        reader = pycolmap.ImageReaderOptions()
+        reader.camera_model = conf.camera_model
+        extraction = pycolmap.FeatureExtractionOptions()
+        extraction.num_threads = conf.num_threads  # ids in the order the threads finish: not repeatable
+        extraction.sift.max_num_features = conf.max_num_features
+        extraction.sift.first_octave = conf.first_octave
+        pycolmap.extract_features(database, image_dir, image_names=names, camera_mode=pycolmap.CameraMode.SINGLE,
+                                  reader_options=reader, extraction_options=extraction, device=pycolmap.Device.cpu)
     with pycolmap.Database.open(str(database)) as db:
         keypoints = {img.name: db.num_keypoints_for_image(img.image_id) for img in db.read_all_images()}
     timings["extract_s"] = time.perf_counter() - start
@@ -166,7 +166,7 @@ def _run(conf: SfmConfig, frames_json: Path, out_dir: Path, made_by: dict) -> Pa
         "mean_reprojection_error_px": best.compute_mean_reprojection_error(),
         "models_found": len(models),
         "camera": _camera_summary(camera),
-        "initial_focal_px": reader.default_focal_length_factor * max(camera.width, camera.height),
+        "initial_focal_px": pycolmap.ImageReaderOptions().default_focal_length_factor * max(camera.width, camera.height),
         "timings": timings,
         "pair_check": pair_check,
         "focal_calibration": calibration,
