@@ -149,6 +149,8 @@ class DenseConfig:
     video's frames are not swept and not used as neighbours); 0: every registered frame. A 60 s phone video keeps 240
     frames, and at 0.5 m/s every other one is 12 cm from the next: the sweep's cost halves while the neighbours it finds
     stay as close as a 30 s video's (issue 40's 5-minute budget)."""
+    processes: int = 0
+    """Processes the frames are swept on (one OpenCV thread each); 0: one per core. The depth maps do not depend on it."""
     num_neighbours: int = 4
     """Neighbours matched per frame."""
     best_of: int = 2

@@ -28,8 +28,12 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
+from functools import partial
+from multiprocessing import get_context
 from pathlib import Path
 
 import cv2
@@ -310,28 +314,16 @@ def compute(conf: DenseConfig, world_model, image_dir: Path) -> tuple[DepthFrame
     nearest = choose_neighbours(P, covisible, conf, near=True) if conf.near_planes > 0 else [np.zeros(0, int)] * n
     raw = np.zeros((n,) + images[0].shape, np.float32)
     score = np.zeros((n,) + images[0].shape, np.float16)
-    near_frames = 0
-
-    def pairs_of(i: int, js: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
-        """Neighbour images and the [R | t] mapping frame i's camera points into each."""
-        R_i, t_i = P[i, :, :3], P[i, :, 3]
-        pairs = []
-        for j in js:
-            R = P[j, :, :3] @ R_i.T
-            pairs.append((images[j], np.column_stack([R, P[j, :, 3] - R @ t_i])))
-        return pairs
-
-    for i in range(n):
-        if len(neighbours[i]) == 0:
-            continue
-        rng = depth_range_of(world_model.points[owners[i]], P[i], conf)
-        main_sweep = plane_sweep(images[i], K, pairs_of(i, neighbours[i]), rng, conf)
-        raw[i], s = main_sweep
-        if len(nearest[i]) and rng[0] > NEAR_SWEEP_MIN_RATIO * conf.min_depth_m:  # none when near_planes is 0
-            near_sweep = plane_sweep(images[i], K, pairs_of(i, nearest[i]), (conf.min_depth_m, rng[0]), replace(conf, num_planes=conf.near_planes))
-            raw[i], s = merge_sweeps(main_sweep, near_sweep, conf.min_peak_margin)
-            near_frames += 1
-        score[i] = s
+    job = _SweepJob(images, K, P, neighbours, nearest, [world_model.points[owners[i]] for i in range(n)], conf)
+    workers = min(n, (os.cpu_count() or 1) if conf.processes <= 0 else conf.processes)
+    if workers <= 1:
+        swept = map(partial(_sweep_frame, job), range(n))
+        near_frames = _gather(swept, raw, score)
+    else:
+        # Each frame's sweeps are independent: frames are swept on one process per core (OpenCV on one thread in each);
+        # the depth maps are the one process's, bit for bit.
+        with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_init_worker, initargs=(job,)) as pool:
+            near_frames = _gather(pool.map(_sweep_in_worker, range(n), chunksize=4), raw, score)
     sweep_s = time.perf_counter() - start
     depth = consistency_filter(raw, K, P, [np.union1d(a, b) for a, b in zip(neighbours, nearest)], conf)
     frames = DepthFrames(tuple(world_model.names[i] for i in chosen), K, P.copy(), depth, score)
@@ -346,6 +338,68 @@ def compute(conf: DenseConfig, world_model, image_dir: Path) -> tuple[DepthFrame
         "timings_s": {"sweep": sweep_s, "consistency": time.perf_counter() - start - sweep_s},
     }
     return frames, summary
+
+
+@dataclass(frozen=True)
+class _SweepJob:
+    """What the sweeps of every frame read: the grey images, their pinhole K, poses, the neighbours of the main and the
+    near sweep, and each frame's sparse points (its depth range)."""
+
+    images: list
+    K: np.ndarray
+    P: np.ndarray
+    neighbours: list
+    nearest: list
+    points: list
+    conf: DenseConfig
+
+
+def _sweep_frame(job: _SweepJob, i: int) -> tuple[np.ndarray, np.ndarray, bool] | None:
+    """Frame ``i``'s raw depth and score from its main sweep, merged with its near sweep where it has one (and whether
+    it had); None when it has no neighbours."""
+    if len(job.neighbours[i]) == 0:
+        return None
+    conf, P = job.conf, job.P
+    R_i, t_i = P[i, :, :3], P[i, :, 3]
+
+    def pairs_of(js: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Neighbour images and the [R | t] mapping frame i's camera points into each."""
+        out = []
+        for j in js:
+            R = P[j, :, :3] @ R_i.T
+            out.append((job.images[j], np.column_stack([R, P[j, :, 3] - R @ t_i])))
+        return out
+
+    rng = depth_range_of(job.points[i], P[i], conf)
+    main_sweep = plane_sweep(job.images[i], job.K, pairs_of(job.neighbours[i]), rng, conf)
+    if len(job.nearest[i]) and rng[0] > NEAR_SWEEP_MIN_RATIO * conf.min_depth_m:  # none when near_planes is 0
+        near_sweep = plane_sweep(job.images[i], job.K, pairs_of(job.nearest[i]), (conf.min_depth_m, rng[0]), replace(conf, num_planes=conf.near_planes))
+        return (*merge_sweeps(main_sweep, near_sweep, conf.min_peak_margin), True)
+    return (*main_sweep, False)
+
+
+def _gather(swept, raw: np.ndarray, score: np.ndarray) -> int:
+    """Store each frame's (raw depth, score) from ``swept`` (in frame order) into ``raw`` and ``score``; returns how
+    many frames had a near sweep."""
+    near_frames = 0
+    for i, result in enumerate(swept):
+        if result is not None:
+            raw[i], score[i], near = result
+            near_frames += near
+    return near_frames
+
+
+_JOB: _SweepJob | None = None
+
+
+def _init_worker(job: _SweepJob) -> None:
+    global _JOB
+    cv2.setNumThreads(1)
+    _JOB = job
+
+
+def _sweep_in_worker(i: int):
+    return _sweep_frame(_JOB, i)
 
 
 def save(frames: DepthFrames, path: Path) -> None:
@@ -367,7 +421,7 @@ def main(conf: DenseConfig, frames_json: Path, sfm_dir: Path, align_json: Path, 
 
     out_dir = Path(out_dir)
     out_file = out_dir / DENSE_JSON
-    made_by = provenance.made_by(STAGE_VERSION, conf, {"align": Path(align_json)})
+    made_by = provenance.made_by(STAGE_VERSION, conf, {"align": Path(align_json)}, exclude=("processes",))
     if out_file.is_file() and (out_dir / DEPTH_NPZ).is_file():
         if json.loads(out_file.read_text()).get("made_by") == made_by:
             _log.info("dense: %s exists, skipping", out_file)

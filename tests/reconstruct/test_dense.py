@@ -113,7 +113,8 @@ def test_dense_stage_is_reused_only_when_this_stage_version_and_config_made_it(t
 
     from reconstruct.dense import DENSE_JSON, DEPTH_NPZ, STAGE_VERSION, main
 
-    made_by = {"stage_version": STAGE_VERSION, "config": json.loads(json.dumps(asdict(DenseConfig()))), "align": None}  # no align.json: made by none
+    config = {k: v for k, v in json.loads(json.dumps(asdict(DenseConfig()))).items() if k != "processes"}  # processes do not change the depth
+    made_by = {"stage_version": STAGE_VERSION, "config": config, "align": None}  # no align.json: made by none
     (tmp_path / DENSE_JSON).write_text(json.dumps({"made_by": made_by}))
     (tmp_path / DEPTH_NPZ).write_bytes(b"")
     # Complete output: returned without reading the (here missing) inputs.
@@ -196,7 +197,8 @@ def test_depth_frame_indices_spread_at_most_max_frames_over_the_video():
 
 def test_dense_with_max_frames_is_the_dense_of_those_frames_alone(views, tmp_path):
     """Depth maps for 3 of 5 frames (DenseConfig.max_frames) are those of a model holding only the 3: the frames'
-    images, poses and sparse points stay together."""
+    images, poses and sparse points stay together; and frames swept on two processes (DenseConfig.processes) get the
+    depth one process gives them, to float rounding."""
     import cv2
     import pycolmap
 
@@ -218,9 +220,11 @@ def test_dense_with_max_frames_is_the_dense_of_those_frames_alone(views, tmp_pat
                                observations=tuple((np.zeros((len(points), 2)), np.arange(len(points))) for _ in keep), camera=camera, frame_cameras=())
 
     conf = DenseConfig(max_size_px=W, min_baseline_m=0.01, near_planes=0, num_planes=32)
-    some, summary = compute(replace(conf, max_frames=3), model(range(5)), tmp_path)
-    alone, _ = compute(replace(conf, max_frames=0), model([0, 2, 4]), tmp_path)
+    some, summary = compute(replace(conf, max_frames=3, processes=2), model(range(5)), tmp_path)
+    alone, _ = compute(replace(conf, max_frames=0, processes=1), model([0, 2, 4]), tmp_path)
     assert some.names == (names[0], names[2], names[4]) and summary["frames"] == 3 and summary["registered_frames"] == 5
     assert (some.depth > 0).mean() > 0.1
-    np.testing.assert_array_equal(some.depth, alone.depth)
+    # Also: two processes sweep what one does (to float rounding: OpenCV on one thread there, on all here).
+    np.testing.assert_allclose(some.depth, alone.depth, rtol=1e-5, atol=0)
+    np.testing.assert_allclose(some.score.astype(np.float32), alone.score.astype(np.float32), rtol=1e-2, atol=1e-3)
     np.testing.assert_array_equal(some.cam_from_world, alone.cam_from_world)
