@@ -30,16 +30,14 @@ import json
 import logging
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from functools import partial
-from multiprocessing import get_context
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from reconstruct import provenance
+from reconstruct import processes, provenance
 from reconstruct.config import DenseConfig
 from reconstruct.frames import IMAGES_DIR
 
@@ -320,10 +318,11 @@ def compute(conf: DenseConfig, world_model, image_dir: Path) -> tuple[DepthFrame
         swept = map(partial(_sweep_frame, job), range(n))
         near_frames = _gather(swept, raw, score)
     else:
-        # Each frame's sweeps are independent: frames are swept on one process per core (OpenCV on one thread in each);
-        # the depth maps are the one process's, bit for bit.
-        with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_init_worker, initargs=(job,)) as pool:
-            near_frames = _gather(pool.map(_sweep_in_worker, range(n), chunksize=4), raw, score)
+        # Each frame's sweeps are independent: every workers-th frame is swept in one of `workers` fresh processes
+        # (OpenCV on one thread in each; reconstruct.processes); the depth maps are one process's to float rounding.
+        swept = processes.run_each("reconstruct.dense:_sweep_frames", [(job, list(range(k, n, workers))) for k in range(workers)])
+        by_frame = {i: result for part in swept for i, result in part}
+        near_frames = _gather((by_frame[i] for i in range(n)), raw, score)
     sweep_s = time.perf_counter() - start
     depth = consistency_filter(raw, K, P, [np.union1d(a, b) for a, b in zip(neighbours, nearest)], conf)
     frames = DepthFrames(tuple(world_model.names[i] for i in chosen), K, P.copy(), depth, score)
@@ -389,17 +388,10 @@ def _gather(swept, raw: np.ndarray, score: np.ndarray) -> int:
     return near_frames
 
 
-_JOB: _SweepJob | None = None
-
-
-def _init_worker(job: _SweepJob) -> None:
-    global _JOB
+def _sweep_frames(job: _SweepJob, frames: list[int]) -> list[tuple[int, tuple | None]]:
+    """:func:`_sweep_frame` of each of ``frames``, with OpenCV on one thread (one of several processes on the cores)."""
     cv2.setNumThreads(1)
-    _JOB = job
-
-
-def _sweep_in_worker(i: int):
-    return _sweep_frame(_JOB, i)
+    return [(i, _sweep_frame(job, i)) for i in frames]
 
 
 def save(frames: DepthFrames, path: Path) -> None:

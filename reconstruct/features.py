@@ -10,9 +10,9 @@ time (tests/reconstruct/test_recon_features.py).
 from __future__ import annotations
 
 import os
-from concurrent.futures import ProcessPoolExecutor
-from multiprocessing import get_context
 from pathlib import Path
+
+from reconstruct import processes
 
 MIN_FRAMES_PER_PART = 8
 """Fewer frames than this per part are not worth a process (its start costs about a second)."""
@@ -39,11 +39,14 @@ def extract(database: Path, image_dir: Path, names: list[str], camera_model: str
         return
     for path in others:
         path.unlink(missing_ok=True)
-    with ProcessPoolExecutor(len(others), mp_context=get_context("spawn")) as pool:
-        futures = [pool.submit(_extract_part, path, names[part], *args) for path, part in zip(others, parts[1:])]
+    # The first part here, the others at the same time in their own processes.
+    running = processes.Running("reconstruct.features:_extract_part", [(path, names[part], *args) for path, part in zip(others, parts[1:])])
+    try:
         _extract_part(database, names[parts[0]], *args)
-        for future in futures:
-            future.result()
+    except BaseException:
+        running.stop()
+        raise
+    running.results()
     for path in others:
         append(database, path)
         path.unlink()
