@@ -46,7 +46,8 @@ rebuilt with ``accept_low_quality`` so its numbers still appear.
 ``--phone [N ...]`` films family rooms N (default PHONE_ROOMS: 12 rooms, 6 with repeating textures, 4 turning on the
 spot) as a phone does (reconstruct.synthetic.phone_case: 30 fps, the walk in real time, blur, exposure steps, a
 breathing focal length, ``--duration`` s), rooms named ``pN``, and compares, in one run, ``pre40`` (the SfM defaults
-before 2026-12-25, PRE40_SFM: COLMAP's focal guess, no loop check, one focal for all frames: the baseline) with
+before 2026-12-25, PRE40_SFM and PRE40_DENSE: COLMAP's focal guess, no loop check, one focal for all frames, a depth
+map for every frame: the baseline) with
 ``today`` (the default ReconstructConfig, whose SfM has issue 40's settings since then: the focal from the view graph,
 the long-range pairs checked against a model of the window pairs, a focal length per frame after mapping; ``issue40``
 names those settings over the defaults explicitly, the same config today). Both keep ``--kept`` frames (default 4 a
@@ -86,7 +87,7 @@ PHONE_ROOMS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 11, 13, 15)
 3, 7, 11 and 15 (and every walk but a loop turns 180 deg on the spot at the end of each pass)."""
 PHONE_SFM = dict(calibrate_focal=True, loop_check_px=4.0, refine_focal_per_frame=True)
 """issue40's SfM settings (reconstruct.config.SfmConfig), the defaults since 2026-12-25."""
-PRE40_SFM = dict(calibrate_focal=False, loop_check_px=0.0, refine_focal_per_frame=False, ba_global_ratio=1.1)
+PRE40_SFM = dict(calibrate_focal=False, loop_check_px=0.0, refine_focal_per_frame=False)
 """The SfM defaults before 2026-12-25 (``pre40``: the baseline of --phone; with PRE40_DENSE)."""
 PRE40_DENSE = dict(max_frames=0)
 """The dense stage's defaults before 2026-12-25: a depth map for every registered frame."""

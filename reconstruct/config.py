@@ -81,12 +81,13 @@ class SfmConfig:
     mapper: str = "incremental"
     """'incremental': ``pycolmap.incremental_mapping`` (registers frame after frame by PnP against the map);
     'global': ``pycolmap.global_mapping`` (GLOMAP: rotation averaging, then global positioning)."""
-    ba_global_ratio: float = 1.3
+    ba_global_ratio: float = 1.1
     """Incremental mapper: the model is bundle-adjusted as a whole each time its registered frames or points have grown
-    by this factor since the last time (pycolmap's ``ba_global_frames_ratio`` and ``ba_global_points_ratio``; its
-    default 1.1); between, only the new frame's neighbourhood is. The model is refined as a whole at the end either
-    way. On a 60 s phone video (240 frames) 1.3 maps in 53 s against 72 s at 1.1, to the same camera error (1.95 /
-    1.92 cm; docs/reconstruct.md, issue 40's 5-minute budget)."""
+    by this factor since the last time (pycolmap's ``ba_global_frames_ratio`` and ``ba_global_points_ratio``, whose
+    default this is); between, only the new frame's neighbourhood is, and the whole model is refined at the end either
+    way. 1.3 maps a 60 s phone video's 240 frames in 53 s against 72 s at 1.1 to the same camera error, but it
+    fragments the window pairs' model of turns on the spot: phone room 11 (20 s) then folds (53 cm against 1.0 cm;
+    docs/reconstruct.md, issue 40)."""
     loop_check_px: float = 4.0
     """Long-range pairs (more than ``overlap`` frames apart in the kept sequence) are checked against a first model
     mapped from the window pairs alone: a pair with under ``loop_check_min_share`` of its inlier matches within this

@@ -29,6 +29,8 @@ from __future__ import annotations
 import json
 import logging
 import os
+import pickle
+import tempfile
 import time
 from dataclasses import dataclass, replace
 from functools import partial
@@ -320,7 +322,10 @@ def compute(conf: DenseConfig, world_model, image_dir: Path) -> tuple[DepthFrame
     else:
         # Each frame's sweeps are independent: every workers-th frame is swept in one of `workers` fresh processes
         # (OpenCV on one thread in each; reconstruct.processes); the depth maps are one process's to float rounding.
-        swept = processes.run_each("reconstruct.dense:_sweep_frames", [(job, list(range(k, n, workers))) for k in range(workers)])
+        with tempfile.TemporaryDirectory(prefix="reconstruct-dense-") as tmp:
+            job_file = Path(tmp) / "job.pkl"  # written once, read by every process
+            job_file.write_bytes(pickle.dumps(job, protocol=pickle.HIGHEST_PROTOCOL))
+            swept = processes.run_each("reconstruct.dense:_sweep_frames", [(job_file, list(range(k, n, workers))) for k in range(workers)])
         by_frame = {i: result for part in swept for i, result in part}
         near_frames = _gather((by_frame[i] for i in range(n)), raw, score)
     sweep_s = time.perf_counter() - start
@@ -388,9 +393,11 @@ def _gather(swept, raw: np.ndarray, score: np.ndarray) -> int:
     return near_frames
 
 
-def _sweep_frames(job: _SweepJob, frames: list[int]) -> list[tuple[int, tuple | None]]:
-    """:func:`_sweep_frame` of each of ``frames``, with OpenCV on one thread (one of several processes on the cores)."""
+def _sweep_frames(job_file: Path, frames: list[int]) -> list[tuple[int, tuple | None]]:
+    """:func:`_sweep_frame` of each of ``frames`` of the pickled :class:`_SweepJob` in ``job_file``, with OpenCV on one
+    thread (one of several processes on the cores)."""
     cv2.setNumThreads(1)
+    job = pickle.loads(Path(job_file).read_bytes())
     return [(i, _sweep_frame(job, i)) for i in frames]
 
 

@@ -378,9 +378,9 @@ def _check_loops_against_chain_model(conf: SfmConfig, database: Path, image_dir:
     when at least ``conf.loop_check_min_share`` of its inliers lie within ``conf.loop_check_px`` of the epipolar
     geometry of those two poses (reconstruct.pairs.agreeing_share); where the two centres nearly coincide (a turn on
     the spot: baseline under 1 % of the scene's size) the rotation's homography must carry the matches instead. Where
-    the window pairs map into several models (a turn on the spot wider than the view can break their chain), a pair is
-    checked in the largest one that registered both its frames; a pair no model registered both frames of is kept
-    (nothing to check it against). ``chain_models`` lists the models' sizes.
+    the window pairs map into several models (a turn on the spot wider than the view can break their chain), the
+    largest is the check; a pair with a frame it did not register is kept (nothing to check it against).
+    ``chain_models`` lists the models' sizes.
     """
     import numpy as np
     import pycolmap
@@ -408,14 +408,13 @@ def _check_loops_against_chain_model(conf: SfmConfig, database: Path, image_dir:
         result["unchecked"] = len(long_range)
         return result
     result["chain_model_registered"] = result["chain_models"][0]
-    # Largest first: a pair is checked in the largest chain model that registered both its frames.
-    checks = [_ChainModel(m) for m in sorted(models.values(), key=lambda r: r.num_reg_images(), reverse=True)]
+    # Only the largest: checked in the smaller ones too, phone room 11 (20 s) lost 11 more right pairs and folded.
+    check = _ChainModel(max(models.values(), key=lambda r: r.num_reg_images()))
     rejected = []
     with pycolmap.Database.open(str(database)) as db:
         for pid, g in long_range:
             id1, id2 = pycolmap.pair_id_to_image_pair(pid)
-            check = model_for(checks, image_name[id1], image_name[id2])
-            if check is None:
+            if image_name[id1] not in check.by_name or image_name[id2] not in check.by_name:
                 result["unchecked"] += 1
                 continue
             matches = np.asarray(g.inlier_matches)
@@ -425,15 +424,9 @@ def _check_loops_against_chain_model(conf: SfmConfig, database: Path, image_dir:
                 db.delete_two_view_geometry(id1, id2)
                 rejected.append([image_name[id1], image_name[id2], round(share, 3)])
     result["rejected"] = sorted(rejected)
-    _log.info("sfm: %d long-range pairs checked against the models of the window pairs (%s frames), %d deleted",
+    _log.info("sfm: %d long-range pairs checked against the largest model of the window pairs (%s frames), %d deleted",
               len(long_range) - result["unchecked"], "+".join(map(str, result["chain_models"])), len(rejected))
     return result
-
-
-def model_for(models: list, name1: str, name2: str):
-    """The first of ``models`` (each with ``by_name``: the frames it registered, by name) that registered both frames, or
-    None."""
-    return next((m for m in models if name1 in m.by_name and name2 in m.by_name), None)
 
 
 class _ChainModel:

@@ -139,17 +139,3 @@ def test_two_views_from_one_place_are_checked_by_the_rotation():
     off = Rotation.from_euler("y", 30, degrees=True).as_matrix()
     assert rotation_agreeing_share(x1, x2, off, F_TRUE, max_px=2.0) == 0.0
 
-
-def test_a_loop_pair_is_checked_in_the_largest_window_model_that_holds_both_its_frames():
-    """A turn on the spot can break the window pairs' chain into several models: a long-range pair is checked in the
-    largest one that registered both its frames, and in none when no model holds both."""
-    from types import SimpleNamespace
-
-    from reconstruct.sfm import model_for
-
-    largest = SimpleNamespace(by_name={f"{k:06d}.png" for k in range(0, 50)})
-    second = SimpleNamespace(by_name={f"{k:06d}.png" for k in range(40, 90)})
-    models = [largest, second]
-    assert model_for(models, "000010.png", "000045.png") is largest
-    assert model_for(models, "000045.png", "000080.png") is second
-    assert model_for(models, "000010.png", "000080.png") is None
