@@ -408,7 +408,7 @@ def _check_loops_against_chain_model(conf: SfmConfig, database: Path, image_dir:
         result["unchecked"] = len(long_range)
         return result
     result["chain_model_registered"] = result["chain_models"][0]
-    # Only the largest: checked in the smaller ones too, phone room 11 (20 s) lost 11 more right pairs and folded.
+    # Only the largest: checking in the smaller ones too was tried (with a 1.3 global-adjustment ratio) and not shown to help.
     check = _ChainModel(max(models.values(), key=lambda r: r.num_reg_images()))
     rejected = []
     with pycolmap.Database.open(str(database)) as db:
