@@ -27,20 +27,25 @@ def parts_for(num_frames: int, num_threads: int) -> list[slice]:
     return [slice(a, b) for a, b in zip(edges[:-1], edges[1:])]
 
 
-def extract(database: Path, image_dir: Path, names: list[str], camera_model: str, max_num_features: int, first_octave: int, num_threads: int) -> None:
+def extract(database: Path, image_dir: Path, names: list[str], camera_model: str, max_num_features: int, first_octave: int, num_threads: int,
+            repeatable: bool = True) -> None:
     """SIFT features of the images ``names`` (in ``image_dir``) into ``database`` (one shared camera of
-    ``camera_model``), image ids following the order of ``names``; on up to ``num_threads`` processes (:func:`parts_for`)."""
-    parts = parts_for(len(names), num_threads)
+    ``camera_model``), image ids following the order of ``names``; on up to ``num_threads`` processes (:func:`parts_for`).
+    Not ``repeatable``: one COLMAP extraction on ``num_threads`` threads, ids in the order the threads finish."""
     database = Path(database)
-    others = [database.with_name(f"{database.stem}.part{k}.db") for k in range(1, len(parts))]
     args = (image_dir, camera_model, max_num_features, first_octave)
+    if not repeatable:
+        _extract_part(database, names, *args, num_threads=num_threads)
+        return
+    parts = parts_for(len(names), num_threads)
+    others = [database.with_name(f"{database.stem}.part{k}.db") for k in range(1, len(parts))]
     if not others:
         _extract_part(database, names, *args)
         return
     for path in others:
         path.unlink(missing_ok=True)
     # The first part here, the others at the same time in their own processes.
-    running = processes.Running("reconstruct.features:_extract_part", [(path, names[part], *args) for path, part in zip(others, parts[1:])])
+    running = processes.Running("reconstruct.features:_extract_in_child", [(path, names[part], *args) for path, part in zip(others, parts[1:])])
     try:
         _extract_part(database, names[parts[0]], *args)
     except BaseException:
@@ -52,14 +57,21 @@ def extract(database: Path, image_dir: Path, names: list[str], camera_model: str
         path.unlink()
 
 
-def _extract_part(database: Path, names: list[str], image_dir: Path, camera_model: str, max_num_features: int, first_octave: int) -> None:
+def _extract_in_child(*args) -> None:
+    """:func:`_extract_part` in a child process, with COLMAP's per-image log lines off."""
     import pycolmap
 
     pycolmap.logging.minloglevel = max(pycolmap.logging.minloglevel, 1)
+    _extract_part(*args)
+
+
+def _extract_part(database: Path, names: list[str], image_dir: Path, camera_model: str, max_num_features: int, first_octave: int, num_threads: int = 1) -> None:
+    import pycolmap
+
     reader = pycolmap.ImageReaderOptions()
     reader.camera_model = camera_model
     extraction = pycolmap.FeatureExtractionOptions()
-    extraction.num_threads = 1
+    extraction.num_threads = num_threads
     extraction.sift.max_num_features = max_num_features
     extraction.sift.first_octave = first_octave
     pycolmap.extract_features(database, image_dir, image_names=names, camera_mode=pycolmap.CameraMode.SINGLE,

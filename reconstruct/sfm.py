@@ -76,18 +76,8 @@ def _run(conf: SfmConfig, frames_json: Path, out_dir: Path, made_by: dict) -> Pa
 
     timings: dict[str, float] = {}
     start = time.perf_counter()
-    if conf.repeatable:
-        # One thread per process on contiguous parts of the video, appended in order: ids follow the video (features).
-        features.extract(database, image_dir, names, conf.camera_model, conf.max_num_features, conf.first_octave, conf.num_threads)
-    else:
-        reader = pycolmap.ImageReaderOptions()
-        reader.camera_model = conf.camera_model
-        extraction = pycolmap.FeatureExtractionOptions()
-        extraction.num_threads = conf.num_threads  # ids in the order the threads finish: not repeatable
-        extraction.sift.max_num_features = conf.max_num_features
-        extraction.sift.first_octave = conf.first_octave
-        pycolmap.extract_features(database, image_dir, image_names=names, camera_mode=pycolmap.CameraMode.SINGLE,
-                                  reader_options=reader, extraction_options=extraction, device=pycolmap.Device.cpu)
+    # Repeatable: one thread per process on contiguous parts of the video, appended in order, so ids follow the video.
+    features.extract(database, image_dir, names, conf.camera_model, conf.max_num_features, conf.first_octave, conf.num_threads, conf.repeatable)
     with pycolmap.Database.open(str(database)) as db:
         keypoints = {img.name: db.num_keypoints_for_image(img.image_id) for img in db.read_all_images()}
     timings["extract_s"] = time.perf_counter() - start

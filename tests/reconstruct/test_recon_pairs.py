@@ -138,4 +138,3 @@ def test_two_views_from_one_place_are_checked_by_the_rotation():
     assert rotation_agreeing_share(x1, x2, R_21, F_TRUE, max_px=2.0) == 1.0
     off = Rotation.from_euler("y", 30, degrees=True).as_matrix()
     assert rotation_agreeing_share(x1, x2, off, F_TRUE, max_px=2.0) == 0.0
-
