@@ -2,13 +2,18 @@
 
 Two sections, each against a named baseline in the same run:
 
-- ``rule``: ``--episodes`` lobby trials (seeded; the expert nominal, the teacher executing, frames not rendered),
-  and at every control step both rules on the same state: the body-point rule the world uses
-  (``teacher_drake.world.visibility``) and, as the baseline, the centre rule it replaced (the human's centre
-  inside the horizontal field of view, within ``far_m``, no static hit before it along the 2-D ray). Per
-  distance band (camera to the human's centre): steps, frames where the rules disagree (new-only: seen by the
-  body points only; old-only), and states where the teacher's "seen" (any of the three frames) differs and
-  with it the teacher's answer to the same u_nom (u_safe moved by more than 1e-6, and the intervention flag).
+- ``rule``: ``--episodes`` lobby trials of validation seed ``--seed`` (the ``--nominals`` in turn, the teacher
+  executing, frames rendered), and at every control step three rules on the same state against the truth, what
+  the renderer draws (the human's pixels in its label image, ``DrakeScene.human_mask``): the world's rule
+  (``teacher_drake.world.visibility``: points on the rendered body reaching a pixel centre; dataset schema 3),
+  the baseline it replaced (schema 2: points across the 0.5 m footprint disc, the old principal point) and
+  schema 1's centre rule. A state is seen when a frame of its history is. Per distance band (camera to the
+  human's centre): states, states drawn, and per rule those seen, seen but not drawn, drawn but not seen; the
+  states where the teacher's "seen" differs between the world's rule and the baseline, and with it the teacher's
+  answer to the same u_nom (u_safe moved by more than 1e-6, and the intervention flag); with ``--student``, that
+  student's visibility head on the rendered history: its recall against each label, its false-positive rate
+  against the world's, and the ten trials with the most missed states (a trial that waits in front of a person
+  contributes hundreds of alike states).
 - ``encoders``: per candidate ``StudentConfig`` (``CANDIDATES``; baseline ``stride8``, the shipped encoder),
   ``SafetyFilter.step`` p50 / p99 on one thread (onnxruntime and torch pinned to one thread; random weights,
   which do not change the latency; ``onnx_latency.time_filter``), the exported file's size, and training
@@ -31,6 +36,7 @@ Two sections, each against a named baseline in the same run:
 Prints one JSON object and a one-line summary.
 
     python benchmarks/perception.py [--episodes 6] [--calls 1000] [--steps 10] [--section rule|encoders|both]
+    python benchmarks/perception.py --section rule --episodes 200 --student student:lobby
     python benchmarks/perception.py --section recall --runs stride8=runs/s8,stride4=runs/s4
     python benchmarks/perception.py --section sightings --students outside,library
 """
@@ -61,7 +67,7 @@ STEP_BUDGET_MS = 2.5
 
 
 def centre_rule(world) -> bool:
-    """The baseline: the rule the world used before the body points (the human's centre only, 2-D occlusion)."""
+    """Schema 1's rule: the human's centre only, 2-D occlusion."""
     from teacher_drake.world.robot import wrap_angle
 
     p_WC = world.camera_pose()[:2, 3]
@@ -75,59 +81,134 @@ def centre_rule(world) -> bool:
     return bool(world.footprints.ray_ranges(p_WC, np.array([np.arctan2(rel[1], rel[0])]))[0] >= dist)
 
 
+def disc_rule(world) -> bool:
+    """Schema 2's rule, the baseline: 9 points across the 0.5 m footprint disc (perpendicular to the line of sight) at
+    the feet, knees, hips, shoulders and top of the head, inside the W x H rectangle with the principal point at the
+    image's corner between the four middle pixels, not hidden by an obstacle."""
+    from teacher_drake.world.visibility import project
+
+    cam, body = world.camera, world.trial.human.body
+    X_WC = world.camera_pose()
+    p_WH = world.walker.state.p_WH
+    sight = p_WH - X_WC[:2, 3]
+    across = np.array([-sight[1], sight[0]]) / max(float(np.linalg.norm(sight)), 1e-9)
+    xy = p_WH[None, :] + np.linspace(-body.radius_m, body.radius_m, 9)[:, None] * across[None, :]
+    z = np.array([0.0, 0.25, 0.47, 0.81, 1.0]) * body.height_m
+    points = np.concatenate([np.repeat(xy, z.size, axis=0), np.tile(z, 9)[:, None]], axis=1)
+    uv, depth = project(X_WC, points, cam.width, cam.height, np.deg2rad(cam.fov_x_deg))
+    uv = uv + 0.5  # schema 2's principal point
+    clear = (depth >= cam.near_m) & (depth <= cam.far_m)
+    if clear.any():
+        clear[clear] = ~world.occluders.hidden(X_WC[:3, 3], points[clear])
+    return bool(np.any(clear & (uv[:, 0] >= 0) & (uv[:, 0] <= cam.width) & (uv[:, 1] >= 0) & (uv[:, 1] <= cam.height)))
+
+
+def drawn(world) -> bool:
+    """The truth: the renderer draws some pixel of the human in the camera's frame now (its label image)."""
+    cam = world.camera
+    world._sync_drake()
+    return bool(world.drake.human_mask(world.camera_pose(), cam.width, cam.height, world._fov_y).any())
+
+
 def _band(d: float) -> str:
     k = int(np.searchsorted(BANDS_M, d, side="right")) - 1
     hi = BANDS_M[k + 1]
     return f"{BANDS_M[k]:g}-{hi:g}" if np.isfinite(hi) else f">{BANDS_M[k]:g}"
 
 
-def rule_section(episodes: int, seed: int, time_limit_s: float) -> dict:
-    """Both rules along teacher-executed expert episodes in the lobby (see the module docstring)."""
+RULES = ("rendered_body", "disc", "centre")
+"""The rules of the ``rule`` section: the world's (schema 3), the baseline (schema 2), schema 1's."""
+
+
+def rule_section(episodes: int, seed: int, time_limit_s: float, nominals: tuple[str, ...], student: str | None) -> dict:
+    """The three rules against what is drawn, along teacher-executed lobby trials (see the module docstring)."""
     from dataclasses import replace
+
+    import torch
 
     from teacher_drake.cbf.perception import human_seen
     from teacher_drake.cbf.teacher import Teacher, teacher_config_for
     from teacher_drake.nominal.registry import load_nominal
     from teacher_drake.observation import HISTORY_LENGTH
+    from teacher_drake.progress import progress
+    from teacher_drake.seeds import validation_trial_seed
     from teacher_drake.world.scenarios import sample_trial
     from teacher_drake.world.simulation import World, WorldConfig
 
-    world = World("lobby", WorldConfig(render=False, time_limit_s=time_limit_s))
+    torch.set_num_threads(1)
+    world = World("lobby", WorldConfig(render=True, time_limit_s=time_limit_s))
     teacher = Teacher(teacher_config_for(world))
-    policy = load_nominal("expert", world)
+    policies = {name: load_nominal(name, world) for name in nominals}
+    net = None
+    if student:
+        from student_edge.checkpoint import load_student
+
+        net, _ = load_student(student)
+        net.eval()
     stride = world.config.history.stride_steps
-    rows = {}
-    total = {"steps": 0, "new_only": 0, "old_only": 0, "seen_differs": 0, "u_safe_differs": 0, "intervened_differs": 0}
-    outcomes = []
-    for index in range(episodes):
-        trial = sample_trial(world.scene, seed, index)
+    keys = ["states", "drawn"] + [f"{r}_{k}" for r in RULES for k in ("seen", "seen_not_drawn", "drawn_not_seen")]
+    keys += ["teacher_seen_differs", "teacher_u_safe_differs", "teacher_intervened_differs"]
+    if net is not None:
+        keys += [f"student_{k}" for k in ("said", "said_rendered_body", "said_disc", "said_drawn", "said_not_seen")]
+    rows: dict[str, dict[str, int]] = {}
+    total = dict.fromkeys(keys, 0)
+    outcomes, misses = [], []
+    for index in progress(range(episodes), desc="rule episodes"):
+        trial = sample_trial(world.scene, validation_trial_seed(seed), index)
+        name = nominals[index % len(nominals)]
+        policy = policies[name]
         obs = world.reset(trial)
         policy.reset(trial)
-        old = [centre_rule(world)]
+        history = {"disc": [disc_rule(world)], "centre": [centre_rule(world)], "drawn": [drawn(world)]}
+        episode = {"index": index, "nominal": name, "states": 0, "seen": 0, "missed": 0, "missed_3.5-4.5": 0}
         for k in range(int(round(time_limit_s / world.config.history.control_period_s))):
             p = obs.privileged
             idx = [max(0, k - j * stride) for j in range(HISTORY_LENGTH - 1, -1, -1)]
-            old_hist = np.array([old[i] for i in idx])
+            seen = {"rendered_body": bool(human_seen(p.human_visible))}
+            seen.update({r: bool(any(history[r][i] for i in idx)) for r in ("disc", "centre")})
+            truth = bool(any(history["drawn"][i] for i in idx))
             u_nom = policy.act(obs)
             step = teacher.filter(p, u_nom)
+            counts = {"states": 1, "drawn": truth}
+            for r in RULES:
+                counts.update({f"{r}_seen": seen[r], f"{r}_seen_not_drawn": seen[r] and not truth, f"{r}_drawn_not_seen": truth and not seen[r]})
+            if seen["rendered_body"] != seen["disc"]:
+                other = teacher.filter(replace(p, human_visible=np.array([history["disc"][i] for i in idx])), u_nom)
+                counts.update(teacher_seen_differs=1, teacher_u_safe_differs=bool(np.max(np.abs(other.u_safe - step.u_safe)) > 1e-6),
+                              teacher_intervened_differs=bool(other.intervened != step.intervened))
+            if net is not None:
+                with torch.no_grad():
+                    said = bool(net.visibility_logit(net.encode(torch.from_numpy(np.ascontiguousarray(obs.robot.frames[None])))).item() > 0.0)
+                counts.update(student_said=said, student_said_rendered_body=said and seen["rendered_body"], student_said_disc=said and seen["disc"],
+                              student_said_drawn=said and truth, student_said_not_seen=said and not seen["rendered_body"])
             d = float(np.linalg.norm(p.human_track[-1] - world.camera_pose()[:2, 3]))
-            row = rows.setdefault(_band(d), dict.fromkeys(total, 0))
-            counts = {"steps": 1, "new_only": bool(p.human_visible[-1] and not old_hist[-1]), "old_only": bool(old_hist[-1] and not p.human_visible[-1])}
-            if human_seen(p.human_visible) != human_seen(old_hist):
-                other = teacher.filter(replace(p, human_visible=old_hist), u_nom)
-                counts.update(seen_differs=1, u_safe_differs=bool(np.max(np.abs(other.u_safe - step.u_safe)) > 1e-6),
-                              intervened_differs=bool(other.intervened != step.intervened))
+            if net is not None:
+                missed = seen["rendered_body"] and not said
+                episode.update(states=episode["states"] + 1, seen=episode["seen"] + seen["rendered_body"], missed=episode["missed"] + missed)
+                episode["missed_3.5-4.5"] += int(missed and 3.5 <= d < 4.5)
+            row = rows.setdefault(_band(d), dict.fromkeys(keys, 0))
             for key, value in counts.items():
                 row[key] += int(value)
                 total[key] += int(value)
             record = world.step(step.u_safe)
             obs = record.observation
-            old.append(centre_rule(world))
+            for r, rule in (("disc", disc_rule), ("centre", centre_rule), ("drawn", drawn)):
+                history[r].append(rule(world))
             if record.collision_static or record.collision_human or record.goal_distance_m <= world.config.goal_tolerance_m:
                 break
         outcomes.append(int(world.steps))
-    return {"episodes": episodes, "seed": seed, "time_limit_s": time_limit_s, "steps_per_episode": outcomes,
-            "total": total, "by_band_m": {k: rows[k] for k in sorted(rows, key=lambda s: float(s.lstrip(">").split("-")[0]))}}
+        misses.append(episode)
+    bands = {k: rows[k] for k in sorted(rows, key=lambda s: float(s.lstrip(">").split("-")[0]))}
+    if net is not None:
+        for row in (*bands.values(), total):
+            for label in ("rendered_body", "disc", "drawn"):
+                positives = row[f"{label}_seen"] if label != "drawn" else row["drawn"]
+                row[f"student_recall_{label}"] = row[f"student_said_{label}"] / positives if positives else None
+            negatives = row["states"] - row["rendered_body_seen"]
+            row["student_false_positive_rate"] = row["student_said_not_seen"] / negatives if negatives else None
+    return {"episodes": episodes, "validation_seed": seed, "nominals": list(nominals), "student": student, "time_limit_s": time_limit_s,
+            "steps_per_episode": outcomes, "total": total, "by_band_m": bands,
+            "most_missed_episodes": sorted((e for e in misses if e["missed"]), key=lambda e: -e["missed"])[:10] if net is not None else []}
 
 
 def training_states_per_s(overrides: dict, steps: int, batch: int = 64, k: int = 8, run: int = 16, stride: int = 3) -> float:
@@ -265,7 +346,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--students", default="outside", help="sightings section: shipped students' scenes, comma-separated (their datasets must exist)")
     parser.add_argument("--runs", default="", help="recall section: NAME=RUN_DIR,... (dcbf train run folders; the first is the baseline)")
     parser.add_argument("--episodes", type=int, default=6, help="lobby trials of the rule section (default 6)")
-    parser.add_argument("--seed", type=int, default=0, help="trial seed of the rule section")
+    parser.add_argument("--seed", type=int, default=0, help="validation seed of the rule section's trials")
+    parser.add_argument("--nominals", default="expert,il,rl,forward", help="rule section: nominal policies, in turn per trial")
+    parser.add_argument("--student", default=None, help="rule section: a student checkpoint (student:lobby) to score on the rendered frames")
     parser.add_argument("--time-limit", type=float, default=30.0, help="episode time limit of the rule section, s")
     parser.add_argument("--calls", type=int, default=1000, help="timed SafetyFilter.step calls per candidate")
     parser.add_argument("--steps", type=int, default=10, help="timed training steps per candidate")
@@ -273,9 +356,12 @@ def main(argv: list[str] | None = None) -> int:
     result: dict = {"load_average_1min": os.getloadavg()[0], "cpus": os.cpu_count()}
     summary = []
     if args.section in ("rule", "both"):
-        result["rule"] = rule_section(args.episodes, args.seed, args.time_limit)
+        result["rule"] = rule_section(args.episodes, args.seed, args.time_limit, tuple(n for n in args.nominals.split(",") if n), args.student)
         t = result["rule"]["total"]
-        summary.append(f"rule: {t['steps']} steps, new-only {t['new_only']}, old-only {t['old_only']}, teacher seen differs {t['seen_differs']}, u_safe differs {t['u_safe_differs']}")
+        summary.append(f"rule: {t['states']} states, {t['drawn']} drawn; seen not drawn / drawn not seen: "
+                       + ", ".join(f"{r} {t[f'{r}_seen_not_drawn']}/{t[f'{r}_drawn_not_seen']}" for r in RULES)
+                       + f"; teacher seen differs {t['teacher_seen_differs']}, u_safe differs {t['teacher_u_safe_differs']}"
+                       + (f"; student recall {t['student_recall_rendered_body']:.3f} (disc label {t['student_recall_disc']:.3f})" if args.student else ""))
     if args.section in ("encoders", "both"):
         result["encoders"] = encoder_section(args.calls, args.steps)
         summary.append("encoders: " + "; ".join(f"{n} step p50 {r['step']['p50_ms']:.2f} ms, {r['file_bytes'] / 1e3:.0f} kB, {r['train_states_per_s']:.0f} states/s"

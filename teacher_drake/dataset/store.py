@@ -49,12 +49,15 @@ import numpy as np
 import zarr
 from zarr.codecs import ZstdCodec
 
-SCHEMA_VERSION = 2
-"""Bumped whenever the layout changes; readers take every version in ``READABLE_VERSIONS``, writers append
-episodes only to a dataset of this version (augmenting an older one is fine: it adds no per-step rows).
-1: the first layout. 2: ``human_box`` added, and ``human_visible`` / ``visible`` follow the body-point rule
-(``teacher_drake.world.visibility``; version 1 tested the human's centre only)."""
-READABLE_VERSIONS = (1, 2)
+SCHEMA_VERSION = 3
+"""Bumped whenever the layout or the visibility rule changes; readers take every version in
+``READABLE_VERSIONS``, writers append episodes only to a dataset of this version (augmenting an older one is
+fine: it adds no per-step rows). 1: the first layout. 2: ``human_box`` added, and ``human_visible`` /
+``visible`` follow the body-point rule (``teacher_drake.world.visibility``; version 1 tested the human's centre
+only). 3: the same layout; the body points lie on the rendered body (turned by the human's heading) and must
+reach a pixel's centre, and ``human_box`` is in the renderer's pixel grid (version 2's points spanned the
+0.5 m footprint disc, and its boxes sit half a pixel right of and below the rendered person)."""
+READABLE_VERSIONS = (1, 2, 3)
 """Schema versions this package reads; a version-1 dataset has no ``human_box``."""
 META_FILE = "dataset.json"
 STORE_DIR = "store.zarr"

@@ -349,6 +349,12 @@ class DrakeScene:
         image = self.query().RenderColorImage(camera, self.scene_graph.world_frame_id(), as_rigid_transform(X_WC, "X_WC"))
         return np.array(image.data[:, :, :3])
 
+    def human_mask(self, X_WC: np.ndarray | RigidTransform, width: int, height: int, fov_y_rad: float) -> np.ndarray:
+        """bool (height, width): the pixels where the human is drawn from camera pose X_WC (the label image)."""
+        camera = self.camera(width, height, fov_y_rad)
+        image = self.query().RenderLabelImage(camera, self.scene_graph.world_frame_id(), as_rigid_transform(X_WC, "X_WC"))
+        return np.asarray(image.data)[:, :, 0] == _HUMAN_LABEL
+
     def robot_distances(self, max_distance: float = np.inf) -> tuple[float, float]:
         """(robot-static, robot-human) surface distances, m (negative in penetration; inf if absent or beyond ``max_distance``)."""
         if self.robot_id is None:

@@ -59,12 +59,71 @@ class BodyPart:
     """uint8 (S, S, 3) RGB tile."""
 
 
-def body_parts(body: HumanBody) -> tuple[BodyPart, ...]:
-    """The textured parts of ``body`` in frame H, one mesh per material (legs, upper body, head)."""
+@dataclass(frozen=True)
+class Solid:
+    """One convex part of the body in frame H as the renderer draws it: the prism of ``footprint`` from ``z0`` to
+    ``z1`` (a sphere is given by its equator, ``z0`` = ``z1`` at its centre; the crown by a one-point footprint)."""
+
+    name: str
+    footprint: np.ndarray
+    """(K, 2) convex CCW polygon in H, m (the mesh's own vertices)."""
+    z0: float
+    """Bottom above the floor, m."""
+    z1: float
+    """Top above the floor, m."""
+    center: np.ndarray
+    """(2,) the footprint's centre in H, m (the axis its side normals are smoothed about)."""
+
+
+@dataclass(frozen=True)
+class BodyShape:
+    """The body's solids and the head's sphere, in frame H (m): what ``body_parts`` meshes and what
+    ``teacher_drake.world.visibility`` samples, so the visibility rule sees the body the camera renders."""
+
+    legs: tuple[Solid, Solid]
+    arms: tuple[Solid, Solid]
+    torso: Solid
+    neck: Solid
+    head_center: np.ndarray
+    """(3,) centre of the head's sphere in H, m."""
+    head_radius: float
+    """m."""
+
+    @property
+    def solids(self) -> tuple[Solid, ...]:
+        """The prisms, then the head's equator (a ``Solid`` with z0 = z1)."""
+        c = self.head_center
+        equator = Solid("head", disc_polygon((c[0], c[1]), self.head_radius, HEAD_LONGITUDES), float(c[2]), float(c[2]), c[:2].copy())
+        return (*self.legs, *self.arms, self.torso, self.neck, equator)
+
+    def head_meridian(self, longitude: float) -> np.ndarray:
+        """(HEAD_LATITUDES + 1, 3) the head mesh's vertices on ``longitude`` (rad, in H), pole to pole, m."""
+        lat = np.linspace(-0.5 * np.pi, 0.5 * np.pi, HEAD_LATITUDES + 1)
+        unit = np.column_stack([np.cos(lat) * np.cos(longitude), np.cos(lat) * np.sin(longitude), np.sin(lat)])
+        return self.head_center + self.head_radius * unit
+
+
+HEAD_LONGITUDES, HEAD_LATITUDES = 12, 8
+"""The head's low-poly sphere (``visual_mesh.uv_sphere``): its equator is a 12-gon, its meridians 9 vertices."""
+
+
+def body_shape(body: HumanBody) -> BodyShape:
+    """The solids of ``body`` in frame H (legs 0.075 m, arms 0.045 m and neck 0.045 m in radius, a 0.22 x 0.30 m
+    elliptical torso, arms 0.19 m off the centre line, a head 0.065 ``height_m`` in radius)."""
     h = body.height_m
-    hip = 0.47 * h
-    shoulder = 0.81 * h
-    head_r = 0.065 * h
+    hip, shoulder, head_r = 0.47 * h, 0.81 * h, 0.065 * h
+    legs = tuple(Solid(f"leg_{i}", disc_polygon((0.0, y), 0.075, 12), 0.0, hip, np.array([0.0, y])) for i, y in enumerate((0.09, -0.09)))
+    arms = tuple(Solid(f"arm_{i}", disc_polygon((0.0, y), 0.045, 10), hip - 0.02 * h, shoulder - 0.01 * h, np.array([0.0, y]))
+                 for i, y in enumerate((0.19, -0.19)))
+    t = np.arange(16) * 2 * np.pi / 16
+    torso = Solid("torso", np.column_stack([0.11 * np.cos(t), 0.15 * np.sin(t)]), hip, shoulder, np.zeros(2))
+    neck = Solid("neck", disc_polygon((0.0, 0.0), 0.045, 10), shoulder, h - 2 * head_r + 0.01, np.zeros(2))
+    return BodyShape(legs, arms, torso, neck, np.array([0.0, 0.0, h - head_r]), head_r)  # type: ignore[arg-type]
+
+
+def body_parts(body: HumanBody) -> tuple[BodyPart, ...]:
+    """The textured parts of ``body`` in frame H, one mesh per material (legs, upper body, head), from ``body_shape``."""
+    shape = body_shape(body)
     seed = body.texture_seed
     trousers = textures.noise(seed, body.trousers, size=32, contrast=0.3)
     if body.shirt_pattern == "stripes":
@@ -72,21 +131,14 @@ def body_parts(body: HumanBody) -> tuple[BodyPart, ...]:
         shirt = textures.stripes(seed + 1, body.shirt, dark, size=32, period=8)  # type: ignore[arg-type]
     else:
         shirt = textures.noise(seed + 1, body.shirt, size=32, contrast=0.5)
-    legs, upper = [], []
-    for y in (0.09, -0.09):
-        legs.append(prism(disc_polygon((0.0, y), 0.075, 12), 0.0, hip, 0.25, smooth_center=np.array([0.0, y])))
-        arm_y = 0.19 if y > 0 else -0.19
-        arm = disc_polygon((0.0, arm_y), 0.045, 10)
-        upper.append(prism(arm, hip - 0.02 * h, shoulder - 0.01 * h, 0.25, smooth_center=np.array([0.0, arm_y])))
-    t = np.arange(16) * 2 * np.pi / 16
-    torso = np.column_stack([0.11 * np.cos(t), 0.15 * np.sin(t)])
-    upper.append(prism(torso, hip, shoulder, 0.25, smooth_center=np.zeros(2)))
-    neck = disc_polygon((0.0, 0.0), 0.045, 10)
+
+    def mesh(s: Solid) -> TexturedMesh:
+        return prism(s.footprint, s.z0, s.z1, 0.25, smooth_center=s.center)
+
     skin = textures.noise(seed + 2, body.skin, size=16, contrast=0.1)
     # one mesh per material: fewer render actors, faster frames
-    parts = [
-        BodyPart("legs", merge(legs), trousers),
-        BodyPart("upper_body", merge(upper), shirt),
-        BodyPart("head", merge([prism(neck, shoulder, h - 2 * head_r + 0.01, 0.25, smooth_center=np.zeros(2)), uv_sphere(np.array([0.0, 0.0, h - head_r]), head_r)]), skin),
-    ]
-    return tuple(parts)
+    return (
+        BodyPart("legs", merge([mesh(s) for s in shape.legs]), trousers),
+        BodyPart("upper_body", merge([mesh(s) for s in (*shape.arms, shape.torso)]), shirt),
+        BodyPart("head", merge([mesh(shape.neck), uv_sphere(shape.head_center, shape.head_radius, HEAD_LONGITUDES, HEAD_LATITUDES)]), skin),
+    )

@@ -25,7 +25,7 @@ import numpy as np
 
 from teacher_drake.world.drake_scene import DrakeScene, RenderStyle
 from teacher_drake.world.human import HumanWalker
-from teacher_drake.world.human_body import HumanBody
+from teacher_drake.world.human_body import HumanBody, body_shape
 from teacher_drake.limits import STOPPED_SPEED_MPS, RobotLimits
 from teacher_drake.observation import HISTORY_LENGTH, HistoryConfig, Observation, PrivilegedObservation, RobotObservation
 from teacher_drake.world.randomization import DomainRandomization, sample_style
@@ -163,6 +163,7 @@ class World:
         self.goal = np.asarray(trial.goal, float)
         self.x = np.array([*trial.start, 0.0], float)
         self.walker = HumanWalker(trial.human, self.footprints)
+        self._body_shape = body_shape(trial.human.body)
         self.steps = 0
         self._render = self.config.render and render
         self._frames: dict[int, np.ndarray] = {}
@@ -248,11 +249,11 @@ class World:
         return self.footprints.ray_ranges(self.x[:2], self.x[2] + self.ray_bearings, self.camera.far_m)
 
     def human_view(self) -> HumanView:
-        """The human in the camera's frame now: visible (some body point in the image, not occluded) and its
-        image box, px (``visibility.human_view``, the one visibility rule)."""
-        cam, body = self.camera, self.trial.human.body  # type: ignore[union-attr]
+        """The human in the camera's frame now: visible (some point of its rendered body in the image, not occluded)
+        and its image box, px (``visibility.human_view``, the one visibility rule)."""
+        cam, human = self.camera, self.walker.state
         return human_view(self.camera_pose(), cam.width, cam.height, np.deg2rad(cam.fov_x_deg), cam.near_m, cam.far_m,
-                          self.walker.state.p_WH, body.height_m, body.radius_m, self.occluders)
+                          human.p_WH, human.heading, self._body_shape, self.occluders)
 
     def _observe(self) -> None:
         if self._render:
