@@ -2,8 +2,9 @@
 
 The golden files (``tests/golden``) were written by ``tests/golden/make_throughput_golden.py`` at the
 commit its docstring names: dd8e449, before the single-state teacher, the compiled distances, the IL
-forward without torch overhead and the buffered writer; then f630f11, where the teacher's visibility
-rule changed on purpose (the script lists every array that moved). The at-rest ending is off.
+forward without torch overhead and the buffered writer; then f630f11, c269750 and d269dc9, where the
+teacher's visibility rule or clearance changed on purpose (the script lists every array that moved). The
+at-rest ending is off.
 
 What is compared, and how closely, depends on whether a network is in the loop:
 

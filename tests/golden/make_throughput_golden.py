@@ -18,6 +18,12 @@ The files in ``tests/golden`` were written at:
   the frames of 3 of 6 episodes), the teacher's labels (``u_safe`` 111 rows, ``intervened`` 47); in the
   evaluation only forward under the teacher, its second trial (interventions 27 -> 41, closest distance 0.616 ->
   0.752 m). Episode ends and every outcome stayed the same.
+- d269dc9 (issue 37, the human seen where the renderer draws it: points on the rendered body, a pixel centre
+  covered, the renderer's principal point). Against c269750's files: ``human_box`` (270 of 358 rows, all six
+  episodes: half a pixel left and up, and the body's own width), ``human_visible`` (36 rows, episodes 0 and 3),
+  ``visible`` (8 rows), the teacher's counterfactual label in episode 0 (``u_safe`` 3 rows, ``intervened`` 2); in
+  the evaluation the teacher's interventions and closest distances of il's first trial (5 -> 3) and forward's two
+  (2 -> 1, 41 -> 40). Frames, executed commands, states, episode ends and every outcome stayed the same.
 
 It collects ``GOLDEN_COLLECT`` and evaluates ``GOLDEN_EVAL`` with the code it imports and stores what
 ``tests/dataset/test_throughput_golden.py`` compares: every per-step array but the frames (a
