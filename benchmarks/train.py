@@ -30,6 +30,7 @@ and the teacher relabelling the same held-out states (its own labels: the refere
     python benchmarks/train.py --threads 1 --steps 10 --no-table
     python benchmarks/train.py --no-table --loop runs/data/lobby --loop-epochs 2 --val-subsample 4096
     python benchmarks/train.py --no-table --compile --grid-stride 4   # eager against compiled, the stride-4 encoder
+    python benchmarks/train.py --no-table --steps 5 --loop DATA --loop-runs now,ddp --loop-heads mlp --loop-data-fraction 0.3
 """
 
 from __future__ import annotations
@@ -110,8 +111,9 @@ print(json.dumps({"process_s": time.perf_counter() - started}))
 """
 
 
-def whole_loop(data: str, tree: Path, head: str, epochs: int, threads: int, extra: dict) -> dict:
-    """Train ``head`` on ``data`` for ``epochs`` with the code in ``tree`` (a subprocess); the loop's rates from its report."""
+def whole_loop(data: str, tree: Path, head: str, epochs: int, threads: int, extra: dict, ranks: int = 1) -> dict:
+    """Train ``head`` on ``data`` for ``epochs`` with the code in ``tree`` (a subprocess; ``ranks`` > 1: that many
+    processes under ``torchrun``, DDP over gloo, ``threads`` each); the loop's rates from rank 0's report."""
     import os
     import subprocess
     import sys
@@ -119,35 +121,53 @@ def whole_loop(data: str, tree: Path, head: str, epochs: int, threads: int, extr
 
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
-        done = subprocess.run([sys.executable, "-c", _LOOP, data, str(out), head, str(epochs), str(threads), json.dumps(extra)],
-                              env={**os.environ, "PYTHONPATH": str(tree)}, capture_output=True, text=True, check=True, cwd=tmp)
+        script = Path(tmp) / "loop.py"
+        script.write_text(_LOOP)
+        launcher = [sys.executable] if ranks == 1 else [sys.executable, "-m", "torch.distributed.run", "--standalone", f"--nproc_per_node={ranks}"]
+        done = subprocess.run([*launcher, str(script), str(Path(data).resolve()), str(out), head, str(epochs), str(threads), json.dumps(extra)],
+                              env={**os.environ, "PYTHONPATH": str(tree), "OMP_NUM_THREADS": str(threads)}, capture_output=True, text=True, cwd=tmp)
+        if done.returncode:
+            raise RuntimeError(f"whole-loop run ({head}, {ranks} process(es)) failed:\n{done.stderr[-4000:]}")
         report = json.loads((out / "report.json").read_text())
     trained = report["train_states"] * report["epochs_done"]
     train_s = report["epochs_done"] * report["train_states"] / report["states_per_s"]
+    process_s = [json.loads(line)["process_s"] for line in done.stdout.splitlines() if line.startswith('{"process_s"')]
     return {"loop_states_per_s": trained / report["wall_s"], "train_states_per_s": report["states_per_s"], "train_states": report["train_states"],
-            "val_states": report["val_states"], "epochs": report["epochs_done"], "wall_s": report["wall_s"],
-            "held_out_s_per_epoch": (report["wall_s"] - train_s) / report["epochs_done"], "process_s": json.loads(done.stdout.splitlines()[-1])["process_s"]}
+            "val_states": report["val_states"], "epochs": report["epochs_done"], "wall_s": report["wall_s"], "ranks": ranks, "threads": threads,
+            "batch_states": extra.get("batch_states", 64),
+            "held_out_s_per_epoch": (report["wall_s"] - train_s) / report["epochs_done"], "process_s": max(process_s),
+            "best_epoch": report.get("best_epoch"), "final_logged_mse": (report.get("held_out") or {}).get("logged_mse")}
 
 
-def loop_section(data: str, baseline: str, epochs: int, threads: int, val_subsample: int, compiled: bool = False, grid_stride: int = 8) -> dict:
-    """{head: {'baseline': ..., 'now': ..., 'in-line': ..., 'compiled': ...}} of ``whole_loop`` with the shipped recipe's
-    targets (7 fresh candidates, the auxiliary heads at 0.5), the baseline's files from ``git archive baseline`` (it must
-    know those fields: 270c075 or later), 'in-line': this tree without the frame cache and prefetching, 'compiled': this
-    tree with ``TrainConfig.compile`` (with ``compiled``)."""
+LOOP_RUNS = ("baseline", "now", "in-line", "compiled", "ddp")
+"""The whole-loop runs ``--loop-runs`` picks from."""
+
+
+def loop_section(data: str, baseline: str, epochs: int, threads: int, val_subsample: int, grid_stride: int = 8,
+                 runs: tuple[str, ...] = ("baseline", "now", "in-line"), heads: tuple[str, ...] = ("mlp", "safe-set"),
+                 ranks: int = 2, data_fraction: float = 1.0) -> dict:
+    """{head: {run: ...}} of ``whole_loop`` with the shipped recipe's targets (7 fresh candidates, the auxiliary heads
+    at 0.5), for the ``runs`` named: 'baseline', the files of ``git archive baseline`` (it must know those fields:
+    270c075 or later); 'now', this tree; 'in-line', this tree without the frame cache and prefetching; 'compiled', with
+    ``TrainConfig.compile``; 'ddp', this tree in ``ranks`` one-thread processes under torchrun, each on 64 / ranks
+    states per batch, so the global batch is the recipe's 64 (against 'now' on ``threads`` threads in one process)."""
     import subprocess
     import tempfile
 
     root = Path(__file__).resolve().parent.parent
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
-        archive = subprocess.run(["git", "-C", str(root), "archive", baseline], capture_output=True, check=True).stdout
-        subprocess.run(["tar", "-x", "-C", tmp], input=archive, check=True)
-        for head in ("mlp", "safe-set"):
-            now = {"patience": 0, "val_subsample": val_subsample, "fresh_candidates": 7, "aux_weight": 0.5, "model": {"grid_stride": grid_stride}}
-            out[head] = {"baseline": whole_loop(data, Path(tmp), head, epochs, threads, now), "now": whole_loop(data, root, head, epochs, threads, now),
-                         "in-line": whole_loop(data, root, head, epochs, threads, {**now, "prefetch": 0, "frame_cache_mb": 0.0})}
-            if compiled:
-                out[head]["compiled"] = whole_loop(data, root, head, epochs, threads, {**now, "compile": True})
+        if "baseline" in runs:
+            archive = subprocess.run(["git", "-C", str(root), "archive", baseline], capture_output=True, check=True).stdout
+            subprocess.run(["tar", "-x", "-C", tmp], input=archive, check=True)
+        for head in heads:
+            now = {"patience": 0, "val_subsample": val_subsample, "fresh_candidates": 7, "aux_weight": 0.5, "model": {"grid_stride": grid_stride},
+                   **({"data_fraction": data_fraction} if data_fraction < 1.0 else {})}
+            plan = {"baseline": (Path(tmp), now, threads, 1), "now": (root, now, threads, 1),
+                    "in-line": (root, {**now, "prefetch": 0, "frame_cache_mb": 0.0}, threads, 1),
+                    "compiled": (root, {**now, "compile": True}, threads, 1),
+                    "ddp": (root, {**now, "batch_states": 64 // ranks}, 1, ranks)}
+            out[head] = {name: whole_loop(data, tree, head, epochs, t, dict(extra), r) for name, (tree, extra, t, r) in plan.items() if name in runs}
     return out
 
 
@@ -174,6 +194,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-table", action="store_true", help="throughput only")
     parser.add_argument("--loop", default=None, metavar="DATA", help="also time the whole dcbf train loop on this dataset, both heads, against --baseline")
     parser.add_argument("--loop-epochs", type=int, default=2, help="epochs of each whole-loop run (default 2)")
+    parser.add_argument("--loop-runs", default="baseline,now,in-line", help=f"whole-loop runs, comma-separated, of {','.join(LOOP_RUNS)} (default baseline,now,in-line)")
+    parser.add_argument("--loop-heads", default="mlp,safe-set", help="whole-loop heads, comma-separated (default mlp,safe-set)")
+    parser.add_argument("--ranks", type=int, default=2, help="processes of the 'ddp' whole-loop run (default 2)")
+    parser.add_argument("--loop-data-fraction", type=float, default=1.0, help="share of the training episodes the whole-loop runs keep (TrainConfig.data_fraction)")
     parser.add_argument("--val-subsample", type=int, default=4096, help="this tree's per-epoch held-out subsample in the whole-loop runs (default 4096)")
     parser.add_argument("--compile", action="store_true", help="also time the step (and the whole loop) through torch.compile of the encoder")
     parser.add_argument("--grid-stride", type=int, choices=(4, 8), default=8, help="the encoder's last-grid stride in the step timings and the whole loop (default 8)")
@@ -183,7 +207,11 @@ def main(argv: list[str] | None = None) -> int:
     result = {"threads": args.threads, "device": args.device, "grid_stride": args.grid_stride,
               "throughput": throughput(args.threads, args.steps, device=args.device, grid_stride=args.grid_stride, compiled=args.compile)}
     if args.loop:
-        result["loop"] = loop_section(args.loop, args.baseline, args.loop_epochs, args.threads, args.val_subsample, args.compile, args.grid_stride)
+        runs = tuple(r for r in args.loop_runs.split(",") if r) + (("compiled",) if args.compile and "compiled" not in args.loop_runs else ())
+        if set(runs) - set(LOOP_RUNS):
+            parser.error(f"--loop-runs: unknown {sorted(set(runs) - set(LOOP_RUNS))}; choose from {LOOP_RUNS}")
+        result["loop"] = loop_section(args.loop, args.baseline, args.loop_epochs, args.threads, args.val_subsample, args.grid_stride, runs,
+                                      tuple(h for h in args.loop_heads.split(",") if h), args.ranks, args.loop_data_fraction)
     if not args.no_table:
         result["held_out"] = held_out_table(Path(args.data), args.boundary_states)
     print(json.dumps(result, indent=2))
@@ -197,12 +225,9 @@ def main(argv: list[str] | None = None) -> int:
         summary += (f"; compiled encoder {t['compiled']['states_per_s']:.0f} states/s ({t['compiled']['states_per_s'] / t['frame-sharing']['states_per_s']:.2f}x "
                     f"frame-sharing, compiled in {t['compiled']['compile_s']:.0f} s)")
     for head, runs in result.get("loop", {}).items():
-        b, n = runs["baseline"], runs["now"]
-        summary += (f"; whole loop {head}: {n['loop_states_per_s']:.0f} states/s (held-out pass {n['held_out_s_per_epoch']:.1f} s/epoch) vs baseline "
-                    f"{args.baseline} {b['loop_states_per_s']:.0f} ({b['held_out_s_per_epoch']:.1f} s/epoch), x{n['loop_states_per_s'] / b['loop_states_per_s']:.2f}; "
-                    f"in line (no frame cache, no prefetch) {runs['in-line']['loop_states_per_s']:.0f}")
-        if "compiled" in runs:
-            summary += f", compiled {runs['compiled']['loop_states_per_s']:.0f} states/s (x{runs['compiled']['loop_states_per_s'] / n['loop_states_per_s']:.2f} this tree eager)"
+        summary += f"; whole loop {head}: " + ", ".join(f"{name} {r['loop_states_per_s']:.0f} states/s (held-out {r['held_out_s_per_epoch']:.1f} s/epoch)" for name, r in runs.items())
+        if "now" in runs:
+            summary += "; against now: " + ", ".join(f"{name} x{r['loop_states_per_s'] / runs['now']['loop_states_per_s']:.2f}" for name, r in runs.items() if name != "now")
     for scene, rows in result.get("held_out", {}).items():
         by = {r["filter"]: r for r in rows}
         summary += f"; {scene}: IoU {by['student'].get('boundary_iou', 0):.2f} (pass-through {by['passthrough'].get('boundary_iou', 0):.2f})"

@@ -25,8 +25,9 @@ v in [i, i + 1)); NaN where the human is not visible. Where an obstacle hides pa
 edge there is exact to the spacing of the body points (a quarter of a solid's width, a third of its height).
 
 Until 2026-12-25 (dataset schema 2) the body points spanned the 0.5 m footprint disc at five heights whatever
-the heading, with the principal point half a pixel off: 8 % of the frames it called seen under 1.5 m showed
-no pixel of the person (lobby, expert; ``benchmarks/perception.py --section rule``).
+the heading, with the principal point half a pixel off: of the states it called seen under 1.5 m, 5 % (97 of
+1,870) showed no pixel of the person in any of their three frames (200 rendered lobby validation trials,
+``benchmarks/perception.py --section rule``); this rule is wrong in 9 + 9 of 16,115 drawn states.
 
 Frames: W world (z up), C camera (+z forward, +x right, +y down); positions in m, pixels in px.
 """

@@ -127,6 +127,19 @@ def test_reader_errors_are_clear(tmp_path, make_meta, make_episode):
     assert issubclass(DatasetError, ValueError)
 
 
+def test_a_schema_2_dataset_reads_but_is_not_extended(tmp_path, make_meta, make_episode):
+    # schema 3 kept schema 2's layout and changed the visibility rule: old labels read, new episodes never mix in
+    with DatasetWriter.open(tmp_path / "ds", make_meta()) as writer:
+        writer.append_episode(make_episode(np.random.default_rng(5), 5))
+    m = json.loads((tmp_path / "ds" / META_FILE).read_text())
+    (tmp_path / "ds" / META_FILE).write_text(json.dumps({**m, "schema_version": 2}))
+    ds = open_dataset(tmp_path / "ds")
+    assert ds.schema_version == 2 and ds.read("human_box", [0]).shape == (1, 1, 4)
+    writer = DatasetWriter.open(tmp_path / "ds", {k: v for k, v in m.items() if k not in ("schema_version", "config_hash")})
+    with pytest.raises(DatasetError, match="schema_version 2, this package writes 3 \\(another visibility rule\\)"):
+        writer.append_episode(make_episode(np.random.default_rng(6), 4))
+
+
 def test_bad_episode_refused_before_anything_is_written(tmp_path, make_meta, make_episode):
     writer = DatasetWriter.open(tmp_path / "ds", make_meta())
     ep = make_episode(np.random.default_rng(4), 4)
