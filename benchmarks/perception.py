@@ -4,7 +4,7 @@ Two sections, each against a named baseline in the same run:
 
 - ``rule``: ``--episodes`` lobby trials of validation seed ``--seed`` (the ``--nominals`` in turn, the teacher
   executing, frames rendered), and at every control step three rules on the same state against the truth, what
-  the renderer draws (the human's pixels in its label image, ``DrakeScene.human_mask``): the world's rule
+  the renderer draws (the human's pixels in its label image, ``World.human_mask``): the world's rule
   (``teacher_drake.world.visibility``: points on the rendered body reaching a pixel centre; dataset schema 3),
   the baseline it replaced (schema 2: points across the 0.5 m footprint disc, the old principal point) and
   schema 1's centre rule. A state is seen when a frame of its history is. Per distance band (camera to the
@@ -105,9 +105,7 @@ def disc_rule(world) -> bool:
 
 def drawn(world) -> bool:
     """The truth: the renderer draws some pixel of the human in the camera's frame now (its label image)."""
-    cam = world.camera
-    world._sync_drake()
-    return bool(world.drake.human_mask(world.camera_pose(), cam.width, cam.height, world._fov_y).any())
+    return bool(world.human_mask().any())
 
 
 def _band(d: float) -> str:

@@ -244,6 +244,13 @@ class World:
         dr = self.config.randomization
         return dr.camera_noise_std if dr.enabled else 0.0
 
+    def human_mask(self) -> np.ndarray:
+        """bool (H, W): the pixels where the renderer draws the human in the robot camera's frame now (its label
+        image; the truth ``human_view`` is measured against)."""
+        cam = self.camera
+        self._sync_drake()
+        return self.drake.human_mask(self.camera_pose(), cam.width, cam.height, self._fov_y)
+
     def ray_ranges(self) -> np.ndarray:
         """(N,) distance from the robot centre to the nearest static surface per bearing, m (inf: no hit within far_m)."""
         return self.footprints.ray_ranges(self.x[:2], self.x[2] + self.ray_bearings, self.camera.far_m)

@@ -195,3 +195,30 @@ def test_box_columns_are_the_rendered_human_columns(drake_open):
             assert cols.size
             # [first column, last column + 1) px against the box: each end within half a pixel
             np.testing.assert_allclose([cols.min(), cols.max() + 1.0], box[:2], atol=0.5 + 1e-3, err_msg=str((p_WH, heading)))
+
+
+def test_the_world_sees_the_human_where_its_camera_draws_it():
+    """Along two rendered lobby episodes (the expert nominal under the teacher; trials in which the human crosses the
+    view's border, where its heading decides 5 frames each) the world's per-frame visibility, the one record the
+    teacher and the label read, equals its own label image having a human pixel."""
+    from teacher_drake.cbf.teacher import Teacher, teacher_config_for
+    from teacher_drake.nominal.registry import load_nominal
+    from teacher_drake.world.scenarios import sample_trial
+    from teacher_drake.world.simulation import World, WorldConfig
+
+    world = World("lobby", WorldConfig(render=True, time_limit_s=20.0))
+    teacher, policy = Teacher(teacher_config_for(world)), load_nominal("expert", world)
+    seen = drawn = agree = steps = 0
+    for index in (4, 11):
+        trial = sample_trial(world.scene, 41, index)
+        obs = world.reset(trial)
+        policy.reset(trial)
+        for _ in range(200):
+            visible, mask = world.human_view().visible, world.human_mask()
+            assert bool(obs.privileged.human_visible[-1]) is visible
+            seen, drawn, agree, steps = seen + visible, drawn + bool(mask.any()), agree + (visible is bool(mask.any())), steps + 1
+            record = world.step(teacher.filter(obs.privileged, policy.act(obs)).u_safe)
+            obs = record.observation
+            if record.collision_static or record.collision_human or record.goal_distance_m <= world.config.goal_tolerance_m:
+                break
+    assert agree == steps and 30 <= seen <= steps - 30, (agree, seen, drawn, steps)
