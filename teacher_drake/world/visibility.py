@@ -200,7 +200,8 @@ def project(X_WC: np.ndarray, p_WP: np.ndarray, width: int, height: int, fov_x_r
     points ``p_WP`` (P, 3) in W seen by a pinhole camera at ``X_WC`` (4x4) with square pixels, focal length
     f = (W / 2) / tan(fov_x / 2) px and the principal point at (W / 2 - 0.5, H / 2 - 0.5) px: the renderer's
     camera, whose optical axis passes through the centre of pixel (W / 2 - 1, H / 2 - 1), not the corner between
-    the four middle pixels (measured: every rendered human's first and last column and row)."""
+    the four middle pixels (measured on the label image: the first and last drawn column of 213 of 213 placed
+    people; with the principal point at (W / 2, H / 2), about half)."""
     R_WC, p_WC = X_WC[:3, :3], X_WC[:3, 3]
     p_CP = (np.atleast_2d(np.asarray(p_WP, float)) - p_WC) @ R_WC
     f = 0.5 * width / np.tan(0.5 * fov_x_rad)
