@@ -2,7 +2,7 @@
 
 Two sections, each against a named baseline in the same run:
 
-- ``rule``: ``--episodes`` lobby trials of validation seed ``--seed`` (the ``--nominals`` in turn, the teacher
+- ``rule``: ``--episodes`` trials of validation seed ``--seed`` in ``--scene`` (default lobby) (the ``--nominals`` in turn, the teacher
   executing, frames rendered), and at every control step three rules on the same state against the truth, what
   the renderer draws (the human's pixels in its label image, ``World.human_mask``): the world's rule
   (``teacher_drake.world.visibility``: points on the rendered body reaching a pixel centre; dataset schema 3),
@@ -36,7 +36,7 @@ Two sections, each against a named baseline in the same run:
 Prints one JSON object and a one-line summary.
 
     python benchmarks/perception.py [--episodes 6] [--calls 1000] [--steps 10] [--section rule|encoders|both]
-    python benchmarks/perception.py --section rule --episodes 200 --student student:lobby
+    python benchmarks/perception.py --section rule --episodes 200 --student student:lobby [--scene outside --student student:outside]
     python benchmarks/perception.py --section recall --runs stride8=runs/s8,stride4=runs/s4
     python benchmarks/perception.py --section sightings --students outside,library
 """
@@ -118,8 +118,8 @@ RULES = ("rendered_body", "disc", "centre")
 """The rules of the ``rule`` section: the world's (schema 3), the baseline (schema 2), schema 1's."""
 
 
-def rule_section(episodes: int, seed: int, time_limit_s: float, nominals: tuple[str, ...], student: str | None) -> dict:
-    """The three rules against what is drawn, along teacher-executed lobby trials (see the module docstring)."""
+def rule_section(episodes: int, seed: int, time_limit_s: float, nominals: tuple[str, ...], student: str | None, scene: str = "lobby") -> dict:
+    """The three rules against what is drawn, along teacher-executed trials in ``scene`` (see the module docstring)."""
     from dataclasses import replace
 
     import torch
@@ -134,7 +134,7 @@ def rule_section(episodes: int, seed: int, time_limit_s: float, nominals: tuple[
     from teacher_drake.world.simulation import World, WorldConfig
 
     torch.set_num_threads(1)
-    world = World("lobby", WorldConfig(render=True, time_limit_s=time_limit_s))
+    world = World(scene, WorldConfig(render=True, time_limit_s=time_limit_s))
     teacher = Teacher(teacher_config_for(world))
     policies = {name: load_nominal(name, world) for name in nominals}
     net = None
@@ -204,7 +204,7 @@ def rule_section(episodes: int, seed: int, time_limit_s: float, nominals: tuple[
                 row[f"student_recall_{label}"] = row[f"student_said_{label}"] / positives if positives else None
             negatives = row["states"] - row["rendered_body_seen"]
             row["student_false_positive_rate"] = row["student_said_not_seen"] / negatives if negatives else None
-    return {"episodes": episodes, "validation_seed": seed, "nominals": list(nominals), "student": student, "time_limit_s": time_limit_s,
+    return {"scene": scene, "episodes": episodes, "validation_seed": seed, "nominals": list(nominals), "student": student, "time_limit_s": time_limit_s,
             "steps_per_episode": outcomes, "total": total, "by_band_m": bands,
             "most_missed_episodes": sorted((e for e in misses if e["missed"]), key=lambda e: -e["missed"])[:10] if net is not None else []}
 
@@ -345,6 +345,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--runs", default="", help="recall section: NAME=RUN_DIR,... (dcbf train run folders; the first is the baseline)")
     parser.add_argument("--episodes", type=int, default=6, help="lobby trials of the rule section (default 6)")
     parser.add_argument("--seed", type=int, default=0, help="validation seed of the rule section's trials")
+    parser.add_argument("--scene", default="lobby", help="rule section: the built-in scene of its trials (default lobby)")
     parser.add_argument("--nominals", default="expert,il,rl,forward", help="rule section: nominal policies, in turn per trial")
     parser.add_argument("--student", default=None, help="rule section: a student checkpoint (student:lobby) to score on the rendered frames")
     parser.add_argument("--time-limit", type=float, default=30.0, help="episode time limit of the rule section, s")
@@ -354,7 +355,7 @@ def main(argv: list[str] | None = None) -> int:
     result: dict = {"load_average_1min": os.getloadavg()[0], "cpus": os.cpu_count()}
     summary = []
     if args.section in ("rule", "both"):
-        result["rule"] = rule_section(args.episodes, args.seed, args.time_limit, tuple(n for n in args.nominals.split(",") if n), args.student)
+        result["rule"] = rule_section(args.episodes, args.seed, args.time_limit, tuple(n for n in args.nominals.split(",") if n), args.student, args.scene)
         t = result["rule"]["total"]
         summary.append(f"rule: {t['states']} states, {t['drawn']} drawn; seen not drawn / drawn not seen: "
                        + ", ".join(f"{r} {t[f'{r}_seen_not_drawn']}/{t[f'{r}_drawn_not_seen']}" for r in RULES)
