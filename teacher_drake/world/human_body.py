@@ -75,10 +75,11 @@ class Solid:
     """(2,) the footprint's centre in H, m (the axis its side normals are smoothed about)."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class BodyShape:
     """The body's solids and the head's sphere, in frame H (m): what ``body_parts`` meshes and what
-    ``teacher_drake.world.visibility`` samples, so the visibility rule sees the body the camera renders."""
+    ``teacher_drake.world.visibility`` samples, so the visibility rule sees the body the camera renders. Compared and
+    hashed by identity (its fields are arrays), so a layout derived from it can be cached per shape."""
 
     legs: tuple[Solid, Solid]
     arms: tuple[Solid, Solid]

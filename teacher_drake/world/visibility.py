@@ -34,6 +34,7 @@ Frames: W world (z up), C camera (+z forward, +x right, +y down); positions in m
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,7 +46,7 @@ from teacher_drake.world.scene_geometry import Footprints
 ACROSS = 5
 """Body points across each solid, edge to edge."""
 LEVELS = 4
-"""Heights per solid, bottom to top (one for the head's equator and crown)."""
+"""Heights per solid, bottom to top (one for the head's equator)."""
 
 
 @dataclass(frozen=True)
@@ -53,7 +54,7 @@ class HumanView:
     """The human in one camera frame."""
 
     visible: bool
-    """Some body point reaches a pixel's centre and is not hidden by a static obstacle."""
+    """Some solid's unhidden body points, in front of the camera, span a box that holds a pixel's centre."""
     box_px: np.ndarray
     """(4,) float32 (u_left, u_right, v_top, v_bottom) px of the unoccluded body, clipped to the image; NaN when not visible."""
 
@@ -146,17 +147,11 @@ class _Sampling:
         return cls(feet, np.stack([s.center for s in solids]), np.concatenate(solid), np.concatenate(slot), np.concatenate(z))
 
 
-_SAMPLINGS: dict[int, tuple[BodyShape, _Sampling]] = {}
-"""The layouts of the last few shapes seen (a world keeps one shape per episode), by identity."""
-
-
+@functools.lru_cache(maxsize=8)
 def _sampling(shape: BodyShape) -> _Sampling:
-    hit = _SAMPLINGS.get(id(shape))
-    if hit is None or hit[0] is not shape:
-        if len(_SAMPLINGS) >= 8:
-            _SAMPLINGS.clear()
-        hit = _SAMPLINGS[id(shape)] = (shape, _Sampling.of(shape))
-    return hit[1]
+    """The layout of ``shape`` (by identity; a world keeps one shape per episode), kept for the last few shapes: it
+    costs about a third of a ``human_view`` call to build."""
+    return _Sampling.of(shape)
 
 
 def body_points(shape: BodyShape, p_WH: np.ndarray, heading_rad: float, p_WC: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
